@@ -1,0 +1,5 @@
+import sys
+
+from logproc.cli import main
+
+sys.exit(main())

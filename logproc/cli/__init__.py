@@ -1,0 +1,94 @@
+"""The ``logproc`` command line: thin, one module per subcommand.
+
+Each subcommand module under ``logproc.cli`` has ``HELP`` (one line), ``configure(parser)``
+and ``run(args) -> int``. Modules are imported only when their command runs, so
+``logproc --help`` stays fast (torch is not imported for it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import Protocol, cast
+
+from logproc import __version__
+from logproc.errors import LogprocError
+
+
+class Subcommand(Protocol):
+    HELP: str
+
+    def configure(self, parser: argparse.ArgumentParser) -> None: ...
+
+    def run(self, args: argparse.Namespace) -> int: ...
+
+
+#: command name -> (module under logproc.cli, one-line help). Explicit: no discovery magic.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "info": ("info", "show topics, counts, rates and detected streams of a recording"),
+    "import-images": ("import_images", "turn an image folder (+ intrinsics, poses) into an MCAP"),
+    "export": ("export", "export poses of a topic as TUM, KITTI, COLMAP or CSV"),
+}
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress output")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+
+
+def build_parser(chosen: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only the ``chosen`` command's options are configured (its module imported)."""
+    parser = argparse.ArgumentParser(
+        prog="logproc",
+        description="Localize every camera frame of a robot recording against a map "
+        "built from an earlier recording.",
+    )
+    parser.add_argument("--version", action="version", version=f"logproc {__version__}")
+    _common(parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        _common(p)
+        p.set_defaults(_module=module)
+        if name == chosen:
+            _load(module).configure(p)
+    return parser
+
+
+def _load(module: str) -> Subcommand:
+    return cast(Subcommand, importlib.import_module(f"logproc.cli.{module}"))
+
+
+def _selected(argv: Sequence[str]) -> str | None:
+    for arg in argv:
+        if arg in SUBCOMMANDS:
+            return arg
+        if not arg.startswith("-"):
+            return None
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    chosen = _selected(argv)
+    parser = build_parser(chosen)
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return _load(args._module).run(args)
+    except LogprocError as err:
+        if args.debug:
+            raise
+        print(f"logproc: error: {err.one_line()}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("logproc: interrupted (caches keep finished work; rerun to resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
