@@ -111,7 +111,7 @@ def quat_xyzw_from_matrix(rotation: FloatArray) -> FloatArray:
             [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
         )
     q = q / np.linalg.norm(q)
-    return -q if q[3] < 0 else q
+    return np.asarray(-q if q[3] < 0 else q, dtype=np.float64)
 
 
 def quat_wxyz_from_xyzw(quat_xyzw: Sequence[float] | FloatArray) -> FloatArray:
@@ -138,7 +138,7 @@ def exp_so3(rotvec: FloatArray) -> FloatArray:
         return np.eye(3) + skew(k)
     k = np.asarray(rotvec, dtype=np.float64) / theta
     kx = skew(k)
-    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
+    return np.asarray(np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx))
 
 
 def log_so3(rotation: FloatArray) -> FloatArray:
@@ -148,8 +148,8 @@ def log_so3(rotation: FloatArray) -> FloatArray:
     s = float(np.linalg.norm(xyz))
     if s < 1e-12:
         return 2.0 * xyz
-    angle = 2.0 * np.arctan2(s, w)
-    return xyz / s * angle
+    angle = 2.0 * float(np.arctan2(s, w))
+    return np.asarray(xyz / s * angle, dtype=np.float64)
 
 
 def skew(v: FloatArray) -> FloatArray:

@@ -21,8 +21,8 @@ __all__ = [
     "ImuSample",
     "LocalizationResult",
     "LocalizationStatus",
-    "PoseSample",
     "Pose",
+    "PoseSample",
 ]
 
 #: An image as logproc carries it: uint8, (H, W) for mono or (H, W, 3) RGB.
@@ -65,7 +65,7 @@ class Frame:
             return self.image
         rgb = self.image.astype(np.float32)
         luma = 0.299 * rgb[..., 0] + 0.587 * rgb[..., 1] + 0.114 * rgb[..., 2]
-        return np.clip(luma + 0.5, 0, 255).astype(np.uint8)
+        return np.asarray(np.clip(luma + 0.5, 0, 255), dtype=np.uint8)
 
 
 @dataclass(frozen=True)

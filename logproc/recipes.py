@@ -1,0 +1,225 @@
+"""Recipes: TOML configurations of the whole pipeline, validated, with named presets.
+
+A recipe file has one table per stage (``[features]``, ``[matching]``, ``[enhance]``,
+``[map]``, ``[retrieval]``, ``[global_match]``, ``[temporal]``, ``[refine]``) plus top-level
+``name``, ``description`` and ``extends`` (the name of a preset or a path it overrides).
+Unknown keys are rejected with the list of valid ones; wrong types are rejected with the
+expected type. Named presets live in ``recipes/NAME.toml`` at the repository root.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from logproc.errors import RecipeError
+
+RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
+
+
+@dataclass(frozen=True)
+class FeaturesConfig:
+    extractor: str = "xfeat"
+    max_keypoints: int = 1024
+    resize_max: int = 640
+    #: In-plane rotations (degrees, multiples of 90) of the query tried in global matching;
+    #: needed when the mission flies the opposite heading and the extractor is not invariant.
+    query_rotations_deg: tuple[int, ...] = (0,)
+
+
+@dataclass(frozen=True)
+class MatchingConfig:
+    matcher: str = "auto"  # auto: LighterGlue for XFeat, LightGlue for ALIKED/DISK
+    min_score: float = 0.1
+
+
+@dataclass(frozen=True)
+class EnhanceConfig:
+    method: str = "none"  # none | clahe | grayworld | learned
+    model: str = ""  # a model file for "learned"; empty: train on the map recording
+    train_epochs: int = 10
+    train_max_frames: int = 500
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    neighbours: int = 50  # temporal neighbours matched per map frame (paper: 50)
+    covisible_pairs: int = 10  # extra pairs per frame chosen from the known poses (revisits)
+    max_epipolar_error_px: float = 4.0
+    min_track_length: int = 2
+    max_reprojection_error_px: float = 4.0
+    min_triangulation_angle_deg: float = 1.5
+
+
+@dataclass(frozen=True)
+class RetrievalConfig:
+    descriptor: str = "vlad"  # vlad | mean
+    num_clusters: int = 64
+    top_k: int = 10  # N_r
+
+
+@dataclass(frozen=True)
+class GlobalMatchConfig:
+    min_inliers: int = 50  # s: frames with at least this many PnP inliers become anchors
+    ransac_max_error_px: float = 12.0
+    min_inlier_ratio: float = 0.0
+
+
+@dataclass(frozen=True)
+class TemporalConfig:
+    enabled: bool = True
+    window: int = 30  # L
+    iterations: int = 10
+    max_anchors: int = 6  # nearest anchors in the window matched per frame
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    enabled: bool = True
+    min_inliers: int = 15
+    bundle_adjust: bool = True
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str = "default"
+    description: str = ""
+    seed: int = 0
+    features: FeaturesConfig = field(default_factory=FeaturesConfig)
+    matching: MatchingConfig = field(default_factory=MatchingConfig)
+    enhance: EnhanceConfig = field(default_factory=EnhanceConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    retrieval: RetrievalConfig = field(default_factory=RetrievalConfig)
+    global_match: GlobalMatchConfig = field(default_factory=GlobalMatchConfig)
+    temporal: TemporalConfig = field(default_factory=TemporalConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def fingerprint(self, *sections: str) -> str:
+        """Short hash of the named sections (all when none): names caches after their config."""
+        data = self.to_dict()
+        if sections:
+            data = {s: data[s] for s in sections}
+        text = json.dumps(data, sort_keys=True, default=list)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+T = TypeVar("T")
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in RECIPES_DIR.glob("*.toml"))
+
+
+def load_recipe(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Recipe:
+    """A preset name (``recipes/NAME.toml``) or a TOML file -> validated :class:`Recipe`."""
+    data = _load_table(name_or_path, seen=())
+    if overrides:
+        data = _merge(data, overrides)
+    data.pop("extends", None)
+    return _build(Recipe, data, str(name_or_path), "")
+
+
+def recipe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Recipe:
+    return _build(Recipe, dict(data), source, "")
+
+
+def _resolve(name_or_path: str | Path) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise RecipeError("recipe file not found", path=path)
+        return path
+    preset = RECIPES_DIR / f"{name_or_path}.toml"
+    if not preset.is_file():
+        raise RecipeError(
+            f"unknown recipe {str(name_or_path)!r}",
+            hint=f"use a TOML file or one of: {', '.join(preset_names())}",
+        )
+    return preset
+
+
+def _load_table(name_or_path: str | Path, seen: tuple[Path, ...]) -> dict[str, Any]:
+    path = _resolve(name_or_path)
+    if path.resolve() in seen:
+        raise RecipeError("recipe extends itself (cycle)", path=path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise RecipeError(f"cannot read recipe: {err}", path=path) from err
+    base = data.get("extends")
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise RecipeError("'extends' must be a recipe name or path", path=path)
+    base_path = Path(base)
+    if not base_path.is_absolute() and (path.parent / base).exists():
+        base = str(path.parent / base)
+    parent = _load_table(base, (*seen, path.resolve()))
+    parent.pop("extends", None)
+    parent.pop("description", None)
+    return _merge(parent, data)
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _build(cls: type[T], data: dict[str, Any], source: str, prefix: str) -> T:
+    assert dataclasses.is_dataclass(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    if prefix == "":
+        data.pop("extends", None)
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = f"[{prefix.rstrip('.')}]" if prefix else "top level"
+        raise RecipeError(
+            f"unknown key {prefix}{unknown[0]!r} at {where}",
+            path=source,
+            hint=f"valid keys: {', '.join(sorted(fields))}",
+        )
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        kwargs[name] = _coerce(hints[name], value, source, f"{prefix}{name}")
+    return cls(**kwargs)
+
+
+def _coerce(hint: Any, value: Any, source: str, key: str) -> Any:
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        if not isinstance(value, dict):
+            raise RecipeError(f"{key!r} must be a table", path=source)
+        return _build(hint, dict(value), source, f"{key}.")
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        if not isinstance(value, list | tuple):
+            raise RecipeError(f"{key!r} must be a list", path=source)
+        return tuple(_coerce(item, v, source, key) for v in value)
+    if origin in (types.UnionType, typing.Union):
+        raise RecipeError(f"{key!r}: unsupported type", path=source)
+    if hint is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if hint in (int, float) and isinstance(value, bool):
+        raise RecipeError(f"{key!r} must be a {hint.__name__}, got {value!r}", path=source)
+    if not isinstance(value, hint):
+        raise RecipeError(
+            f"{key!r} must be a {hint.__name__}, got {type(value).__name__} {value!r}",
+            path=source,
+        )
+    return value
