@@ -30,6 +30,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "info": ("info", "show topics, counts, rates and detected streams of a recording"),
     "import-images": ("import_images", "turn an image folder (+ intrinsics, poses) into an MCAP"),
     "export": ("export", "export poses of a topic as TUM, KITTI, COLMAP or CSV"),
+    "view": ("view", "show results (output MCAP, map, GT, IMU) in Rerun or save them as .rrd"),
 }
 
 

@@ -1,0 +1,71 @@
+"""``logproc view``: show result files in Rerun (or save them as an .rrd)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from logproc.errors import VizError
+
+HELP = "show results (output MCAP, map, ground truth, IMU) in Rerun or save them as .rrd"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    from logproc.viz.options import add_viewer_arguments
+
+    parser.add_argument("results", metavar="OUT.mcap", help="output MCAP of `logproc localize`/`run`")
+    parser.add_argument("--map", dest="map_dir", metavar="MAP_DIR", help="map directory to show")
+    parser.add_argument("--gt", metavar="GT", help="ground-truth camera poses (TUM, world_from_cam)")
+    parser.add_argument(
+        "--imu-from", metavar="REC", help="recording whose IMU to plot (usually the mission)"
+    )
+    parser.add_argument(
+        "--images-from",
+        metavar="REC",
+        help="recording with the mission images (default: the --imu-from recording, then OUT.mcap)",
+    )
+    add_viewer_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from logproc.viz.from_files import build_recording
+    from logproc.viz.options import logger_from_args
+
+    results = Path(args.results)
+    if not results.is_file():
+        raise VizError("no such file", path=results, hint="give the output MCAP of `logproc localize`")
+    for name in ("map_dir", "gt", "imu_from", "images_from"):
+        value = getattr(args, name)
+        if value is not None and not Path(value).exists():
+            raise VizError("no such file or directory", path=value)
+    if args.rrd is not None and Path(args.rrd).resolve() == results.resolve():
+        raise VizError("the .rrd would overwrite the input", path=args.rrd, hint="pick another --rrd path")
+    logger = logger_from_args(args, recording_name=results.name)
+    if logger is None:
+        raise VizError(
+            "nothing to show the recording in", hint="add --rrd FILE, --spawn or --connect ADDR"
+        )
+    try:
+        counts = build_recording(
+            logger,
+            results,
+            map_dir=args.map_dir,
+            gt_path=args.gt,
+            imu_from=args.imu_from,
+            images_from=args.images_from,
+            quiet=args.quiet,
+        )
+    except BaseException:
+        logger.abort()
+        raise
+    logger.close()
+    if not args.quiet:
+        where = f" -> {args.rrd}" if args.rrd else ""
+        print(
+            f"view: {counts.results} results ({counts.frames_with_image} with image), "
+            f"{counts.map_points} map points, {counts.map_cameras} map cameras, "
+            f"{counts.gt_poses} GT poses, {counts.imu_samples} IMU samples{where}",
+            file=sys.stderr,
+        )
+    return 0

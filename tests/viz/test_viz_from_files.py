@@ -1,0 +1,172 @@
+"""Rebuilding a recording from result files: the map directory, and the result/recording
+readers (stood in for by in-memory records until logproc.io's readers land)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from conftest import Mission, camera_pose, make_mission, write_reconstruction
+
+from logproc.cli import main
+from logproc.errors import MapError, RecordingError
+from logproc.records import Frame, ImuSample
+from logproc.viz import entities as ent
+from logproc.viz import from_files
+from logproc.viz.from_files import build_recording, load_map
+from logproc.viz.log import RerunLogger
+from logproc.viz.readback import read_rrd
+
+
+def _sorted_rows(a: np.ndarray) -> np.ndarray:
+    return a[np.lexsort(a.T[::-1])]
+
+
+def _write_map_json(map_dir: Path, n: int) -> None:
+    frames = [
+        {
+            "image_id": k + 1,
+            "name": f"map_{k:03d}.png",
+            "stamp_ns": 1_700_000_000_000_000_000 + k * 100_000_000,
+            "log_time_ns": 1_700_000_000_000_000_000 + k * 100_000_000,
+            "world_from_cam": {
+                "quat_xyzw": camera_pose(k).quat_xyzw.tolist(),
+                "translation_xyz": camera_pose(k).translation.tolist(),
+            },
+        }
+        for k in range(n)
+    ]
+    (map_dir / "map.json").write_text(json.dumps({"frames": frames, "config": {}}))
+
+
+def test_load_map_reads_reconstruction_and_map_json(tmp_path: Path) -> None:
+    points, colors = write_reconstruction(tmp_path, num_points=40, num_images=5)
+    _write_map_json(tmp_path, 5)
+    content = load_map(tmp_path)
+    np.testing.assert_allclose(_sorted_rows(content.points_xyz), _sorted_rows(points))
+    assert sorted(map(tuple, content.colors_rgb.tolist())) == sorted(map(tuple, colors.tolist()))
+    assert len(content.world_from_cams) == 5
+    np.testing.assert_allclose(content.world_from_cams[3].translation, camera_pose(3).translation)
+    assert content.stamps_ns[1] - content.stamps_ns[0] == 100_000_000
+
+
+def test_load_map_without_map_json_uses_reconstruction_images(tmp_path: Path) -> None:
+    write_reconstruction(tmp_path, num_points=10, num_images=4)
+    content = load_map(tmp_path)
+    centres = np.stack([p.translation for p in content.world_from_cams])
+    np.testing.assert_allclose(centres, [camera_pose(k).translation for k in range(4)], atol=1e-9)
+
+
+def test_load_map_errors_name_the_file(tmp_path: Path) -> None:
+    with pytest.raises(MapError, match="does not exist"):
+        load_map(tmp_path / "nope")
+    with pytest.raises(MapError, match="neither"):
+        load_map(tmp_path)
+    (tmp_path / "map.json").write_text("{not json")
+    with pytest.raises(MapError) as err:
+        load_map(tmp_path)
+    assert err.value.path == str(tmp_path / "map.json")
+
+
+@dataclass
+class _Recording:
+    frames_: list[Frame]
+    imu_: list[ImuSample]
+
+    def frames(self) -> Iterator[Frame]:
+        if not self.frames_:
+            raise RecordingError("no image topic")
+        yield from self.frames_
+
+    def imu(self) -> Iterator[ImuSample]:
+        yield from self.imu_
+
+
+def _fake_io(monkeypatch: pytest.MonkeyPatch, mission: Mission, results_file: Path, mission_file: Path) -> None:
+    """Stand-in for logproc.io's readers (read_results, open_recording, pose_files.read_tum)."""
+    recordings = {
+        str(results_file): _Recording([], []),  # results only: no input channels copied
+        str(mission_file): _Recording(mission.frames, mission.imu),
+    }
+    fake = SimpleNamespace(
+        read_results=lambda path: list(reversed(mission.results)),
+        open_recording=lambda path: recordings[str(path)],
+        pose_files=SimpleNamespace(read_tum=lambda path: list(mission.gt)),
+    )
+    monkeypatch.setattr(from_files, "_io", lambda: fake)
+
+
+def test_build_recording_matches_frames_to_results_by_stamp(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    mission = make_mission()
+    # The run processed every second frame: the other frames have no result and are skipped.
+    mission.results = [r for r in mission.results if r.frame_index % 2 == 0]
+    results_file, mission_file = tmp_path / "out.mcap", tmp_path / "mission.mcap"
+    _fake_io(monkeypatch, mission, results_file, mission_file)
+    write_reconstruction(tmp_path / "map", num_points=30)
+    rrd = tmp_path / "view.rrd"
+    with RerunLogger(rrd_path=rrd) as logger:
+        counts = build_recording(
+            logger, results_file, map_dir=tmp_path / "map", gt_path=tmp_path / "gt.tum",
+            imu_from=mission_file, quiet=True,
+        )
+    assert counts.results == len(mission.results) == counts.frames_with_image
+    assert (counts.map_points, counts.imu_samples, counts.gt_poses) == (30, len(mission.imu), len(mission.gt))
+    summary = read_rrd(rrd)
+    assert summary.times(ent.IMAGE, ent.FRAME, "EncodedImage:blob") == [0, 2, 4, 6]
+    assert summary.entities[ent.STATS_INLIERS].temporal_rows == len(mission.results)
+    assert summary.entities[ent.IMU_GYRO].temporal_rows == len(mission.imu)
+    assert summary.array(ent.MAP_POINTS, "Points3D:positions").shape == (30, 3)
+
+
+def test_build_recording_without_images_still_moves_the_camera(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    mission = make_mission()
+    results_file, mission_file = tmp_path / "out.mcap", tmp_path / "mission.mcap"
+    _fake_io(monkeypatch, mission, results_file, mission_file)
+    rrd = tmp_path / "view.rrd"
+    with RerunLogger(rrd_path=rrd) as logger:
+        counts = build_recording(logger, results_file, quiet=True)
+    assert counts.frames_with_image == 0
+    summary = read_rrd(rrd)
+    localized = [r.frame_index for r in mission.results if r.world_from_cam is not None]
+    assert summary.times(ent.CAMERA, ent.FRAME) == localized
+    assert ent.IMAGE not in summary.entities
+    assert summary.entities[ent.STATUS_LOG].temporal_rows == len(mission.results)
+
+
+def test_view_command_writes_an_rrd(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    mission = make_mission()
+    results_file, mission_file = tmp_path / "out.mcap", tmp_path / "mission.mcap"
+    results_file.write_bytes(b"")
+    mission_file.write_bytes(b"")
+    _fake_io(monkeypatch, mission, results_file, mission_file)
+    rrd = tmp_path / "out.rrd"
+    code = main(["view", str(results_file), "--imu-from", str(mission_file), "--rrd", str(rrd), "--image-every", "2"])
+    assert code == 0
+    assert "8 results (8 with image)" in capsys.readouterr().err
+    summary = read_rrd(rrd)
+    assert summary.times(ent.IMAGE, ent.FRAME, "EncodedImage:blob") == [0, 2, 4, 6]
+    assert summary.entities[ent.CAMERA].temporal_rows == 6
+
+
+def test_view_command_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["view", str(tmp_path / "missing.mcap"), "--rrd", str(tmp_path / "x.rrd")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("logproc: error: ") and "missing.mcap" in err and "\n" not in err
+    out = tmp_path / "out.mcap"
+    out.write_bytes(b"")
+    assert main(["view", str(out)]) == 1
+    assert "--rrd FILE" in capsys.readouterr().err
+    assert main(["view", str(out), "--rrd", str(out)]) == 1
+    assert "overwrite" in capsys.readouterr().err
+    assert main(["view", str(out), "--rrd", str(tmp_path / "x.rrd"), "--memory-limit", "huge"]) == 1
+    assert "memory limit" in capsys.readouterr().err
+    assert out.read_bytes() == b""  # input untouched
