@@ -1,0 +1,102 @@
+"""``logproc eval EST --gt GT``: score estimated poses against ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from logproc.errors import EvalError
+from logproc.geometry import NS_PER_S
+
+HELP = "score estimated poses against ground truth (recall, errors, APE/RPE, plots)"
+
+
+def _threshold(text: str) -> tuple[float, float]:
+    try:
+        t, r = (float(v) for v in text.split(","))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not METRES,DEGREES (e.g. 0.1,5)"
+        ) from err
+    return t, r
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("est", type=Path, metavar="EST",
+                        help="estimate: an output recording (/logproc/camera_pose) or a TUM file")
+    parser.add_argument("--gt", type=Path, required=True,
+                        help="ground truth: a TUM file or a recording with a pose topic")
+    parser.add_argument("--gt-topic", default=None,
+                        help="pose topic of a GT recording (default: the reader's choice)")
+    parser.add_argument("--est-topic", default="/logproc/camera_pose",
+                        help="pose topic of an EST recording (default: %(default)s)")
+    parser.add_argument("--thresholds", nargs="+", type=_threshold, metavar="T,R",
+                        help="(metres,degrees) pairs; default: the bench case's, else 0.1,5 0.5,15")
+    parser.add_argument("--t-max-diff", type=float, default=0.001, metavar="S",
+                        help="association tolerance in seconds (default: %(default)s)")
+    parser.add_argument("--t-offset", type=float, default=0.0, metavar="S",
+                        help="seconds added to the estimate stamps (default: 0)")
+    parser.add_argument("--align", choices=("none", "se3", "sim3"), default="none",
+                        help="Umeyama alignment of the estimate (default: none, the map frame "
+                        "is the GT frame)")
+    parser.add_argument("--rpe-delta", type=int, default=1, metavar="N",
+                        help="RPE step in associated frames (default: 1)")
+    parser.add_argument("--json", type=Path, metavar="FILE", help="write the report as JSON")
+    parser.add_argument("--markdown", type=Path, metavar="FILE", help="write the markdown tables")
+    parser.add_argument("--plots", type=Path, metavar="DIR", help="write PNG plots into DIR")
+    parser.add_argument("--plot-plane", choices=("auto", "xy", "xz", "yz"), default="auto",
+                        help="world plane of the top-down plot (default: drop the flattest axis)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from logproc.eval.manifest import thresholds_for_file
+    from logproc.eval.metrics import DEFAULT_THRESHOLDS, EvalConfig, Threshold, evaluate
+    from logproc.eval.report import result_to_dict, to_markdown, write_json, write_markdown
+    from logproc.eval.sources import load_estimate, load_ground_truth
+
+    if args.t_max_diff < 0:
+        raise EvalError(f"--t-max-diff must be >= 0, got {args.t_max_diff}")
+    gt_case = thresholds_for_file(args.gt) if args.gt.is_file() else None
+    if args.thresholds:
+        thresholds = tuple(Threshold(t, r) for t, r in args.thresholds)
+        origin = "command line"
+    elif gt_case is not None:
+        thresholds, origin = gt_case[1], f"bench case {gt_case[0]}"
+    else:
+        thresholds, origin = DEFAULT_THRESHOLDS, "paper defaults"
+    config = EvalConfig(
+        thresholds=thresholds,
+        t_max_diff_ns=round(args.t_max_diff * NS_PER_S),
+        t_offset_ns=round(args.t_offset * NS_PER_S),
+        align=args.align,
+        rpe_delta=args.rpe_delta,
+    )
+    gt = load_ground_truth(args.gt, topic=args.gt_topic)
+    est = load_estimate(args.est, topic=args.est_topic)
+    meta: dict[str, object] = {
+        "label": args.est.name,
+        "estimate": est.describe(),
+        "ground_truth": gt.describe(),
+        "thresholds_from": origin,
+    }
+    res = evaluate(gt.trajectory, est.trajectory, config, results=est.results, meta=meta)
+    if res.n_matched == 0 and len(est.trajectory):
+        print(
+            f"logproc eval: warning: no estimate lies within {args.t_max_diff} s of a GT stamp "
+            "(check --t-offset / --t-max-diff and the time base of both files)",
+            file=sys.stderr,
+        )
+    text = to_markdown(res, title=f"{args.est.name} vs {args.gt.name} (thresholds: {origin})")
+    sys.stdout.write(text)
+    if args.json:
+        write_json(args.json, result_to_dict(res))
+    if args.markdown:
+        write_markdown(args.markdown, text)
+    if args.plots:
+        from logproc.eval.plots import write_plots
+
+        for path in write_plots(res, args.plots, plane=args.plot_plane):
+            if not args.quiet:
+                print(f"wrote {path}", file=sys.stderr)
+    return 0
