@@ -1,0 +1,318 @@
+"""The environment-aware image enhancer ``I = I' + f(I')`` and its checkpoints.
+
+``f`` is a light residual CNN (the paper's: a head convolution, 3 residual blocks of 64
+channels, a tail convolution), fully convolutional, so any image size works. ``downscale``
+runs ``f`` on a pixel-unshuffled image (space-to-depth by ``r``): the same blocks and
+channels, ``r**2`` times fewer positions, an ``r`` times wider receptive field, and a tail
+that still writes every full-resolution pixel (pixel shuffle). ``downscale=1`` is the paper's
+full-resolution network; the default 4 is what makes training fit the CPU budget (see
+``benchmarks/enhance_train_speed.py``) and makes applying it ~20x cheaper.
+
+A checkpoint (``torch.save`` of plain types and tensors, loadable with ``weights_only=True``)
+records the model configuration, the training configuration, the training data's identity
+(recording paths, content hashes, frame count), the seed, versions, epoch/step, the model
+weights and the optimizer state for resume.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812 - the usual torch alias
+from numpy.typing import NDArray
+from torch import nn
+
+from logproc.errors import EnhanceError
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "Checkpoint",
+    "DataIdentity",
+    "EnhancerConfig",
+    "RecordingIdentity",
+    "ResidualEnhancer",
+    "content_hash",
+    "enhance_array",
+    "load_checkpoint",
+    "load_enhancer",
+    "resolve_device",
+    "save_checkpoint",
+    "versions",
+]
+
+#: Written into every checkpoint; a file without it is not an enhancer checkpoint.
+CHECKPOINT_FORMAT = "logproc-enhancer"
+CHECKPOINT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class EnhancerConfig:
+    """Architecture of ``f``: ``num_blocks`` residual blocks of ``channels`` channels."""
+
+    channels: int = 64
+    num_blocks: int = 3
+    downscale: int = 4  # pixel-unshuffle factor r; 1 = the paper's full-resolution f
+
+    def __post_init__(self) -> None:
+        if self.channels < 1 or self.num_blocks < 0 or self.downscale < 1:
+            raise EnhanceError(
+                f"invalid enhancer architecture {self}",
+                hint="channels >= 1, num_blocks >= 0, downscale >= 1",
+            )
+
+
+class _ResidualBlock(nn.Module):
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out: torch.Tensor = x + self.conv2(F.relu(self.conv1(x)))
+        return out
+
+
+class ResidualEnhancer(nn.Module):
+    """``I = I' + f(I')`` on RGB images (B, 3, H, W) in [0, 1]; any H, W; not clamped.
+
+    The tail is zero-initialised, so a fresh model is the identity and training starts from
+    the input images (the regulariser's optimum).
+    """
+
+    def __init__(self, config: EnhancerConfig | None = None) -> None:
+        super().__init__()
+        self.config = config if config is not None else EnhancerConfig()
+        r2 = self.config.downscale**2
+        c = self.config.channels
+        self.head = nn.Conv2d(3 * r2, c, 3, padding=1)
+        self.blocks = nn.Sequential(*[_ResidualBlock(c) for _ in range(self.config.num_blocks)])
+        self.tail = nn.Conv2d(c, 3 * r2, 3, padding=1)
+        with torch.no_grad():
+            for param in self.tail.parameters():
+                param.zero_()
+
+    def residual(self, x: torch.Tensor) -> torch.Tensor:
+        """``f(x)``: (B, 3, H, W) -> (B, 3, H, W)."""
+        r = self.config.downscale
+        h, w = x.shape[-2:]
+        pad_h, pad_w = (-h) % r, (-w) % r
+        if pad_h or pad_w:
+            # reflect keeps the border statistics; replicate for images smaller than the pad
+            mode = "reflect" if min(h, w) > max(pad_h, pad_w) else "replicate"
+            x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
+        y = F.pixel_unshuffle(x, r) if r > 1 else x
+        y = self.tail(self.blocks(F.relu(self.head(y))))
+        y = F.pixel_shuffle(y, r) if r > 1 else y
+        out: torch.Tensor = y[..., :h, :w]
+        return out
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 4 or x.shape[1] != 3:
+            raise EnhanceError(f"the enhancer takes (B, 3, H, W) images, got {tuple(x.shape)}")
+        out: torch.Tensor = x + self.residual(x)
+        return out
+
+
+def resolve_device(device: str = "auto") -> torch.device:
+    """``"auto"`` is CUDA when available, else CPU."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def enhance_array(
+    model: ResidualEnhancer, image: NDArray[np.uint8], device: torch.device | None = None
+) -> NDArray[np.uint8]:
+    """Enhance one uint8 image, (H, W, 3) RGB or (H, W) mono (returned mono, as luma)."""
+    device = device if device is not None else next(model.parameters()).device
+    mono = image.ndim == 2
+    rgb = np.repeat(image[:, :, None], 3, axis=2) if mono else image
+    with torch.inference_mode():
+        x = torch.from_numpy(np.ascontiguousarray(rgb)).to(device)
+        x = x.permute(2, 0, 1)[None].float() / 255.0
+        y = model(x).clamp_(0.0, 1.0)[0].permute(1, 2, 0)
+        out: NDArray[np.uint8] = (y * 255.0 + 0.5).to(torch.uint8).cpu().numpy()
+    if mono:
+        luma = 0.299 * out[..., 0] + 0.587 * out[..., 1] + 0.114 * out[..., 2]
+        mono_out: NDArray[np.uint8] = np.clip(luma + 0.5, 0, 255).astype(np.uint8)
+        return mono_out
+    return out
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+@dataclass(frozen=True)
+class RecordingIdentity:
+    """One training recording: its path as given, its content hash and frames used."""
+
+    path: str
+    sha256: str
+    frames: int
+
+
+@dataclass(frozen=True)
+class DataIdentity:
+    """What the enhancer was trained on: comparable across runs (no wall-clock time)."""
+
+    recordings: tuple[RecordingIdentity, ...] = ()
+    frame_count: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "recordings": [asdict(r) for r in self.recordings],
+            "frame_count": self.frame_count,
+        }
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> DataIdentity:
+        return DataIdentity(
+            recordings=tuple(RecordingIdentity(**r) for r in data.get("recordings", [])),
+            frame_count=int(data.get("frame_count", 0)),
+        )
+
+    def same_content(self, other: DataIdentity) -> bool:
+        """Same hashes and frame counts (paths may differ: a moved file is the same data)."""
+        mine = [(r.sha256, r.frames) for r in self.recordings]
+        theirs = [(r.sha256, r.frames) for r in other.recordings]
+        return mine == theirs and self.frame_count == other.frame_count
+
+
+def content_hash(path: str | Path, chunk_bytes: int = 1 << 20) -> str:
+    """sha256 of a file, or of a folder's files (sorted relative paths and bytes: ROS 2 bags)."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        if path.is_dir():
+            digest.update(file.relative_to(path).as_posix().encode() + b"\0")
+        with file.open("rb") as handle:
+            while chunk := handle.read(chunk_bytes):
+                digest.update(chunk)
+    return digest.hexdigest()
+
+
+def versions() -> dict[str, str]:
+    """Versions recorded in checkpoints and outputs."""
+    import kornia
+
+    from logproc import __version__
+
+    # str(): torch.__version__ is a TorchVersion, which weights_only loading refuses
+    return {
+        "logproc": __version__,
+        "torch": str(torch.__version__),
+        "kornia": str(kornia.__version__),
+    }
+
+
+@dataclass
+class Checkpoint:
+    """The content of an enhancer file. ``epoch`` counts finished epochs."""
+
+    model_config: EnhancerConfig
+    state_dict: dict[str, torch.Tensor]
+    train_config: dict[str, Any] = field(default_factory=dict)
+    data: DataIdentity = field(default_factory=DataIdentity)
+    seed: int = 0
+    epoch: int = 0
+    step: int = 0
+    optimizer_state: dict[str, Any] | None = None
+    loss_history: list[float] = field(default_factory=list)
+    versions: dict[str, str] = field(default_factory=versions)
+
+    def model(self, device: torch.device | str = "cpu") -> ResidualEnhancer:
+        """The network with these weights, in eval mode, frozen."""
+        net = ResidualEnhancer(self.model_config)
+        net.load_state_dict(self.state_dict)
+        net.requires_grad_(False)
+        return net.to(device).eval()
+
+
+def save_checkpoint(path: str | Path, checkpoint: Checkpoint) -> Path:
+    """Write ``checkpoint`` to ``path`` atomically (temp file in the same folder + rename)."""
+    path = Path(path)
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "model_config": asdict(checkpoint.model_config),
+        "state_dict": {k: v.detach().cpu() for k, v in checkpoint.state_dict.items()},
+        "train_config": dict(checkpoint.train_config),
+        "data": checkpoint.data.to_dict(),
+        "seed": int(checkpoint.seed),
+        "epoch": int(checkpoint.epoch),
+        "step": int(checkpoint.step),
+        "optimizer_state": checkpoint.optimizer_state,
+        "loss_history": [float(x) for x in checkpoint.loss_history],
+        "versions": {str(k): str(v) for k, v in checkpoint.versions.items()},
+    }
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".tmp-", dir=path.parent)
+    except OSError as err:
+        raise EnhanceError(f"cannot write the enhancer: {err.strerror}", path=path) from err
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            torch.save(payload, handle)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | Path) -> Checkpoint:
+    """Read an enhancer file; :class:`EnhanceError` naming the file when it is not one."""
+    path = Path(path)
+    hint = "train one with `logproc enhancer train REC -o ENHANCER.pt`"
+    if not path.is_file():
+        raise EnhanceError("no such enhancer file", path=path, hint=hint)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises pickle, zip and runtime errors alike
+        raise EnhanceError(
+            f"not a readable enhancer checkpoint ({type(err).__name__})", path=path, hint=hint
+        ) from err
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise EnhanceError("not a logproc enhancer checkpoint", path=path, hint=hint)
+    if int(payload.get("format_version", 0)) > CHECKPOINT_VERSION:
+        raise EnhanceError(
+            f"checkpoint format {payload.get('format_version')} is newer than this logproc reads",
+            path=path,
+            hint="upgrade logproc",
+        )
+    try:
+        return Checkpoint(
+            model_config=EnhancerConfig(**payload["model_config"]),
+            state_dict=dict(payload["state_dict"]),
+            train_config=dict(payload.get("train_config", {})),
+            data=DataIdentity.from_dict(payload.get("data", {})),
+            seed=int(payload.get("seed", 0)),
+            epoch=int(payload.get("epoch", 0)),
+            step=int(payload.get("step", 0)),
+            optimizer_state=payload.get("optimizer_state"),
+            loss_history=[float(x) for x in payload.get("loss_history", [])],
+            versions={str(k): str(v) for k, v in payload.get("versions", {}).items()},
+        )
+    except (KeyError, TypeError, ValueError) as err:
+        raise EnhanceError(f"incomplete enhancer checkpoint ({err})", path=path, hint=hint) from err
+
+
+def load_enhancer(path: str | Path, device: str | torch.device = "auto") -> ResidualEnhancer:
+    """The trained network of an enhancer file, frozen, on ``device``."""
+    dev = resolve_device(device) if isinstance(device, str) else device
+    checkpoint = load_checkpoint(path)
+    try:
+        return checkpoint.model(dev)
+    except RuntimeError as err:  # state dict does not fit the recorded architecture
+        raise EnhanceError(
+            f"weights do not fit the recorded architecture: {err}", path=path
+        ) from err
