@@ -31,6 +31,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "import-images": ("import_images", "turn an image folder (+ intrinsics, poses) into an MCAP"),
     "export": ("export", "export poses of a topic as TUM, KITTI, COLMAP or CSV"),
     "view": ("view", "show results (output MCAP, map, GT, IMU) in Rerun or save them as .rrd"),
+    "eval": ("eval", "score estimated poses against ground truth (recall, errors, APE/RPE, plots)"),
+    "bench": ("bench", "run configurations on every benchmark case and print the results table"),
 }
 
 
