@@ -76,26 +76,29 @@ class MatcherConfig:
     """How to match.
 
     ``name``: ``auto`` (the glue trained for the extractor, ``nn-mutual`` for SIFT),
-    ``lighterglue``, ``lightglue`` or ``nn-mutual``. ``features``: which LightGlue weights
-    (``aliked`` or ``disk``; filled in by :func:`make_matcher`).
-    Glue: ``filter_threshold`` is the minimum match probability; ``depth_confidence`` (early
-    stopping) and ``width_confidence`` (point pruning, single pairs only) default to the values
-    the weights were published with; ``batch_size`` pairs run per padded forward pass in
-    ``match_many``; 1 runs kornia's own forward pass per pair, with point pruning; ``None``
-    picks 1 on CPU (compute-bound: padding saves nothing there, pruning does) and 16 on CUDA;
-    ``cache_size`` map frames keep their transformer inputs (batched path).
+    ``lighterglue``, ``lightglue`` or ``nn-mutual``. ``features``: which extractor's weights
+    the glue loads (filled in by :func:`make_matcher`).
+
+    Glue: ``min_score`` is the minimum match probability (LightGlue's ``filter_threshold``);
+    ``depth_confidence`` (early stopping) and ``width_confidence`` (point pruning, single pairs
+    only) default to the values the weights were published with (``-1`` turns them off);
+    ``batch_size`` pairs run per padded forward pass in ``match_many`` -- 1 runs kornia's own
+    forward pass per pair, with point pruning, and ``None`` picks 1 on CPU (compute-bound:
+    padding saves nothing there, pruning does) and 16 on CUDA; ``cache_size`` other images
+    keep their transformer inputs between calls (batched path).
+
     ``nn-mutual``: ``ratio_test`` is Lowe's distance ratio (``None``: off), ``min_similarity``
     the minimum cosine similarity (``None``: off).
     """
 
     name: str = "auto"
     features: str | None = None
-    filter_threshold: float = 0.1
+    min_score: float = 0.1
     depth_confidence: float | None = None
     width_confidence: float | None = None
     batch_size: int | None = None
     cache_size: int = 64
-    ratio_test: float | None = 0.95
+    ratio_test: float | None = 0.9
     min_similarity: float | None = None
     mixed_precision: bool = False
     device: str = "auto"
@@ -270,7 +273,7 @@ class GlueMatcher:
             self.device,
             depth_confidence=config.depth_confidence,
             width_confidence=config.width_confidence,
-            filter_threshold=config.filter_threshold,
+            filter_threshold=config.min_score,
             mp=config.mixed_precision,
         )
         self.descriptor_dim = int(self.net.conf.input_dim)

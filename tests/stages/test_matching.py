@@ -79,7 +79,7 @@ def test_lighterglue_recovers_the_homography(xfeat_pair: tuple[Features, Feature
     matches = matcher.match(a, b)
     assert len(matches) > 100
     assert matches.indices.dtype == np.int64 and matches.scores.dtype == np.float32
-    assert np.all(matches.scores > 0.1)  # filter_threshold
+    assert np.all(matches.scores > 0.1)  # min_score
     corner_error, precision = _recovered_homography(a, b, matches)
     assert corner_error < 3.0
     assert precision > 0.9
