@@ -99,6 +99,15 @@ AXIS_NAMES = ("x", "y", "z")
 
 #: Up-axis choices for the map frame, in Rerun's ViewCoordinates spelling (right-handed).
 UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+#: The ``rr.ViewCoordinates`` constant logged on ``world`` for each up axis.
+UP_VIEW_COORDINATES = {
+    "+x": "RIGHT_HAND_X_UP",
+    "-x": "RIGHT_HAND_X_DOWN",
+    "+y": "RIGHT_HAND_Y_UP",
+    "-y": "RIGHT_HAND_Y_DOWN",
+    "+z": "RIGHT_HAND_Z_UP",
+    "-z": "RIGHT_HAND_Z_DOWN",
+}
 
 
 def rerun_from_opencv_pixels(pixels: FloatArray | NDArray[np.float32]) -> NDArray[np.float32]:

@@ -41,15 +41,6 @@ _MEMORY_LIMIT = re.compile(r"^\s*\d+(\.\d+)?\s*(%|B|[KMGT]i?B)\s*$", re.IGNORECA
 #: At most this many match lines per frame (a frame can have thousands of inliers).
 MAX_MATCH_LINES = 300
 
-_VIEW_COORDINATES = {
-    "+x": "RIGHT_HAND_X_UP",
-    "-x": "RIGHT_HAND_X_DOWN",
-    "+y": "RIGHT_HAND_Y_UP",
-    "-y": "RIGHT_HAND_Y_DOWN",
-    "+z": "RIGHT_HAND_Z_UP",
-    "-z": "RIGHT_HAND_Z_DOWN",
-}
-
 
 def check_memory_limit(text: str) -> str:
     """Validate a viewer memory limit (``"2GB"``, ``"512MiB"``, ``"50%"``) and return it."""
@@ -189,7 +180,7 @@ class RerunLogger:
     def _log_world_up(self, up: str) -> None:
         import rerun as rr
 
-        self.rec.log(ent.WORLD, getattr(rr.ViewCoordinates, _VIEW_COORDINATES[up]), static=True)
+        self.rec.log(ent.WORLD, getattr(rr.ViewCoordinates, ent.UP_VIEW_COORDINATES[up]), static=True)
 
     def _style_series(self, path: str, names: Sequence[str], colors: Sequence[ent.RGB]) -> None:
         import rerun as rr

@@ -1,0 +1,217 @@
+"""Rendered check that a recording's trajectory lies on its map, from the .rrd itself.
+
+Builds (or takes) an .rrd of a benchmark case, reads it back with Rerun's API, and from the
+same data that was logged renders a top-down PNG (map points, map camera path, ground truth,
+trajectory coloured by status, failed frames) and prints figures:
+
+- ``on_map``: fraction of trajectory positions whose distance to the nearest map point
+  (points; the map cameras when the map has no points), measured in the ground plane
+  (perpendicular to the recording's up axis), is within the case's loose threshold 0.15·D;
+- ``inside_hull``: fraction inside the 2-D convex hull of that reference;
+- ``horiz_dist_median`` / ``_p95`` (m) and ``height_above_points_median`` (m) next to the
+  map cameras' own median height above the points.
+
+Usage::
+
+    # after `logproc map` + `logproc localize` (the real check):
+    python benchmarks/viz_check.py --case pool_survey --results OUT.mcap --map MAP_DIR
+    # an existing .rrd:
+    python benchmarks/viz_check.py --case pool_survey --rrd run.rrd
+    # before map/localize exist: GT stands in for the estimate (checks the viz chain only):
+    python benchmarks/viz_check.py --case pool_survey --dry-run
+
+Reads ../shared/bench (``--bench-dir`` or ``LOGPROC_BENCH_DIR``). Writes
+``benchmarks/results/viz_check_<case>.png`` + ``.json`` (the figures) and ``viz_<case>.rrd``
+(not committed: large).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from logproc.geometry import Pose, ns_from_sec
+from logproc.records import LocalizationResult, LocalizationStatus, PoseSample
+from logproc.viz import entities as ent
+from logproc.viz.readback import RrdSummary, read_rrd
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_BENCH = HERE.parent.parent / "shared" / "bench"
+
+
+def _read_tum(path: Path) -> list[PoseSample]:
+    """ADAPTER until logproc.io.pose_files lands: ``t tx ty tz qx qy qz qw`` lines."""
+    out = []
+    for line in path.read_text().splitlines():
+        fields = line.split()
+        if not fields or fields[0].startswith("#"):
+            continue
+        values = [float(v) for v in fields[1:8]]
+        stamp = ns_from_sec(fields[0])
+        out.append(PoseSample(stamp, stamp, "map", "camera", Pose.from_quat_xyzw(values[3:7], values[:3])))
+    return out
+
+
+def _up_axis(summary: RrdSummary) -> str:
+    """The up axis the recording's ``world`` ViewCoordinates say (``+z`` when none)."""
+    import rerun as rr
+
+    rows = summary.values(ent.WORLD, "ViewCoordinates:xyz")
+    for up, name in ent.UP_VIEW_COORDINATES.items():
+        if rows and rows[-1] == getattr(rr.ViewCoordinates, name).as_arrow_array().to_pylist():
+            return up
+    return "+z"
+
+
+def _plane_axes(up: str) -> tuple[int, int, int, float]:
+    """(horizontal axis a, horizontal axis b, up axis index, up sign)."""
+    k = "xyz".index(up[1])
+    a, b = [i for i in range(3) if i != k]
+    return a, b, k, 1.0 if up[0] == "+" else -1.0
+
+
+def build_dry_run_rrd(case_dir: Path, rrd: Path) -> None:
+    """GT as the estimate, map GT as the map cameras: checks logging, read-back and render."""
+    from logproc.viz.log import RerunLogger
+
+    map_gt = _read_tum(case_dir / "map_gt.tum")
+    query_gt = _read_tum(case_dir / "query_gt.tum")
+    results = [
+        LocalizationResult(i, s.stamp_ns, s.log_time_ns, LocalizationStatus.ANCHOR, 0, 0, "gt",
+                           s.parent_from_child)
+        for i, s in enumerate(query_gt)
+    ]
+    with RerunLogger(rrd_path=rrd, recording_name=f"{case_dir.name} (dry run: GT as estimate)") as lg:
+        lg.log_map(np.zeros((0, 3)), None, [s.parent_from_child for s in map_gt],
+                   [s.stamp_ns for s in map_gt])
+        for r in results:
+            lg.log_result(r)
+        lg.log_trajectory(results)
+        lg.log_stats(results)
+        lg.log_ground_truth(query_gt)
+
+
+def build_rrd(case_dir: Path, case: dict[str, Any], results: Path, map_dir: Path, rrd: Path) -> None:
+    from logproc.viz.from_files import build_recording
+    from logproc.viz.log import RerunLogger
+
+    query = case_dir / case["files"]["query"]
+    with RerunLogger(rrd_path=rrd, recording_name=f"{case_dir.name}") as lg:
+        counts = build_recording(lg, results, map_dir=map_dir, gt_path=case_dir / "query_gt.tum",
+                                 imu_from=query, quiet=True)
+    print(f"logged: {counts}")
+
+
+def check(summary: RrdSummary, scale_d: float, png: Path, title: str) -> dict[str, float]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.spatial import Delaunay, cKDTree
+
+    up = _up_axis(summary)
+    a, b, k, sign = _plane_axes(up)
+    pts = summary.array(ent.MAP_POINTS, "Points3D:positions").reshape(-1, 3)
+    cams = summary.array(ent.MAP_CAMERAS, "Points3D:positions").reshape(-1, 3)
+    traj = summary.array(ent.TRAJECTORY_POINTS, "Points3D:positions").reshape(-1, 3)
+    classes = np.asarray(summary.values(ent.TRAJECTORY_POINTS, "Points3D:class_ids")[-1:] or [[]])
+    classes = classes.reshape(-1)
+    failed = summary.array(ent.TRAJECTORY_FAILED, "Points3D:positions").reshape(-1, 3)
+    gt = summary.array(ent.GT_POINTS, "Points3D:positions").reshape(-1, 3)
+    ref = pts if len(pts) else cams
+    figures: dict[str, float] = {
+        "map_points": float(len(pts)), "map_cameras": float(len(cams)),
+        "trajectory_points": float(len(traj)), "failed_markers": float(len(failed)),
+        "gt_points": float(len(gt)), "loose_threshold_m": 0.15 * scale_d,
+    }
+    if len(traj) and len(ref) >= 3:
+        dist, _ = cKDTree(ref[:, [a, b]]).query(traj[:, [a, b]])
+        figures["on_map"] = float(np.mean(dist <= 0.15 * scale_d))
+        figures["horiz_dist_median_m"] = float(np.median(dist))
+        figures["horiz_dist_p95_m"] = float(np.percentile(dist, 95))
+        try:
+            hull = Delaunay(ref[:, [a, b]])
+            figures["inside_hull"] = float(np.mean(hull.find_simplex(traj[:, [a, b]]) >= 0))
+        except Exception:  # degenerate reference (collinear cameras)
+            figures["inside_hull"] = float("nan")
+        if len(pts):
+            ground = float(np.median(sign * pts[:, k]))
+            figures["height_above_points_median_m"] = float(np.median(sign * traj[:, k]) - ground)
+            if len(cams):
+                figures["map_camera_height_median_m"] = float(np.median(sign * cams[:, k]) - ground)
+
+    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    if len(pts):
+        rgb = summary.array(ent.MAP_POINTS, "Points3D:colors").astype(np.uint32).reshape(-1)
+        colors = np.stack([(rgb >> 24) & 255, (rgb >> 16) & 255, (rgb >> 8) & 255], axis=1) / 255.0
+        ax.scatter(pts[:, a], pts[:, b], s=1, c=colors, label=f"map points ({len(pts)})")
+    if len(cams):
+        ax.plot(cams[:, a], cams[:, b], "-", color="0.6", lw=1, label=f"map cameras ({len(cams)})")
+    if len(gt):
+        ax.plot(gt[:, a], gt[:, b], "-", color="magenta", lw=1, label="ground truth")
+    for status in LocalizationStatus:
+        sel = classes == status.code if len(classes) == len(traj) else np.zeros(len(traj), bool)
+        if sel.any():
+            color = np.array(ent.STATUS_COLORS[status]) / 255.0
+            ax.scatter(traj[sel, a], traj[sel, b], s=14, color=color, label=f"{status.value} ({sel.sum()})")
+    if len(failed):
+        ax.scatter(failed[:, a], failed[:, b], marker="x", s=30, color="red", label=f"failed ({len(failed)})")
+    ax.set_xlabel(f"{'xyz'[a]} (m)")
+    ax.set_ylabel(f"{'xyz'[b]} (m)")
+    ax.set_aspect("equal")
+    ax.set_title(f"{title}: top-down (up = {up})")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png)
+    plt.close(fig)
+    return figures
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--case", required=True)
+    parser.add_argument("--bench-dir", default=os.environ.get("LOGPROC_BENCH_DIR", str(DEFAULT_BENCH)))
+    parser.add_argument("--rrd", help="check this .rrd instead of building one")
+    parser.add_argument("--results", help="output MCAP of `logproc localize` for the case")
+    parser.add_argument("--map", dest="map_dir", help="map directory of the case")
+    parser.add_argument("--dry-run", action="store_true", help="GT as the estimate (no map points)")
+    parser.add_argument("--out-dir", default=str(HERE / "results"))
+    args = parser.parse_args(argv)
+
+    bench = Path(args.bench_dir)
+    case = json.loads((bench / "manifest.json").read_text())["cases"][args.case]
+    case_dir = bench / args.case
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.rrd:
+        rrd, title = Path(args.rrd), f"{args.case} ({Path(args.rrd).name})"
+    elif args.results and args.map_dir:
+        rrd, title = out / f"viz_{args.case}.rrd", f"{args.case}: localize"
+        build_rrd(case_dir, case, Path(args.results), Path(args.map_dir), rrd)
+    elif args.dry_run:
+        rrd, title = out / f"viz_{args.case}_dry.rrd", f"{args.case}: dry run (GT as estimate)"
+        build_dry_run_rrd(case_dir, rrd)
+    else:
+        parser.error("give --rrd FILE, --results OUT.mcap --map MAP_DIR, or --dry-run")
+    summary = read_rrd(rrd)
+    suffix = "_dry" if args.dry_run and not args.rrd else ""
+    png = out / f"viz_check_{args.case}{suffix}.png"
+    figures = check(summary, float(case["scene_scale"]["D"]), png, title)
+    print(f"rrd: {rrd} ({rrd.stat().st_size / 1e6:.2f} MB), png: {png}")
+    print(f"timelines: {summary.timeline_ranges}")
+    for key, value in figures.items():
+        print(f"{key}: {value:.4g}")
+    report = {"case": args.case, "rrd": rrd.name, "png": png.name, "argv": sys.argv[1:], **figures}
+    png.with_suffix(".json").write_text(json.dumps(report, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
