@@ -68,6 +68,8 @@ def stamp_ns_of(stamp: Any) -> int:
     """Nanoseconds of a ROS Time (``sec``/``nanosec``) or protobuf Timestamp (``seconds``/``nanos``)."""
     if hasattr(stamp, "nanosec"):
         return join_stamp(stamp.sec, stamp.nanosec)
+    if hasattr(stamp, "nsec"):  # Foxglove JSON time
+        return join_stamp(stamp.sec, stamp.nsec)
     return join_stamp(getattr(stamp, "seconds", 0), getattr(stamp, "nanos", 0))
 
 

@@ -179,7 +179,7 @@ def encode_compressed(image: Image, fmt: str, *, jpeg_quality: int = 90) -> byte
     return bytes(buf.tobytes())
 
 
-def compressed_kind(fmt: str, data: bytes | memoryview) -> str:
+def compressed_kind(fmt: str, data: bytes | memoryview | NDArray[Any]) -> str:
     """``jpeg`` / ``png`` / ``other`` from a CompressedImage ``format`` string and the magic bytes.
 
     ROS writes formats like ``"rgb8; jpeg compressed bgr8"``; Foxglove ``"jpeg"``. Raises
@@ -200,7 +200,7 @@ def compressed_kind(fmt: str, data: bytes | memoryview) -> str:
     )
 
 
-def _jpeg_components(data: bytes | memoryview) -> int:
+def _jpeg_components(data: bytes | memoryview | NDArray[Any]) -> int:
     """Number of colour components from the JPEG start-of-frame segment (0 if not found)."""
     n = len(data)
     i = 2
@@ -218,12 +218,15 @@ def _jpeg_components(data: bytes | memoryview) -> int:
     return 0
 
 
-def decode_compressed(data: bytes | memoryview, fmt: str = "") -> Image:
+def decode_compressed(data: bytes | memoryview | NDArray[Any], fmt: str = "") -> Image:
     """JPEG/PNG (or another OpenCV-readable) bytes -> uint8 (H, W) or (H, W, 3) RGB.
 
     Mono JPEGs stay (H, W); colour decodes straight to RGB (no extra conversion pass).
     Raises ImageDecodeError when OpenCV cannot decode the bytes.
     """
+    if isinstance(data, np.ndarray):
+        # Index as Python ints (uint8 scalars would overflow in the JPEG header parse).
+        data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1).tobytes()
     kind = compressed_kind(fmt, data)
     buf = np.frombuffer(data, dtype=np.uint8)
     if kind == "jpeg":

@@ -1,0 +1,582 @@
+"""MCAP reader: chunk by chunk in log_time order, tolerant of truncated files and bad chunks.
+
+An intact file is read through its summary (chunk indexes, statistics): chunks are visited in
+``message_start_time`` order and their messages merged with a small heap, so memory holds only
+the chunks whose time ranges overlap. A file without a readable footer/summary (truncated, e.g.
+the recorder died) is scanned linearly: every complete record is used, the last partial chunk
+is decompressed as far as it goes, and the loss is counted (compare ``mcap recover``).
+"""
+
+from __future__ import annotations
+
+import heapq
+import struct
+import zlib
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from logproc.errors import RecordingError
+from logproc.io._ros import normalize_msgtype
+from logproc.io.base import ChannelInfo, RawMessage, ReadReport
+
+MAGIC = b"\x89MCAP0\r\n"
+_OP_HEADER = 0x01
+_OP_FOOTER = 0x02
+_OP_SCHEMA = 0x03
+_OP_CHANNEL = 0x04
+_OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
+_OP_MESSAGE_INDEX = 0x07
+_OP_DATA_END = 0x0F
+_OP_METADATA = 0x0C
+_MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+_REC_HEAD = struct.Struct("<BQ")
+_CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed_size, uncompressed_crc
+
+
+@dataclass
+class _ChunkRef:
+    """Where a chunk lies and what it spans (from a chunk index, or met during a scan)."""
+
+    start_ns: int
+    end_ns: int
+    offset: int  # file offset of the chunk record's opcode
+    length: int  # whole record length (opcode + length + content)
+    channel_ids: frozenset[int] | None  # None: unknown (no message index)
+    message_index_offsets: dict[int, int]
+    message_index_length: int
+
+
+def _read_str(buf: memoryview, off: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, off)
+    off += 4
+    return bytes(buf[off : off + n]).decode("utf-8", "replace"), off + n
+
+
+def _read_bytes(buf: memoryview, off: int, width: str = "I") -> tuple[bytes, int]:
+    (n,) = struct.unpack_from("<" + width, buf, off)
+    off += struct.calcsize(width)
+    return bytes(buf[off : off + n]), off + n
+
+
+def _read_str_map(buf: memoryview, off: int) -> tuple[dict[str, str], int]:
+    (n,) = struct.unpack_from("<I", buf, off)
+    off += 4
+    end = off + n
+    out: dict[str, str] = {}
+    while off < end:
+        key, off = _read_str(buf, off)
+        value, off = _read_str(buf, off)
+        out[key] = value
+    return out, end
+
+
+def _decompress(compression: str, data: bytes, size: int, *, partial: bool) -> bytes:
+    """Chunk records -> bytes; with ``partial``, as much as a cut-off stream gives."""
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        if partial:
+            return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
+        return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
+    if compression == "lz4":
+        import lz4.frame
+
+        if partial:
+            return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
+        return bytes(lz4.frame.decompress(data))
+    raise RecordingError(f"unsupported MCAP chunk compression {compression!r}")
+
+
+class McapSource:
+    """A :class:`~logproc.io.base.Source` for one ``.mcap`` file."""
+
+    kind = "mcap"
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.report = ReadReport()
+        self._file: IO[bytes] = path.open("rb")
+        self._size = path.stat().st_size
+        self._schemas: dict[int, tuple[str, str, bytes]] = {}
+        self._channels: dict[int, ChannelInfo] = {}
+        self._chunks: list[_ChunkRef] = []
+        self._counts: dict[int, int] | None = None
+        self._stats: dict[int, tuple[int, int | None, int | None]] | None = None
+        self._metadata: dict[str, dict[str, str]] = {}
+        self._metadata_offsets: list[int] = []
+        self._top_level_messages = False
+        self.profile = ""
+        self.library = ""
+        self._decoders: dict[int, Callable[[bytes], Any]] = {}
+        try:
+            self._open()
+        except RecordingError:
+            self._file.close()
+            raise
+        except (OSError, struct.error, ValueError, UnicodeDecodeError) as err:
+            self._file.close()
+            raise RecordingError(f"cannot read MCAP: {err}", path=path) from err
+
+    # -- opening --------------------------------------------------------------------------
+
+    def _read_at(self, offset: int, n: int) -> bytes:
+        self._file.seek(offset)
+        return self._file.read(n)
+
+    def _open(self) -> None:
+        head = self._read_at(0, 8)
+        if head != MAGIC:
+            raise RecordingError("not an MCAP file (bad magic)", path=self.path)
+        self._read_header()
+        if not self._read_summary():
+            self._scan()
+
+    def _read_header(self) -> None:
+        raw = self._read_at(8, 9)
+        if len(raw) < 9:
+            return
+        opcode, length = _REC_HEAD.unpack(raw)
+        if opcode != _OP_HEADER:
+            return
+        buf = memoryview(self._read_at(17, min(length, 1 << 16)))
+        try:
+            self.profile, off = _read_str(buf, 0)
+            self.library, _ = _read_str(buf, off)
+        except struct.error:
+            pass
+
+    def _read_summary(self) -> bool:
+        """Use the footer and summary section; False when there are none (truncated file)."""
+        footer_len = 1 + 8 + 8 + 8 + 4
+        if self._size < 8 + footer_len + 8:
+            return False
+        tail = self._read_at(self._size - footer_len - 8, footer_len + 8)
+        if tail[-8:] != MAGIC or tail[0] != _OP_FOOTER:
+            return False
+        summary_start, _summary_offset_start, _crc = struct.unpack_from("<QQI", tail, 9)
+        if summary_start == 0:
+            return False  # no summary: scan (the file is complete, nothing is lost)
+        summary = self._read_at(summary_start, self._size - footer_len - 8 - summary_start)
+        buf = memoryview(summary)
+        off = 0
+        counts: dict[int, int] | None = None
+        while off + 9 <= len(buf):
+            opcode, length = _REC_HEAD.unpack_from(buf, off)
+            body = buf[off + 9 : off + 9 + length]
+            off += 9 + length
+            if opcode == _OP_SCHEMA:
+                self._add_schema(body)
+            elif opcode == _OP_CHANNEL:
+                self._add_channel(body)
+            elif opcode == 0x08:  # chunk index
+                self._chunks.append(self._parse_chunk_index(body))
+            elif opcode == 0x0B:  # statistics
+                counts = self._parse_statistics(body)
+            elif opcode == 0x0D:  # metadata index
+                (moff,) = struct.unpack_from("<Q", body, 0)
+                self._metadata_offsets.append(moff)
+        if not self._chunks and not self._channels:
+            return False
+        self._counts = counts
+        if not self._chunks:
+            # An unchunked file: messages sit in the data section; scan for them.
+            return False
+        self._chunks.sort(key=lambda c: (c.start_ns, c.offset))
+        return True
+
+    def _parse_chunk_index(self, body: memoryview) -> _ChunkRef:
+        start, end, chunk_offset, chunk_length = struct.unpack_from("<QQQQ", body, 0)
+        (map_len,) = struct.unpack_from("<I", body, 32)
+        off = 36
+        offsets: dict[int, int] = {}
+        for _ in range(map_len // 10):
+            cid, moff = struct.unpack_from("<HQ", body, off)
+            offsets[cid] = moff
+            off += 10
+        (mi_len,) = struct.unpack_from("<Q", body, off)
+        return _ChunkRef(
+            start_ns=start,
+            end_ns=end,
+            offset=chunk_offset,
+            length=chunk_length,
+            channel_ids=frozenset(offsets) if offsets else None,
+            message_index_offsets=offsets,
+            message_index_length=mi_len,
+        )
+
+    @staticmethod
+    def _parse_statistics(body: memoryview) -> dict[int, int]:
+        # message_count u64, schema u16, channel u32, attachment u32, metadata u32, chunk u32,
+        # start u64, end u64, then the channel message counts map<u16, u64>.
+        (map_len,) = struct.unpack_from("<I", body, 8 + 2 + 4 * 4 + 16)
+        off = 8 + 2 + 4 * 4 + 16 + 4
+        counts: dict[int, int] = {}
+        for _ in range(map_len // 10):
+            cid, n = struct.unpack_from("<HQ", body, off)
+            counts[cid] = n
+            off += 10
+        return counts
+
+    def _add_schema(self, body: memoryview) -> None:
+        (sid,) = struct.unpack_from("<H", body, 0)
+        name, off = _read_str(body, 2)
+        encoding, off = _read_str(body, off)
+        data, _ = _read_bytes(body, off)
+        self._schemas[sid] = (name, encoding, data)
+
+    def _add_channel(self, body: memoryview) -> None:
+        cid, sid = struct.unpack_from("<HH", body, 0)
+        topic, off = _read_str(body, 4)
+        encoding, off = _read_str(body, off)
+        meta, _ = _read_str_map(body, off)
+        if cid in self._channels:
+            return
+        name, schema_encoding, data = self._schemas.get(sid, ("", "", b""))
+        self._channels[cid] = ChannelInfo(
+            id=cid,
+            topic=topic,
+            msgtype=normalize_msgtype(name) if name else "",
+            message_encoding=encoding,
+            schema_name=name,
+            schema_encoding=schema_encoding,
+            schema_data=data,
+            metadata=meta,
+        )
+
+    # -- the linear scan (truncated or unindexed files) ----------------------------------
+
+    def _scan(self) -> None:
+        """Walk the data section record by record; note chunks, channels, metadata, losses."""
+        counts: dict[int, int] = {}
+        firsts: dict[int, int] = {}
+        lasts: dict[int, int] = {}
+        recovered = 0
+        msg_bytes = 0
+        complete = False
+        note = ""
+        lost = 0
+        off = 8
+        # Skip the header record.
+        while True:
+            raw = self._read_at(off, 9)
+            if len(raw) < 9:
+                note = f"file ends inside a record header at byte {off} of {self._size}"
+                break
+            opcode, length = _REC_HEAD.unpack(raw)
+            body_off = off + 9
+            if opcode in (_OP_DATA_END, _OP_FOOTER) or opcode == 0x08 or opcode == 0x0B:
+                complete = True
+                break
+            have = min(length, max(0, self._size - body_off))
+            partial = have < length
+            if opcode == _OP_CHUNK:
+                body = self._read_at(body_off, have)
+                ref, records, lost_here = self._scan_chunk(off, memoryview(body), length, partial)
+                if ref is not None:
+                    self._chunks.append(ref)
+                for cid, log_time, size in records:
+                    counts[cid] = counts.get(cid, 0) + 1
+                    firsts[cid] = min(firsts.get(cid, log_time), log_time)
+                    lasts[cid] = max(lasts.get(cid, log_time), log_time)
+                    recovered += 1
+                    msg_bytes += size
+                if partial:
+                    avg = msg_bytes / recovered if recovered else 0
+                    lost = round(lost_here / avg) if avg else (1 if lost_here else 0)
+                    note = (
+                        f"the last chunk is cut off at byte {self._size}: "
+                        f"{lost_here} of its uncompressed bytes missing"
+                    )
+                    break
+            elif partial:
+                note = f"file ends inside a record at byte {self._size}"
+                if opcode == _OP_MESSAGE:
+                    lost = 1
+                break
+            else:
+                rec = memoryview(self._read_at(body_off, length))
+                if opcode == _OP_SCHEMA:
+                    self._add_schema(rec)
+                elif opcode == _OP_CHANNEL:
+                    self._add_channel(rec)
+                elif opcode == _OP_MESSAGE:
+                    cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(rec, 0)
+                    self._top_level_messages = True
+                    counts[cid] = counts.get(cid, 0) + 1
+                    firsts[cid] = min(firsts.get(cid, log_time), log_time)
+                    lasts[cid] = max(lasts.get(cid, log_time), log_time)
+                    recovered += 1
+                    msg_bytes += length
+                elif opcode == _OP_METADATA:
+                    self._metadata_offsets.append(off)
+            off = body_off + length
+        self._stats = {cid: (n, firsts.get(cid), lasts.get(cid)) for cid, n in counts.items()}
+        for cid in self._channels:
+            self._stats.setdefault(cid, (0, None, None))
+        self._counts = {cid: s[0] for cid, s in self._stats.items()}
+        self._chunks.sort(key=lambda c: (c.start_ns, c.offset))
+        if not complete:
+            self.report.truncated = True
+            self.report.truncation_note = note or "no footer"
+            self.report.recovered_messages = recovered
+            self.report.lost_messages = lost
+            self.report.lost_estimated = True
+
+    def _scan_chunk(
+        self, offset: int, body: memoryview, length: int, partial: bool
+    ) -> tuple[_ChunkRef | None, list[tuple[int, int, int]], int]:
+        """(chunk ref, [(channel id, log_time, size)], uncompressed bytes lost)."""
+        if len(body) < _CHUNK_HEAD.size + 4:
+            return None, [], 0
+        start, end, usize, _crc = _CHUNK_HEAD.unpack_from(body, 0)
+        compression, off = _read_str(body, _CHUNK_HEAD.size)
+        if off + 8 > len(body):
+            return None, [], usize
+        (rec_len,) = struct.unpack_from("<Q", body, off)
+        data = bytes(body[off + 8 : off + 8 + rec_len])
+        try:
+            plain = _decompress(compression, data, usize, partial=partial)
+        except RecordingError:
+            raise
+        except Exception as err:
+            self.report.corrupt_chunks += 1
+            self.report.notes.append(f"chunk at byte {offset} cannot be decompressed: {err}")
+            return None, [], usize
+        records: list[tuple[int, int, int]] = []
+        cids: set[int] = set()
+        for opcode, rec in _iter_records(memoryview(plain)):
+            if opcode == _OP_MESSAGE:
+                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(rec, 0)
+                records.append((cid, log_time, len(rec)))
+                cids.add(cid)
+            elif opcode == _OP_SCHEMA:
+                self._add_schema(rec)
+            elif opcode == _OP_CHANNEL:
+                self._add_channel(rec)
+        parsed = sum(9 + r[2] for r in records)
+        lost_bytes = max(0, usize - parsed) if partial else 0
+        ref = _ChunkRef(
+            start_ns=start,
+            end_ns=end,
+            offset=offset,
+            length=9 + length,
+            channel_ids=frozenset(cids),
+            message_index_offsets={},
+            message_index_length=0,
+        )
+        return ref, records, lost_bytes
+
+    # -- the Source protocol --------------------------------------------------------------
+
+    def channels(self) -> Sequence[ChannelInfo]:
+        return list(self._channels.values())
+
+    def message_count(self) -> int:
+        if self._counts is not None:
+            return sum(self._counts.values())
+        return sum(s[0] for s in self.topic_stats().values())
+
+    def topic_stats(self) -> dict[int, tuple[int, int | None, int | None]]:
+        if self._stats is None:
+            self._stats = self._stats_from_indexes()
+        return self._stats
+
+    def _stats_from_indexes(self) -> dict[int, tuple[int, int | None, int | None]]:
+        """Per-channel first/last log_time from the message index records (no data read)."""
+        firsts: dict[int, int] = {}
+        lasts: dict[int, int] = {}
+        counts: dict[int, int] = {}
+        indexed = all(c.message_index_offsets for c in self._chunks)
+        if not indexed:
+            for msg in self.messages():
+                cid = msg.channel.id
+                counts[cid] = counts.get(cid, 0) + 1
+                firsts.setdefault(cid, msg.log_time_ns)
+                lasts[cid] = msg.log_time_ns
+        else:
+            for chunk in self._chunks:
+                for cid, moff in chunk.message_index_offsets.items():
+                    raw = self._read_at(moff, 9 + 2 + 4)
+                    if len(raw) < 15:
+                        continue
+                    _op, _len, _cid, arr_len = struct.unpack("<BQHI", raw)
+                    arr = self._read_at(moff + 15, arr_len)
+                    n = len(arr) // 16
+                    counts[cid] = counts.get(cid, 0) + n
+                    if n:
+                        times = [struct.unpack_from("<Q", arr, 16 * k)[0] for k in range(n)]
+                        firsts[cid] = min(firsts.get(cid, times[0]), min(times))
+                        lasts[cid] = max(lasts.get(cid, times[0]), max(times))
+        if self._counts is not None:
+            counts = {**counts, **self._counts}
+        stats = {cid: (n, firsts.get(cid), lasts.get(cid)) for cid, n in counts.items()}
+        for cid in self._channels:
+            stats.setdefault(cid, (0, None, None))
+        return stats
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        if not self._metadata:
+            for moff in self._metadata_offsets:
+                raw = self._read_at(moff, 9)
+                if len(raw) < 9:
+                    continue
+                opcode, length = _REC_HEAD.unpack(raw)
+                if opcode != _OP_METADATA:
+                    continue
+                body = memoryview(self._read_at(moff + 9, length))
+                try:
+                    name, off = _read_str(body, 0)
+                    data, _ = _read_str_map(body, off)
+                except struct.error:
+                    continue
+                self._metadata[name] = data
+        return self._metadata
+
+    def decoder(self, channel: ChannelInfo) -> Callable[[bytes], Any]:
+        from logproc.io.decode import make_decoder
+
+        dec = self._decoders.get(channel.id)
+        if dec is None:
+            dec = make_decoder(channel, self.path)
+            self._decoders[channel.id] = dec
+        return dec
+
+    def messages(
+        self,
+        channel_ids: set[int] | None = None,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+    ) -> Iterator[RawMessage]:
+        if self._top_level_messages:
+            yield from self._top_level(channel_ids, start_ns, end_ns)
+            return
+        lo = -1 if start_ns is None else start_ns
+        hi = 1 << 64 if end_ns is None else end_ns
+        heap: list[tuple[int, int, int, RawMessage]] = []
+        for k, chunk in enumerate(self._chunks):
+            if chunk.end_ns < lo or chunk.start_ns >= hi:
+                continue
+            if (
+                channel_ids is not None
+                and chunk.channel_ids is not None
+                and not (chunk.channel_ids & channel_ids)
+            ):
+                continue
+            # Everything logged before this chunk starts can go out now.
+            while heap and heap[0][0] < chunk.start_ns:
+                yield heapq.heappop(heap)[3]
+            for i, msg in enumerate(self._chunk_messages(chunk, channel_ids, lo, hi)):
+                heapq.heappush(heap, (msg.log_time_ns, k, i, msg))
+        while heap:
+            yield heapq.heappop(heap)[3]
+
+    def _chunk_messages(
+        self, chunk: _ChunkRef, channel_ids: set[int] | None, lo: int, hi: int
+    ) -> list[RawMessage]:
+        raw = self._read_at(chunk.offset, chunk.length)
+        partial = len(raw) < chunk.length
+        body = memoryview(raw)[9:]
+        try:
+            _start, _end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
+            compression, off = _read_str(body, _CHUNK_HEAD.size)
+            (rec_len,) = struct.unpack_from("<Q", body, off)
+            data = bytes(body[off + 8 : off + 8 + rec_len])
+            plain = _decompress(compression, data, usize, partial=partial)
+            if not partial and crc and zlib.crc32(plain) != crc:
+                raise ValueError("chunk CRC mismatch")
+        except RecordingError:
+            raise
+        except Exception as err:
+            if not self.report.truncated:
+                self._count_corrupt_chunk(chunk, err)
+            return []
+        out: list[RawMessage] = []
+        channels = self._channels
+        for opcode, rec in _iter_records(memoryview(plain)):
+            if opcode == _OP_MESSAGE:
+                cid, seq, log_time, pub = _MSG_HEAD.unpack_from(rec, 0)
+                if channel_ids is not None and cid not in channel_ids:
+                    continue
+                if log_time < lo or log_time >= hi:
+                    continue
+                channel = channels.get(cid)
+                if channel is None:
+                    continue
+                out.append(RawMessage(channel, bytes(rec[_MSG_HEAD.size :]), log_time, pub, seq))
+            elif opcode == _OP_SCHEMA:
+                self._add_schema(rec)
+            elif opcode == _OP_CHANNEL:
+                self._add_channel(rec)
+        return out
+
+    def _count_corrupt_chunk(self, chunk: _ChunkRef, err: Exception) -> None:
+        lost = 0
+        for moff in chunk.message_index_offsets.values():
+            raw = self._read_at(moff + 9 + 2, 4)
+            if len(raw) == 4:
+                lost += struct.unpack("<I", raw)[0] // 16
+        self.report.corrupt_chunks += 1
+        self.report.lost_messages += lost
+        self.report.notes.append(f"chunk at byte {chunk.offset} unreadable ({err}): skipped")
+
+    def _top_level(
+        self, channel_ids: set[int] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[RawMessage]:
+        """Messages outside chunks (unchunked files), in file order."""
+        off = 8
+        while off + 9 <= self._size:
+            opcode, length = _REC_HEAD.unpack(self._read_at(off, 9))
+            if opcode in (_OP_DATA_END, _OP_FOOTER):
+                return
+            if off + 9 + length > self._size:
+                return
+            if opcode == _OP_MESSAGE:
+                rec = self._read_at(off + 9, length)
+                cid, seq, log_time, pub = _MSG_HEAD.unpack_from(rec, 0)
+                ok = channel_ids is None or cid in channel_ids
+                ok = ok and (start_ns is None or log_time >= start_ns)
+                ok = ok and (end_ns is None or log_time < end_ns)
+                if ok and cid in self._channels:
+                    yield RawMessage(self._channels[cid], rec[_MSG_HEAD.size :], log_time, pub, seq)
+            elif opcode == _OP_CHUNK:
+                ref = next((c for c in self._chunks if c.offset == off), None)
+                if ref is not None:
+                    lo = -1 if start_ns is None else start_ns
+                    hi = 1 << 64 if end_ns is None else end_ns
+                    yield from sorted(
+                        self._chunk_messages(ref, channel_ids, lo, hi),
+                        key=lambda m: m.log_time_ns,
+                    )
+            off += 9 + length
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _iter_records(buf: memoryview) -> Iterator[tuple[int, memoryview]]:
+    """(opcode, content) of each complete record in a chunk's records; stops at a cut-off one."""
+    off = 0
+    n = len(buf)
+    while off + 9 <= n:
+        opcode, length = _REC_HEAD.unpack_from(buf, off)
+        end = off + 9 + length
+        if end > n:
+            return
+        yield opcode, buf[off + 9 : end]
+        off = end
+
+
+def looks_like_mcap(path: Path) -> bool:
+    try:
+        with path.open("rb") as f:
+            return f.read(8) == MAGIC
+    except OSError:
+        return False
+
+
+__all__ = ["MAGIC", "McapSource", "looks_like_mcap"]

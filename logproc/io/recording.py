@@ -1,0 +1,635 @@
+"""One entry point for every recording: :func:`open_recording` -> :class:`Recording`.
+
+Containers: MCAP (any profile; ``cdr``, ``ros1``, ``protobuf``, ``json`` messages), ROS 1
+``.bag``, ROS 2 bag folders (``.db3`` or ``.mcap`` with ``metadata.yaml``). Everything streams
+in ``log_time`` order, so memory does not grow with the recording's length.
+
+Topics are auto-detected when exactly one topic has a matching type; with several, the error
+lists them and names the option to pass. The time range ``[start_ns, end_ns)`` is on
+``log_time``; decimation (``every_nth``, ``max_rate_hz``) applies to camera frames only, and
+``Frame.index`` counts the frames yielded after both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from logproc.errors import GeometryError, RecordingError
+from logproc.geometry import Camera
+from logproc.io.base import ChannelInfo, DetectedTopics, RawMessage, ReadReport, Source, TopicInfo
+from logproc.io.decode import (
+    CAMERA_INFO_TYPES,
+    IMAGE_TYPES,
+    IMU_TYPES,
+    POSE_TYPES,
+    TF_TYPES,
+    CorruptMessageError,
+    TfBuffer,
+    decode_camera,
+    decode_imu,
+    decode_poses,
+    image_encoding,
+    split_image,
+)
+from logproc.io.images import ImageDecodeError, UnknownEncodingError
+from logproc.records import Frame, ImuSample, PoseSample
+
+INTRINSICS_HINT = (
+    "pass the camera-info topic (camera_info_topic= / --camera-info-topic TOPIC) or a "
+    "calibration file (calibration_file= / --calibration FILE, YAML in the ROS camera_info format)"
+)
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_BAG1_MAGIC = b"#ROSBAG V2.0"
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """What to read: topics (None = auto-detect), time range on log_time, decimation."""
+
+    camera_topic: str | None = None
+    camera_info_topic: str | None = None
+    calibration_file: Path | None = None
+    imu_topic: str | None = None
+    pose_topic: str | None = None
+    tf_frames: tuple[str, str] | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+    every_nth: int = 1
+    max_rate_hz: float | None = None
+    strict_stamps: bool = False
+
+
+def _open_source(path: Path) -> Source:
+    from logproc.io.bag_source import BagSource
+    from logproc.io.mcap_source import MAGIC, McapSource
+
+    hint = "give an .mcap file, a ROS 1 .bag file or a ROS 2 bag folder (with metadata.yaml)"
+    if not path.exists():
+        raise RecordingError("no such file or folder", path=path, hint=hint)
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return BagSource(path, "bag2")
+        inside = sorted(p.name for p in path.iterdir() if p.suffix in (".mcap", ".bag", ".db3"))
+        extra = f"; it holds {', '.join(inside[:5])}" if inside else ""
+        raise RecordingError(
+            f"folder is not a ROS 2 bag (no metadata.yaml){extra}", path=path, hint=hint
+        )
+    if path.name == "metadata.yaml":
+        return BagSource(path.parent, "bag2")
+    try:
+        with path.open("rb") as f:
+            head = f.read(16)
+    except OSError as err:
+        raise RecordingError(f"cannot read: {err.strerror}", path=path) from err
+    if head[:8] == MAGIC:
+        return McapSource(path)
+    if head.startswith(_BAG1_MAGIC):
+        return BagSource(path, "bag1")
+    if head.startswith(_SQLITE_MAGIC):
+        if (path.parent / "metadata.yaml").is_file():
+            return BagSource(path.parent, "bag2")
+        if path.suffix != ".db3":
+            raise RecordingError(
+                "an SQLite file that is not a ROS 2 .db3 bag", path=path, hint=hint
+            )
+        return BagSource(path, "bag2")  # rosbags reads a lone .db3 too
+    if not head:
+        raise RecordingError("empty file (0 bytes), not a recording", path=path, hint=hint)
+    raise RecordingError("not a recording (unknown file format)", path=path, hint=hint)
+
+
+def open_recording(
+    path: str | Path,
+    *,
+    camera_topic: str | None = None,
+    camera_info_topic: str | None = None,
+    calibration_file: str | Path | None = None,
+    imu_topic: str | None = None,
+    pose_topic: str | None = None,
+    tf_frames: tuple[str, str] | None = None,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    every_nth: int = 1,
+    max_rate_hz: float | None = None,
+    strict_stamps: bool = False,
+) -> Recording:
+    """Open a recording. Raises RecordingError (one line, naming the file) when it cannot.
+
+    ``strict_stamps``: out-of-order or duplicate header stamps raise instead of being counted
+    (duplicates are skipped, out-of-order stamps kept, both reported by :meth:`Recording.report`).
+    """
+    if every_nth < 1:
+        raise RecordingError(f"every_nth must be >= 1, got {every_nth}", path=path)
+    if max_rate_hz is not None and not max_rate_hz > 0:
+        raise RecordingError(f"max_rate_hz must be > 0, got {max_rate_hz}", path=path)
+    if start_ns is not None and end_ns is not None and end_ns <= start_ns:
+        raise RecordingError(f"empty time range [{start_ns}, {end_ns})", path=path)
+    options = ReadOptions(
+        camera_topic=camera_topic,
+        camera_info_topic=camera_info_topic,
+        calibration_file=None if calibration_file is None else Path(calibration_file),
+        imu_topic=imu_topic,
+        pose_topic=pose_topic,
+        tf_frames=tf_frames,
+        start_ns=start_ns,
+        end_ns=end_ns,
+        every_nth=every_nth,
+        max_rate_hz=max_rate_hz,
+        strict_stamps=strict_stamps,
+    )
+    source = _open_source(Path(path))
+    try:
+        return Recording(source, options)
+    except BaseException:
+        source.close()
+        raise
+
+
+class _StampCheck:
+    """Counts duplicate and out-of-order header stamps of one stream."""
+
+    def __init__(self, recording: Recording, topic: str, what: str) -> None:
+        self.rec = recording
+        self.topic = topic
+        self.what = what
+        self.last: int | None = None
+
+    def keep(self, stamp_ns: int) -> bool:
+        """False for a duplicate (skip it); out-of-order stamps are counted and kept."""
+        report = self.rec._report
+        last = self.last
+        if last is not None and stamp_ns == last:
+            if self.rec.options.strict_stamps:
+                raise RecordingError(
+                    f"{self.topic}: duplicate header stamp {stamp_ns} ns",
+                    path=self.rec.path,
+                    hint="drop strict_stamps / --strict-stamps to skip duplicates",
+                )
+            report.duplicate_stamps[self.topic] = report.duplicate_stamps.get(self.topic, 0) + 1
+            return False
+        if last is not None and stamp_ns < last:
+            if self.rec.options.strict_stamps:
+                raise RecordingError(
+                    f"{self.topic}: header stamp {stamp_ns} ns is earlier than the previous "
+                    f"{self.what} ({last} ns)",
+                    path=self.rec.path,
+                    hint="drop strict_stamps / --strict-stamps to read it in log_time order",
+                )
+            report.out_of_order_stamps[self.topic] = (
+                report.out_of_order_stamps.get(self.topic, 0) + 1
+            )
+            return True
+        self.last = stamp_ns
+        return True
+
+
+class Recording:
+    """An open recording (context manager). See :func:`open_recording`."""
+
+    def __init__(self, source: Source, options: ReadOptions) -> None:
+        self.path = Path(source.path)
+        self.kind = source.kind
+        self.options = options
+        self._source = source
+        self._report: ReadReport = source.report
+        self._camera: Camera | None = None
+        self._channels = list(source.channels())
+        if source.message_count() == 0:
+            if self._report.truncated:
+                raise RecordingError(
+                    "truncated before the first complete message: nothing to read",
+                    path=self.path,
+                    hint=self._report.truncation_note,
+                )
+            raise RecordingError("empty recording: it holds no messages", path=self.path)
+        self._detected = self._detect()
+
+    # -- plumbing ---------------------------------------------------------------------------
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._source.close()
+
+    def _topic_channels(self, topic: str) -> list[ChannelInfo]:
+        return [c for c in self._channels if c.topic == topic]
+
+    def _topics_of(self, types: Iterable[str]) -> list[str]:
+        wanted = set(types)
+        return sorted({c.topic for c in self._channels if c.msgtype in wanted})
+
+    def _messages(self, topics: Iterable[str]) -> Iterator[RawMessage]:
+        ids = {c.id for t in topics for c in self._topic_channels(t)}
+        if not ids:
+            return iter(())
+        return self._source.messages(ids, self.options.start_ns, self.options.end_ns)
+
+    def _decoder(self, channel: ChannelInfo) -> Callable[[bytes], Any]:
+        return self._source.decoder(channel)  # type: ignore[no-any-return]
+
+    # -- topics and detection ---------------------------------------------------------------
+
+    def topics(self) -> list[TopicInfo]:
+        """Every topic: normalized type, count, message encoding, first/last log_time."""
+        stats = self._source.topic_stats()
+        out: list[TopicInfo] = []
+        for topic in sorted({c.topic for c in self._channels}):
+            chans = self._topic_channels(topic)
+            counts = [stats.get(c.id, (0, None, None)) for c in chans]
+            firsts = [s[1] for s in counts if s[1] is not None]
+            lasts = [s[2] for s in counts if s[2] is not None]
+            out.append(
+                TopicInfo(
+                    name=topic,
+                    msgtype=chans[0].msgtype,
+                    count=sum(s[0] for s in counts),
+                    encoding=chans[0].message_encoding,
+                    schema_name=chans[0].schema_name,
+                    first_log_time_ns=min(firsts) if firsts else None,
+                    last_log_time_ns=max(lasts) if lasts else None,
+                )
+            )
+        return out
+
+    def message_count(self) -> int:
+        return self._source.message_count()
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """MCAP metadata records (ROS 2 bags: custom_data), by name."""
+        return self._source.metadata()
+
+    def _pick(
+        self, what: str, option: str, explicit: str | None, types: Sequence[str]
+    ) -> str | None:
+        candidates = self._topics_of(types)
+        if explicit is not None:
+            chans = self._topic_channels(explicit)
+            if not chans:
+                listed = ", ".join(candidates) if candidates else "none"
+                raise RecordingError(
+                    f"topic {explicit} is not in the recording ({what} topics: {listed})",
+                    path=self.path,
+                    hint=f"pass one of them as {option}",
+                )
+            if chans[0].msgtype not in types:
+                raise RecordingError(
+                    f"topic {explicit} is {chans[0].msgtype}, not a {what} type",
+                    path=self.path,
+                    hint=f"{what} types: {', '.join(types)}",
+                )
+            return explicit
+        if len(candidates) == 1:
+            return candidates[0]
+        return None
+
+    def _detect(self) -> DetectedTopics:
+        o = self.options
+        cam_types = list(IMAGE_TYPES)
+        camera = self._pick("camera", "camera_topic= / --camera-topic", o.camera_topic, cam_types)
+        info_candidates = self._topics_of(CAMERA_INFO_TYPES)
+        info = self._pick(
+            "camera-info",
+            "camera_info_topic= / --camera-info-topic",
+            o.camera_info_topic,
+            CAMERA_INFO_TYPES,
+        )
+        if info is None and camera is not None and len(info_candidates) > 1:
+            info = _sibling(camera, info_candidates)
+        imu = self._pick("IMU", "imu_topic= / --imu-topic", o.imu_topic, IMU_TYPES)
+        poses = self._topics_of(POSE_TYPES)
+        if o.pose_topic is not None:
+            self._pick("pose", "pose_topic= / --pose-topic", o.pose_topic, [*POSE_TYPES, *TF_TYPES])
+        return DetectedTopics(
+            camera=camera,
+            camera_info=info,
+            imu=imu,
+            poses=poses,
+            tf=self._topics_of(TF_TYPES),
+            camera_candidates=self._topics_of(cam_types),
+            camera_info_candidates=info_candidates,
+            imu_candidates=self._topics_of(IMU_TYPES),
+        )
+
+    def detected(self) -> DetectedTopics:
+        """Camera / intrinsics / IMU / pose topics (see :class:`DetectedTopics`)."""
+        return self._detected
+
+    def _need(self, what: str, option: str, topic: str | None, candidates: list[str]) -> str:
+        if topic is not None:
+            return topic
+        if not candidates:
+            types = {c.topic: c.msgtype for c in self._channels}
+            listed = ", ".join(f"{t} ({m})" for t, m in sorted(types.items())[:12])
+            raise RecordingError(
+                f"no {what} topic in the recording (topics: {listed})", path=self.path
+            )
+        raise RecordingError(
+            f"several {what} topics: {', '.join(candidates)}",
+            path=self.path,
+            hint=f"choose one with {option}",
+        )
+
+    # -- intrinsics -------------------------------------------------------------------------
+
+    def camera(self) -> Camera:
+        """Intrinsics: the calibration file if given, else the first camera-info message."""
+        if self._camera is not None:
+            return self._camera
+        if self.options.calibration_file is not None:
+            from logproc.io.calibration import read_calibration
+
+            self._camera = read_calibration(self.options.calibration_file)
+            return self._camera
+        topic = self._detected.camera_info
+        if topic is None:
+            candidates = self._detected.camera_info_candidates
+            found = f" (camera-info topics: {', '.join(candidates)})" if candidates else ""
+            raise RecordingError(
+                f"no intrinsics found{found}", path=self.path, hint=INTRINSICS_HINT
+            )
+        ids = {c.id for c in self._topic_channels(topic)}
+        for msg in self._source.messages(ids):
+            try:
+                cam = decode_camera(msg.channel, msg.data, self._decoder(msg.channel))
+            except (CorruptMessageError, GeometryError):
+                self._report.corrupt_messages += 1
+                continue
+            if cam is not None:
+                self._camera = cam
+                return cam
+        raise RecordingError(
+            f"no usable intrinsics on {topic} (no message with a non-zero camera matrix)",
+            path=self.path,
+            hint=INTRINSICS_HINT,
+        )
+
+    def _camera_or_none(self) -> Camera | None:
+        try:
+            return self.camera()
+        except RecordingError:
+            return None
+
+    # -- streams ----------------------------------------------------------------------------
+
+    def camera_topic(self) -> str:
+        """The camera topic frames come from (RecordingError when ambiguous or missing)."""
+        d = self._detected
+        return self._need("camera", "camera_topic= / --camera-topic", d.camera, d.camera_candidates)
+
+    def frames(self) -> Iterator[Frame]:
+        """Decoded frames in log_time order; corrupt payloads skipped and counted.
+
+        ``Frame.camera`` is the calibration file's camera, or the latest camera-info message
+        (the first one for frames before it).
+        """
+        topic = self.camera_topic()
+        o = self.options
+        use_topic_info = o.calibration_file is None and self._detected.camera_info is not None
+        camera = self._camera_or_none()
+        info_topic = self._detected.camera_info
+        topics = [topic] + ([info_topic] if use_topic_info and info_topic else [])
+        check = _StampCheck(self, topic, "frame")
+        min_gap_ns = None if o.max_rate_hz is None else round(1e9 / o.max_rate_hz)
+        last_kept: int | None = None
+        seen = 0
+        index = 0
+        corrupt_before = self._report.corrupt_frames
+        for msg in self._messages(topics):
+            channel = msg.channel
+            decoder = self._decoder(channel)
+            if channel.topic != topic:
+                try:
+                    cam = decode_camera(channel, msg.data, decoder)
+                except (CorruptMessageError, GeometryError):
+                    self._report.corrupt_messages += 1
+                    continue
+                if cam is not None:
+                    camera = cam
+                continue
+            try:
+                stamp, frame_id, pixels = split_image(channel, msg.data, decoder)
+            except CorruptMessageError:
+                self._report.corrupt_frames += 1
+                continue
+            if not check.keep(stamp):
+                continue
+            seen += 1
+            if (seen - 1) % o.every_nth:
+                self._report.decimated_frames += 1
+                continue
+            # 1 ms slack: recorders jitter, a 10 Hz stream must survive max_rate_hz=10.
+            if (
+                min_gap_ns is not None
+                and last_kept is not None
+                and stamp - last_kept < min_gap_ns - 1_000_000
+            ):
+                self._report.decimated_frames += 1
+                continue
+            try:
+                image = pixels()
+            except UnknownEncodingError as err:
+                raise RecordingError(f"{topic}: {err}", path=self.path) from err
+            except ImageDecodeError:
+                self._report.corrupt_frames += 1
+                continue
+            last_kept = stamp
+            if camera is not None and (camera.width, camera.height) != (
+                image.shape[1],
+                image.shape[0],
+            ):
+                self._report.frame_size_mismatch += 1
+            yield Frame(
+                index=index,
+                stamp_ns=stamp,
+                log_time_ns=msg.log_time_ns,
+                topic=topic,
+                frame_id=frame_id,
+                image=image,
+                camera=camera,
+            )
+            index += 1
+        if index == 0:
+            corrupt = self._report.corrupt_frames - corrupt_before
+            if corrupt:
+                raise RecordingError(f"{topic}: all {corrupt} frames are corrupt", path=self.path)
+            where = " in the selected time range" if o.start_ns or o.end_ns else ""
+            raise RecordingError(f"{topic}: no frames{where}", path=self.path)
+
+    def imu(self) -> Iterator[ImuSample]:
+        """IMU samples in log_time order (duplicate stamps skipped, counted)."""
+        d = self._detected
+        topic = self._need("IMU", "imu_topic= / --imu-topic", d.imu, d.imu_candidates)
+        check = _StampCheck(self, topic, "sample")
+        for msg in self._messages([topic]):
+            try:
+                sample = decode_imu(
+                    msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
+                )
+            except (CorruptMessageError, AttributeError):
+                self._report.corrupt_messages += 1
+                continue
+            if check.keep(sample.stamp_ns):
+                yield sample
+
+    def poses(self) -> Iterator[PoseSample]:
+        """Pose samples of the pose topic, or of the ``tf_frames`` pair through the TF tree.
+
+        With ``tf_frames=(parent, child)``: ``parent_from_child`` each time a transform on the
+        chain between them changes (static transforms included).
+        """
+        o = self.options
+        if o.tf_frames is not None:
+            yield from self._tf_poses(*o.tf_frames)
+            return
+        topic = o.pose_topic
+        if topic is None:
+            cands = self._detected.poses
+            hint_tf = "; for a TF pair pass tf_frames=(parent, child) / --tf-frames PARENT CHILD"
+            if not cands:
+                raise RecordingError(
+                    "no pose topic in the recording"
+                    + (
+                        f" (TF topics: {', '.join(self._detected.tf)})" if self._detected.tf else ""
+                    ),
+                    path=self.path,
+                    hint="pose types: " + ", ".join(POSE_TYPES) + hint_tf,
+                )
+            if len(cands) > 1:
+                raise RecordingError(
+                    f"several pose topics: {', '.join(cands)}",
+                    path=self.path,
+                    hint="choose one with pose_topic= / --pose-topic" + hint_tf,
+                )
+            topic = cands[0]
+        chans = self._topic_channels(topic)
+        if chans and chans[0].msgtype in TF_TYPES:
+            frames = sorted(self._tf_frame_names([topic]))
+            raise RecordingError(
+                f"{topic} is a TF topic: name the transform",
+                path=self.path,
+                hint=f"pass tf_frames=(parent, child) / --tf-frames PARENT CHILD; frames: {', '.join(frames[:12])}",
+            )
+        check = _StampCheck(self, topic, "pose")
+        for msg in self._messages([topic]):
+            try:
+                samples = decode_poses(
+                    msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
+                )
+            except (CorruptMessageError, AttributeError):
+                self._report.corrupt_messages += 1
+                continue
+            for sample in samples:
+                if check.keep(sample.stamp_ns):
+                    yield sample
+
+    def _tf_frame_names(self, topics: Iterable[str], limit: int = 200) -> set[str]:
+        names: set[str] = set()
+        ids = {c.id for t in topics for c in self._topic_channels(t)}
+        for k, msg in enumerate(self._source.messages(ids)):
+            if k >= limit:
+                break
+            try:
+                for s in decode_poses(
+                    msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
+                ):
+                    names.update((s.frame_id, s.child_frame_id))
+            except (CorruptMessageError, AttributeError):
+                continue
+        return names
+
+    def _tf_poses(self, parent: str, child: str) -> Iterator[PoseSample]:
+        tf_topics = self._detected.tf
+        if self.options.pose_topic is not None:
+            tf_topics = [self.options.pose_topic] + [t for t in tf_topics if "static" in t]
+        if not tf_topics:
+            raise RecordingError("no TF topic in the recording", path=self.path)
+        static_topics = [t for t in tf_topics if "static" in t]
+        dynamic_topics = [t for t in tf_topics if t not in static_topics]
+        buffer = TfBuffer()
+        # Static transforms hold at every time: load them before the dynamic stream.
+        static_ids = {c.id for t in static_topics for c in self._topic_channels(t)}
+        last_static: PoseSample | None = None
+        for msg in self._source.messages(static_ids) if static_ids else iter(()):
+            for s in self._decode_tf(msg):
+                buffer.add(s)
+                last_static = s
+        check = _StampCheck(self, f"{parent}->{child}", "transform")
+        emitted = 0
+        for msg in self._messages(dynamic_topics):
+            for s in self._decode_tf(msg):
+                buffer.add(s)
+                edges = buffer.path_edges(parent, child)
+                if edges is None or s.child_frame_id not in edges:
+                    continue
+                pose = buffer.lookup(parent, child)
+                if pose is None or not check.keep(s.stamp_ns):
+                    continue
+                emitted += 1
+                yield PoseSample(s.stamp_ns, msg.log_time_ns, parent, child, pose)
+        if emitted == 0:
+            pose = buffer.lookup(parent, child)
+            if pose is not None and last_static is not None:
+                yield PoseSample(last_static.stamp_ns, last_static.log_time_ns, parent, child, pose)
+                return
+            frames = ", ".join(sorted(buffer.frames())[:20]) or "none"
+            raise RecordingError(
+                f"no transform {parent} -> {child} in {', '.join(tf_topics)} (frames: {frames})",
+                path=self.path,
+            )
+
+    def _decode_tf(self, msg: RawMessage) -> list[PoseSample]:
+        try:
+            return decode_poses(msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns)
+        except (CorruptMessageError, AttributeError):
+            self._report.corrupt_messages += 1
+            return []
+
+    def raw_messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
+        """Every message as stored (time range applied), for copy-through."""
+        ids = None if topics is None else {c.id for t in topics for c in self._topic_channels(t)}
+        return self._source.messages(ids, self.options.start_ns, self.options.end_ns)
+
+    def first_message(self, topic: str) -> RawMessage | None:
+        ids = {c.id for c in self._topic_channels(topic)}
+        return next(iter(self._source.messages(ids)), None) if ids else None
+
+    def image_encoding(self, topic: str) -> str:
+        """Image encoding / compressed format of the topic's first message ('?' if unknown)."""
+        msg = self.first_message(topic)
+        if msg is None:
+            return "?"
+        return image_encoding(msg.channel, msg.data, self._decoder(msg.channel))
+
+    def report(self) -> ReadReport:
+        """Counts of what was lost or skipped so far (truncation is known at open)."""
+        return self._report
+
+
+def _sibling(camera_topic: str, info_topics: list[str]) -> str | None:
+    """The camera-info topic sharing the longest namespace with the camera topic (unique)."""
+
+    def shared(a: str, b: str) -> int:
+        n = 0
+        for x, y in zip(a.strip("/").split("/"), b.strip("/").split("/"), strict=False):
+            if x != y:
+                break
+            n += 1
+        return n
+
+    scores = sorted(((shared(camera_topic, t), t) for t in info_topics), reverse=True)
+    if scores and scores[0][0] > 0 and (len(scores) == 1 or scores[1][0] < scores[0][0]):
+        return scores[0][1]
+    return None
