@@ -76,8 +76,11 @@ def _plane_axes(up: str) -> tuple[int, int, int, float]:
     return a, b, k, 1.0 if up[0] == "+" else -1.0
 
 
-def build_dry_run_rrd(case_dir: Path, rrd: Path) -> None:
-    """GT as the estimate, map GT as the map cameras: checks logging, read-back and render."""
+def build_dry_run_rrd(case_dir: Path, case: dict[str, Any], rrd: Path, image_every: int) -> dict[str, float]:
+    """GT as the estimate, map GT as the map cameras, the query recording's images and IMU
+    (when logproc.io can read it): checks logging, read-back and render on real data."""
+    import time
+
     from logproc.viz.log import RerunLogger
 
     map_gt = _read_tum(case_dir / "map_gt.tum")
@@ -87,14 +90,42 @@ def build_dry_run_rrd(case_dir: Path, rrd: Path) -> None:
                            s.parent_from_child)
         for i, s in enumerate(query_gt)
     ]
-    with RerunLogger(rrd_path=rrd, recording_name=f"{case_dir.name} (dry run: GT as estimate)") as lg:
+    by_stamp = {r.stamp_ns: r for r in results}
+    timings: dict[str, float] = {}
+    with RerunLogger(rrd_path=rrd, image_every=image_every,
+                     recording_name=f"{case_dir.name} (dry run: GT as estimate)") as lg:
         lg.log_map(np.zeros((0, 3)), None, [s.parent_from_child for s in map_gt],
                    [s.stamp_ns for s in map_gt])
+        frames: list[Any] = []
+        imu: list[Any] = []
+        try:
+            from logproc.io import open_recording
+
+            recording = open_recording(case_dir / case["files"]["query"])
+            frames = list(recording.frames())
+            imu = list(recording.imu())
+        except ImportError:
+            print("logproc.io.open_recording not available: no images / IMU in the dry run")
+        shown = set()
+        t = time.perf_counter()
+        for frame in frames:
+            result = by_stamp.get(frame.stamp_ns)
+            if result is not None:
+                lg.log_frame(frame, result)
+                shown.add(result.frame_index)
+        timings["log_frame_ms_per_frame"] = 1e3 * (time.perf_counter() - t) / max(1, len(shown))
         for r in results:
-            lg.log_result(r)
+            if r.frame_index not in shown:
+                lg.log_result(r)
+        t = time.perf_counter()
+        lg.log_imu(imu)
+        timings["log_imu_ms_total"] = 1e3 * (time.perf_counter() - t)
         lg.log_trajectory(results)
         lg.log_stats(results)
         lg.log_ground_truth(query_gt)
+    timings["frames_with_image"] = float(len(shown))
+    timings["imu_samples"] = float(len(imu))
+    return timings
 
 
 def build_rrd(case_dir: Path, case: dict[str, Any], results: Path, map_dir: Path, rrd: Path) -> None:
@@ -182,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", help="output MCAP of `logproc localize` for the case")
     parser.add_argument("--map", dest="map_dir", help="map directory of the case")
     parser.add_argument("--dry-run", action="store_true", help="GT as the estimate (no map points)")
+    parser.add_argument("--image-every", type=int, default=1, help="image decimation (dry run)")
     parser.add_argument("--out-dir", default=str(HERE / "results"))
     args = parser.parse_args(argv)
 
@@ -190,6 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     case_dir = bench / args.case
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    logged: dict[str, float] = {}
     if args.rrd:
         rrd, title = Path(args.rrd), f"{args.case} ({Path(args.rrd).name})"
     elif args.results and args.map_dir:
@@ -197,13 +230,13 @@ def main(argv: list[str] | None = None) -> int:
         build_rrd(case_dir, case, Path(args.results), Path(args.map_dir), rrd)
     elif args.dry_run:
         rrd, title = out / f"viz_{args.case}_dry.rrd", f"{args.case}: dry run (GT as estimate)"
-        build_dry_run_rrd(case_dir, rrd)
+        logged = build_dry_run_rrd(case_dir, case, rrd, args.image_every)
     else:
         parser.error("give --rrd FILE, --results OUT.mcap --map MAP_DIR, or --dry-run")
     summary = read_rrd(rrd)
     suffix = "_dry" if args.dry_run and not args.rrd else ""
     png = out / f"viz_check_{args.case}{suffix}.png"
-    figures = check(summary, float(case["scene_scale"]["D"]), png, title)
+    figures = {**logged, **check(summary, float(case["scene_scale"]["D"]), png, title)}
     print(f"rrd: {rrd} ({rrd.stat().st_size / 1e6:.2f} MB), png: {png}")
     print(f"timelines: {summary.timeline_ranges}")
     for key, value in figures.items():

@@ -60,7 +60,7 @@ def add_viewer_arguments(parser: argparse.ArgumentParser, *, rerun_flag: bool = 
     group.add_argument(
         "--world-up",
         choices=UP_AXES,
-        help="map axis shown as up in 3-D (default: guessed from the map cameras)",
+        help="map axis shown as up in 3-D, e.g. +z or --world-up=-y (default: guessed from the map cameras)",
     )
 
 
