@@ -51,7 +51,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from logproc.eval.manifest import thresholds_for_file
-    from logproc.eval.metrics import DEFAULT_THRESHOLDS, EvalConfig, Threshold, evaluate
+    from logproc.eval.metrics import (
+        DEFAULT_THRESHOLDS,
+        EvalConfig,
+        Threshold,
+        evaluate,
+        looks_inverted,
+    )
     from logproc.eval.report import result_to_dict, to_markdown, write_json, write_markdown
     from logproc.eval.sources import load_estimate, load_ground_truth
 
@@ -85,6 +91,12 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"logproc eval: warning: no estimate lies within {args.t_max_diff} s of a GT stamp "
             "(check --t-offset / --t-max-diff and the time base of both files)",
+            file=sys.stderr,
+        )
+    if looks_inverted(gt.trajectory, est.trajectory, res):
+        print(
+            f"logproc eval: warning: {args.est}: the estimate scores far better inverted; its "
+            "poses look like cam_from_world, but world_from_cam (camera-to-map) is expected",
             file=sys.stderr,
         )
     text = to_markdown(res, title=f"{args.est.name} vs {args.gt.name} (thresholds: {origin})")

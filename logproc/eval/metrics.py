@@ -352,6 +352,19 @@ def evaluate(
     return dataclasses.replace(partial, recall=recall, by_status=by_status)
 
 
+def looks_inverted(gt: Trajectory, est: Trajectory, res: EvalResult) -> bool:
+    """True when the estimate scores far better read the other way round: the poses are
+    probably ``cam_from_world`` (COLMAP's direction) where ``world_from_cam`` is expected."""
+    if res.n_matched == 0:
+        return False
+    try:
+        flipped = evaluate(gt, est.inverted(), res.config)
+    except EvalError:
+        return False
+    now, then = res.recall[-1], flipped.recall[-1]
+    return then >= 0.5 and then > 2.0 * now
+
+
 def _by_status(res: EvalResult, within: list[NDArray[np.bool_]]) -> tuple[StatusGroup, ...]:
     status = np.array(res.frame_status)
     groups = []

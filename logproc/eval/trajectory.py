@@ -103,3 +103,9 @@ class Trajectory:
         positions = scale * self.positions_xyz @ rot.T + trans
         rotations = np.einsum("ij,njk->nik", rot, self.rotations)
         return Trajectory(self.stamps_ns.copy(), positions, rotations)
+
+    def inverted(self) -> Trajectory:
+        """Every pose inverted (``world_from_cam`` <-> ``cam_from_world``), for diagnostics."""
+        rot_t = np.transpose(self.rotations, (0, 2, 1))
+        positions = -np.einsum("nij,nj->ni", rot_t, self.positions_xyz)
+        return Trajectory(self.stamps_ns.copy(), positions, rot_t)

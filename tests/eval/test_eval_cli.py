@@ -103,3 +103,13 @@ def test_eval_bad_inputs_give_one_line_and_exit_1(tmp_path: Path, gt_tum: Path,
         main(["eval", str(gt_tum), "--gt", str(gt_tum), "--thresholds", "0.1"])
     assert main(["eval", str(gt_tum), "--gt", str(gt_tum), "--thresholds", "0,5"]) == 1
     assert "positive" in capsys.readouterr().err
+
+
+def test_eval_warns_about_a_pose_direction_mixup(tmp_path: Path, gt: Trajectory, gt_tum: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    est = write_tum(tmp_path / "est.tum", gt.stamps_ns.tolist(), [p.inverse() for p in poses_of(gt)])
+    assert main(["eval", str(est), "--gt", str(gt_tum), "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert "| 40 | 40 (100.0 %) | 0.0 % | 0.0 % |" in captured.out
+    assert "look like cam_from_world" in captured.err
+

@@ -15,6 +15,7 @@ from logproc.eval.metrics import (
     Threshold,
     evaluate,
     frame_statuses,
+    looks_inverted,
     rotation_errors_deg,
 )
 from logproc.eval.trajectory import Trajectory
@@ -100,6 +101,10 @@ def test_world_from_cam_cam_from_world_mixup_scores_near_zero(gt: Trajectory) ->
     res = evaluate(gt, inverted, EvalConfig(thresholds=TH))
     assert max(res.recall) < 0.1
     assert res.translation.median > 1.0
+    # ... and diagnosed: read the other way round, the estimate is exact.
+    assert looks_inverted(gt, inverted, res)
+    assert not looks_inverted(gt, gt, evaluate(gt, gt, EvalConfig(thresholds=TH)))
+    np.testing.assert_allclose(inverted.inverted().positions_xyz, gt.positions_xyz, atol=1e-12)
 
 
 def test_quaternion_and_its_negation_give_the_same_error() -> None:
