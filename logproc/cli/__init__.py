@@ -33,6 +33,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "view": ("view", "show results (output MCAP, map, GT, IMU) in Rerun or save them as .rrd"),
     "eval": ("eval", "score estimated poses against ground truth (recall, errors, APE/RPE, plots)"),
     "bench": ("bench", "run configurations on every benchmark case and print the results table"),
+    "features": ("features", "extract local features of a recording into a resumable HDF5 cache"),
+    "match": ("match", "match frame pairs of one or two recordings: matches, inliers, timing"),
 }
 
 
