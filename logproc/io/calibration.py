@@ -53,8 +53,13 @@ def read_calibration(path: str | Path) -> Camera:
     except OSError as err:
         raise RecordingError(f"cannot read calibration file: {err.strerror}", path=path) from err
     except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(err, "problem", None) or "syntax error"
         raise RecordingError(
-            f"calibration file is not valid YAML: {err}", path=path, hint=CALIBRATION_HINT
+            f"calibration file is not valid YAML{where}: {problem}",
+            path=path,
+            hint=CALIBRATION_HINT,
         ) from err
     if not isinstance(doc, dict):
         raise RecordingError(

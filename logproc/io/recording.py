@@ -267,6 +267,15 @@ class Recording:
     def message_count(self) -> int:
         return self._source.message_count()
 
+    def container_details(self) -> dict[str, str]:
+        """MCAP: ``profile`` and ``library`` of its header; bags: nothing."""
+        out = {}
+        for key in ("profile", "library"):
+            value = getattr(self._source, key, None)
+            if isinstance(value, str):
+                out[key] = value
+        return out
+
     def metadata(self) -> dict[str, dict[str, str]]:
         """MCAP metadata records (ROS 2 bags: custom_data), by name."""
         return self._source.metadata()

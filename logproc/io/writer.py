@@ -54,7 +54,7 @@ def replace_path(src: Path, dst: Path) -> None:
 class _McapSink:
     """The mcap writer with schema/channel bookkeeping; any message encoding."""
 
-    def __init__(self, path: Path, profile: str, compression: Compression) -> None:
+    def __init__(self, path: Path, profile: str, compression: Compression, chunk_size: int) -> None:
         from mcap.writer import CompressionType, Writer
 
         self._file = path.open("wb")
@@ -63,7 +63,7 @@ class _McapSink:
             "lz4": CompressionType.LZ4,
             "none": CompressionType.NONE,
         }[compression]
-        self.writer = Writer(self._file, compression=comp)
+        self.writer = Writer(self._file, compression=comp, chunk_size=chunk_size)
         self.writer.start(profile=profile, library=f"logproc {__version__}")
         self._schemas: dict[tuple[str, str, bytes], int] = {}
         self._channels: dict[tuple[str, int, str], int] = {}
@@ -112,6 +112,7 @@ class RecordingWriter:
     the same file), ``bag1`` (ROS 1 .bag), ``bag2`` (ROS 2 bag folder, sqlite3 .db3).
     ``publish_time`` is ``log_time``; a bag's timestamp is the ``log_time``.
     ``profile_metadata`` goes into a metadata record ``logproc`` (with the logproc version).
+    ``compression`` and ``chunk_size`` (bytes) set the MCAP chunking.
     """
 
     def __init__(
@@ -121,6 +122,7 @@ class RecordingWriter:
         *,
         profile_metadata: dict[str, str] | None = None,
         compression: Compression = "zstd",
+        chunk_size: int = 1 << 20,
         overwrite: bool = True,
     ) -> None:
         if fmt not in RECORDING_FORMATS:
@@ -144,13 +146,14 @@ class RecordingWriter:
         self._connections: dict[tuple[str, str], Any] = {}
         self._bag_metadata: dict[str, dict[str, str]] = {}
         self._custom_types: dict[str, str] = {}
+        self._msgdefs: dict[str, bytes] = {}
         self._store = _ros.typestore(self.ros_version)
         self._mcap: _McapSink | None = None
         try:
             if fmt in ("mcap-ros2", "mcap-protobuf"):
                 self._tmp = temp_sibling(self.path)
                 profile = "ros2" if fmt == "mcap-ros2" else ""
-                self._mcap = _McapSink(self._tmp, profile, compression)
+                self._mcap = _McapSink(self._tmp, profile, compression, chunk_size)
             elif fmt == "bag1":
                 from rosbags.rosbag1 import Writer as Bag1Writer
 
@@ -247,6 +250,7 @@ class RecordingWriter:
             self._store = _ros.fresh_typestore(1)
         self._store.register(get_types_from_msg(msgdef, msgtype))
         self._custom_types[msgtype] = msgdef
+        self._msgdefs.pop(msgtype, None)
 
     @property
     def types(self) -> Any:
@@ -272,8 +276,11 @@ class RecordingWriter:
             data = bytes(store.serialize_cdr(message, msgtype))
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
         if self._mcap is not None:
-            msgdef, _ = store.generate_msgdef(msgtype, ros_version=2)
-            schema_id = self._mcap.schema(msgtype, "ros2msg", msgdef.encode())
+            msgdef = self._msgdefs.get(msgtype)
+            if msgdef is None:
+                msgdef = store.generate_msgdef(msgtype, ros_version=2)[0].encode()
+                self._msgdefs[msgtype] = msgdef
+            schema_id = self._mcap.schema(msgtype, "ros2msg", msgdef)
             channel_id = self._mcap.channel(topic, schema_id, "cdr")
             self._mcap.message(channel_id, data, log_time_ns, publish, self._next_sequence(topic))
             return
@@ -301,8 +308,12 @@ class RecordingWriter:
         from mcap_protobuf.schema import build_file_descriptor_set
 
         cls = type(message)
-        fds = build_file_descriptor_set(cls).SerializeToString()
-        schema_id = self._mcap.schema(cls.DESCRIPTOR.full_name, "protobuf", fds)
+        name = cls.DESCRIPTOR.full_name
+        fds = self._msgdefs.get(name)
+        if fds is None:
+            fds = build_file_descriptor_set(cls).SerializeToString()
+            self._msgdefs[name] = fds
+        schema_id = self._mcap.schema(name, "protobuf", fds)
         channel_id = self._mcap.channel(topic, schema_id, "protobuf")
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
         self._mcap.message(
@@ -430,51 +441,55 @@ class RecordingWriter:
         except ValueError as err:
             raise WriterError(f"cannot encode image for {topic}: {err}", path=self.path) from err
         height, width = int(img.shape[0]), int(img.shape[1])
-        if self.fmt == "mcap-protobuf":
-            if encoding == "raw":
-                from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-
-                self.write_protobuf(
-                    topic,
-                    RawImage(
-                        timestamp=_pb_time(stamp_ns),
-                        frame_id=frame_id,
-                        width=width,
-                        height=height,
-                        encoding=enc,
-                        step=step,
-                        data=data,
-                    ),
-                    log_time_ns,
-                )
-            else:
-                from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-
-                self.write_protobuf(
-                    topic,
-                    CompressedImage(
-                        timestamp=_pb_time(stamp_ns), frame_id=frame_id, data=data, format=encoding
-                    ),
-                    log_time_ns,
-                )
+        if encoding != "raw":
+            self.write_compressed_image(topic, stamp_ns, log_time_ns, data, encoding, frame_id)
             return
-        t = self.types
-        header = self._header(stamp_ns, frame_id, topic)
-        payload = np.frombuffer(data, dtype=np.uint8)
-        if encoding == "raw":
-            msg = t["sensor_msgs/msg/Image"](
-                header=header,
-                height=height,
-                width=width,
-                encoding=enc,
-                is_bigendian=0,
-                step=step,
-                data=payload,
+        if self.fmt == "mcap-protobuf":
+            from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+            self.write_protobuf(
+                topic,
+                RawImage(
+                    timestamp=_pb_time(stamp_ns),
+                    frame_id=frame_id,
+                    width=width,
+                    height=height,
+                    encoding=enc,
+                    step=step,
+                    data=data,
+                ),
+                log_time_ns,
             )
-            self.write_ros(topic, "sensor_msgs/msg/Image", msg, log_time_ns)
-        else:
-            msg = t["sensor_msgs/msg/CompressedImage"](header=header, format=encoding, data=payload)
-            self.write_ros(topic, "sensor_msgs/msg/CompressedImage", msg, log_time_ns)
+            return
+        msg = self.types["sensor_msgs/msg/Image"](
+            header=self._header(stamp_ns, frame_id, topic),
+            height=height,
+            width=width,
+            encoding=enc,
+            is_bigendian=0,
+            step=step,
+            data=np.frombuffer(data, dtype=np.uint8),
+        )
+        self.write_ros(topic, "sensor_msgs/msg/Image", msg, log_time_ns)
+
+    def write_compressed_image(
+        self, topic: str, stamp_ns: int, log_time_ns: int, data: bytes, fmt: str, frame_id: str
+    ) -> None:
+        """Already compressed bytes (``fmt`` = ``jpeg`` / ``png``) as a CompressedImage, unchanged."""
+        if self.fmt == "mcap-protobuf":
+            from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+            msg = CompressedImage(
+                timestamp=_pb_time(stamp_ns), frame_id=frame_id, data=bytes(data), format=fmt
+            )
+            self.write_protobuf(topic, msg, log_time_ns)
+            return
+        ros = self.types["sensor_msgs/msg/CompressedImage"](
+            header=self._header(stamp_ns, frame_id, topic),
+            format=fmt,
+            data=np.frombuffer(data, dtype=np.uint8),
+        )
+        self.write_ros(topic, "sensor_msgs/msg/CompressedImage", ros, log_time_ns)
 
     def write_imu(self, topic: str, sample: ImuSample) -> None:
         """``sensor_msgs/msg/Imu`` (ROS 2 cdr also in protobuf MCAPs: Foxglove has no IMU schema).

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from logproc.geometry import Camera, Pose, exp_so3
 from logproc.io import RecordingWriter
@@ -20,13 +21,13 @@ CAM = Camera(64, 48, 50.0, 51.0, 31.5, 23.5, "plumb_bob", (0.1, -0.01, 0.001, 0.
 NAMES = {"mcap-ros2": "rec.mcap", "mcap-protobuf": "rec.mcap", "bag1": "rec.bag", "bag2": "rec"}
 
 
-def image(i: int) -> np.ndarray:
+def image(i: int) -> NDArray[np.uint8]:
     """A smooth, frame-dependent RGB image (64x48) that JPEG keeps well."""
     y, x = np.mgrid[0:48, 0:64].astype(np.float64)
     r = 128 + 100 * np.sin(x / 9.0 + i)
     g = 128 + 100 * np.cos(y / 7.0 - i)
     b = 128 + 60 * np.sin((x + y) / 11.0)
-    return np.clip(np.stack([r, g, b], axis=2), 0, 255).astype(np.uint8)
+    return np.asarray(np.clip(np.stack([r, g, b], axis=2), 0, 255), dtype=np.uint8)
 
 
 def pose(i: int) -> Pose:
@@ -149,7 +150,7 @@ def write_ros1_mcap(path: Path, n: int = 4) -> None:
                 bytes(store.serialize_ros1(img, "sensor_msgs/msg/CompressedImage")),
                 t,
             )
-        w.finish()
+        w.finish()  # type: ignore[no-untyped-call]
 
 
 def write_json_mcap(path: Path, n: int = 4) -> None:
@@ -201,7 +202,7 @@ def write_json_mcap(path: Path, n: int = 4) -> None:
             w.add_message(cal_ch, t, json.dumps(cal).encode(), t)
             w.add_message(img_ch, t, json.dumps(img).encode(), t)
             w.add_message(pose_ch, t, json.dumps(pm).encode(), t)
-        w.finish()
+        w.finish()  # type: ignore[no-untyped-call]
 
 
 def write_bag2_mcap_storage(path: Path, n: int = 4) -> None:

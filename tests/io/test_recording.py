@@ -24,7 +24,6 @@ from logproc.errors import RecordingError
 from logproc.geometry import Camera, Pose, rotation_error_deg, translation_error
 from logproc.io import RecordingWriter, open_recording, read_calibration, write_calibration
 from logproc.io.images import RAW_ENCODINGS
-from logproc.records import PoseSample
 
 FORMATS = ["mcap-ros2", "mcap-protobuf", "bag1", "bag2"]
 
@@ -331,4 +330,3 @@ def test_pose_samples_round_trip_every_writer_format(tmp_path: Path) -> None:
         with open_recording(path) as rec:
             got = [p.parent_from_child for p in rec.poses()]
         assert all(translation_error(g, pose(i)) < 1e-9 for i, g in enumerate(got))
-    assert PoseSample  # the record type used throughout

@@ -1,0 +1,85 @@
+"""The recording options every command shares: ``add_recording_options`` + ``open_from_args``.
+
+For subcommands that read a recording (``info``, the pipeline's commands): topics, intrinsics,
+time range and decimation, with the same names everywhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from logproc.errors import RecordingError
+from logproc.io.pose_files import parse_seconds
+from logproc.io.recording import Recording, open_recording
+
+
+def add_recording_options(parser: argparse.ArgumentParser, *, decimation: bool = True) -> None:
+    g = parser.add_argument_group("recording")
+    g.add_argument("--camera-topic", metavar="TOPIC", help="image topic (default: the only one)")
+    g.add_argument(
+        "--camera-info-topic", metavar="TOPIC", help="CameraInfo / CameraCalibration topic"
+    )
+    g.add_argument(
+        "--calibration",
+        metavar="FILE",
+        type=Path,
+        help="intrinsics as a YAML file in the ROS camera_info format "
+        "(image_width, image_height, camera_matrix, distortion_model, distortion_coefficients); "
+        "wins over the recording's camera-info topic",
+    )
+    g.add_argument("--imu-topic", metavar="TOPIC", help="sensor_msgs/Imu topic")
+    g.add_argument("--pose-topic", metavar="TOPIC", help="pose topic (PoseStamped, Odometry, ...)")
+    g.add_argument(
+        "--tf-frames", nargs=2, metavar=("PARENT", "CHILD"), help="poses from TF: parent_from_child"
+    )
+    g.add_argument(
+        "--time-range",
+        nargs=2,
+        metavar=("START", "END"),
+        help="log_time range [START, END) in absolute seconds (as `logproc info` prints them)",
+    )
+    if decimation:
+        g.add_argument("--every-nth", type=int, default=1, metavar="N", help="keep every Nth frame")
+        g.add_argument(
+            "--max-rate", type=float, metavar="HZ", help="keep at most HZ frames per second"
+        )
+    g.add_argument(
+        "--strict-stamps",
+        action="store_true",
+        help="fail on duplicate or out-of-order header stamps (default: skip duplicates, count both)",
+    )
+
+
+def open_from_args(path: str | Path, args: argparse.Namespace) -> Recording:
+    """Open ``path`` with the options of :func:`add_recording_options`."""
+    tf = getattr(args, "tf_frames", None)
+    rec = open_recording(
+        path,
+        camera_topic=getattr(args, "camera_topic", None),
+        camera_info_topic=getattr(args, "camera_info_topic", None),
+        calibration_file=getattr(args, "calibration", None),
+        imu_topic=getattr(args, "imu_topic", None),
+        pose_topic=getattr(args, "pose_topic", None),
+        tf_frames=None if tf is None else (tf[0], tf[1]),
+        every_nth=getattr(args, "every_nth", 1) or 1,
+        max_rate_hz=getattr(args, "max_rate", None),
+        strict_stamps=bool(getattr(args, "strict_stamps", False)),
+    )
+    time_range = getattr(args, "time_range", None)
+    if time_range:
+        try:
+            start_ns, end_ns = (parse_seconds(str(v)) for v in time_range)
+        except ValueError as err:
+            rec.close()
+            raise RecordingError(
+                f"--time-range needs two times in seconds, got {time_range}", path=path
+            ) from err
+        if end_ns <= start_ns:
+            rec.close()
+            raise RecordingError(
+                f"--time-range end {time_range[1]} is not after {time_range[0]}", path=path
+            )
+        rec.options = dataclasses.replace(rec.options, start_ns=start_ns, end_ns=end_ns)
+    return rec

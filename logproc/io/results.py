@@ -1,0 +1,194 @@
+"""The results MCAP (the output contract, see DESIGN.md) and reading it back.
+
+Channels (ROS 2 profile, cdr):
+
+- ``/logproc/camera_pose`` ``geometry_msgs/msg/PoseStamped``, frame ``map``, world_from_cam of
+  each localized frame; ``header.stamp`` and ``log_time`` are the source image's.
+- ``/logproc/localization`` ``logproc/msg/LocalizationResult`` (``schemas/LocalizationResult.msg``,
+  the single source of truth, registered from there), one per input frame, localized or not.
+- ``/tf`` ``tf2_msgs/msg/TFMessage`` ``map -> <camera frame>`` per localized frame.
+- optionally every input channel copied through unchanged (schema, encoding, bytes,
+  ``log_time``, ``publish_time``, sequence): the annotated recording.
+- metadata records (config, versions, per-stage timings) as given, plus ``logproc.results``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import logproc
+from logproc import __version__
+from logproc.errors import RecordingError, WriterError
+from logproc.geometry import Pose
+from logproc.io import _ros
+from logproc.io.recording import Recording
+from logproc.io.writer import RecordingWriter
+from logproc.records import LocalizationResult, LocalizationStatus
+
+RESULT_TYPE = "logproc/msg/LocalizationResult"
+POSE_TOPIC = "/logproc/camera_pose"
+LOCALIZATION_TOPIC = "/logproc/localization"
+TF_TOPIC = "/tf"
+MAP_FRAME = "map"
+
+
+def schema_path() -> Path:
+    """``schemas/LocalizationResult.msg`` next to the package (the single source of truth)."""
+    return Path(logproc.__file__).resolve().parents[1] / "schemas" / "LocalizationResult.msg"
+
+
+def result_msgdef() -> str:
+    path = schema_path()
+    try:
+        return path.read_text()
+    except OSError as err:
+        raise WriterError(
+            "cannot read the LocalizationResult schema",
+            path=path,
+            hint="reinstall logproc from its source tree",
+        ) from err
+
+
+def _result_message(w: RecordingWriter, r: LocalizationResult) -> Any:
+    t = w.types
+    pose = r.world_from_cam
+    return t[RESULT_TYPE](
+        header=_ros.ros_header(2, r.stamp_ns, MAP_FRAME),
+        status=r.status.code,
+        status_name=r.status.value,
+        stage=r.stage,
+        frame_index=r.frame_index,
+        num_inliers=r.num_inliers,
+        num_matches=r.num_matches,
+        has_pose=pose is not None,
+        pose=_ros.ros_pose(2, pose if pose is not None else Pose.identity()),
+        camera_frame_id=r.camera_frame_id,
+    )
+
+
+def _write_result(w: RecordingWriter, r: LocalizationResult) -> None:
+    t = w.types
+    w.write_ros(LOCALIZATION_TOPIC, RESULT_TYPE, _result_message(w, r), r.log_time_ns)
+    if r.world_from_cam is None:
+        return
+    header = _ros.ros_header(2, r.stamp_ns, MAP_FRAME)
+    w.write_ros(
+        POSE_TOPIC,
+        "geometry_msgs/msg/PoseStamped",
+        t["geometry_msgs/msg/PoseStamped"](header=header, pose=_ros.ros_pose(2, r.world_from_cam)),
+        r.log_time_ns,
+    )
+    tf = t["geometry_msgs/msg/TransformStamped"](
+        header=header,
+        child_frame_id=r.camera_frame_id,
+        transform=_ros.ros_transform(2, r.world_from_cam),
+    )
+    w.write_ros(
+        TF_TOPIC,
+        "tf2_msgs/msg/TFMessage",
+        t["tf2_msgs/msg/TFMessage"](transforms=[tf]),
+        r.log_time_ns,
+    )
+
+
+def write_results(
+    path: str | Path,
+    results: Iterable[LocalizationResult],
+    *,
+    copy_input: Recording | None = None,
+    metadata: Mapping[str, Mapping[str, str]] | None = None,
+) -> None:
+    """Write the results MCAP (temp file + rename); see the module docstring for its channels.
+
+    With ``copy_input``, every message of the input (its time range applied) is copied through,
+    merged with the results in log_time order so that chunks stay local in time.
+    """
+    path = Path(path)
+    if copy_input is not None and path.resolve() == copy_input.path.resolve():
+        raise WriterError(
+            "the output would overwrite the input recording",
+            path=path,
+            hint="choose another -o path",
+        )
+    ordered = sorted(results, key=lambda r: (r.log_time_ns, r.frame_index))
+    msgdef = result_msgdef()
+    info = {
+        "logproc_version": __version__,
+        "schema": RESULT_TYPE,
+        "schema_sha256": hashlib.sha256(msgdef.encode()).hexdigest(),
+        "results": str(len(ordered)),
+        "localized": str(sum(r.world_from_cam is not None for r in ordered)),
+        "copied_input": "" if copy_input is None else copy_input.path.name,
+    }
+    with RecordingWriter(path, "mcap-ros2", profile_metadata={"role": "results"}) as w:
+        w.register_msgdef(RESULT_TYPE, msgdef)
+        w.write_metadata("logproc.results", info)
+        for name, data in (metadata or {}).items():
+            w.write_metadata(name, dict(data))
+        k = 0
+        if copy_input is not None:
+            for msg in copy_input.raw_messages():
+                while k < len(ordered) and ordered[k].log_time_ns <= msg.log_time_ns:
+                    _write_result(w, ordered[k])
+                    k += 1
+                ch = msg.channel
+                w.write_raw(
+                    ch.topic,
+                    schema_name=ch.schema_name,
+                    schema_encoding=ch.schema_encoding,
+                    schema_data=ch.schema_data,
+                    message_encoding=ch.message_encoding,
+                    data=msg.data,
+                    log_time_ns=msg.log_time_ns,
+                    publish_time_ns=msg.publish_time_ns,
+                    sequence=msg.sequence,
+                    channel_metadata=ch.metadata,
+                )
+        for r in ordered[k:]:
+            _write_result(w, r)
+
+
+def read_results(path: str | Path) -> list[LocalizationResult]:
+    """The LocalizationResult messages of a results MCAP, in log_time order."""
+    from logproc.io.mcap_source import McapSource, looks_like_mcap
+
+    path = Path(path)
+    if not path.is_file() or not looks_like_mcap(path):
+        raise RecordingError(
+            "not a results MCAP", path=path, hint="give the -o file of a logproc run"
+        )
+    source = McapSource(path)
+    try:
+        chans = [c for c in source.channels() if c.topic == LOCALIZATION_TOPIC]
+        if not chans:
+            raise RecordingError(
+                f"no {LOCALIZATION_TOPIC} channel: not a logproc results file", path=path
+            )
+        out = []
+        for msg in source.messages({c.id for c in chans}):
+            m = source.decoder(msg.channel)(msg.data)
+            status = LocalizationStatus.from_code(int(m.status))
+            pose = _ros.pose_from_ros(m.pose.position, m.pose.orientation) if m.has_pose else None
+            out.append(
+                LocalizationResult(
+                    frame_index=int(m.frame_index),
+                    stamp_ns=_ros.stamp_ns_of(m.header.stamp),
+                    log_time_ns=msg.log_time_ns,
+                    status=status,
+                    num_inliers=int(m.num_inliers),
+                    num_matches=int(m.num_matches),
+                    stage=str(m.stage),
+                    world_from_cam=pose,
+                    camera_frame_id=str(m.camera_frame_id),
+                )
+            )
+        if source.report.truncated:
+            raise RecordingError(
+                f"results file is truncated ({source.report.truncation_note})", path=path
+            )
+        return out
+    finally:
+        source.close()
