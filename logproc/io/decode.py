@@ -10,6 +10,7 @@ in cdr/ros1 skips the generic decoder: its payload is sliced out of the buffer d
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import struct
 from collections.abc import Callable, Iterable
@@ -90,18 +91,24 @@ def _wrap(value: Any) -> Any:
 
 
 def _ros_store(ros_version: int, channel: ChannelInfo) -> Any:
+    return _ros_store_for(channel.msgtype, channel.schema_encoding, channel.schema_data)
+
+
+@functools.lru_cache(maxsize=256)
+def _ros_store_for(msgtype: str, schema_encoding: str, schema_data: bytes) -> Any:
+    """A typestore with the schema's types (cached: parsing a schema costs tens of ms)."""
     from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.EMPTY)
-    text = channel.schema_data.decode("utf-8", "replace")
-    if channel.schema_encoding == "ros2idl":
+    text = schema_data.decode("utf-8", "replace")
+    if schema_encoding == "ros2idl":
         sep = "=" * 80 + "\n"
         parts = text.split(sep)[1:] if text.startswith(sep) else [text]
         for part in parts:
             idl = part.split("\n", 1)[1] if part.startswith("IDL: ") else part
             store.register(get_types_from_idl(idl))
     else:
-        store.register(get_types_from_msg(text, channel.msgtype))
+        store.register(get_types_from_msg(text, msgtype))
     return store
 
 
@@ -326,6 +333,30 @@ def camera_from_fields(
     )
 
 
+class CameraCache:
+    """Camera-info messages repeat: decode each distinct payload once.
+
+    The key is the message without its stamp (cdr: after the 4-byte encapsulation and the
+    8-byte stamp; ros1: after seq + stamp), so one camera per frame costs a dict lookup.
+    """
+
+    def __init__(self, size: int = 16) -> None:
+        self.size = size
+        self._cache: dict[tuple[int, bytes], Camera | None] = {}
+
+    def decode(self, channel: ChannelInfo, data: bytes, decoder: Decoder) -> Camera | None:
+        if channel.message_encoding not in ("cdr", "ros1") or len(data) < 12:
+            return decode_camera(channel, data, decoder)
+        key = (channel.id, data[12:])
+        if key in self._cache:
+            return self._cache[key]
+        cam = decode_camera(channel, data, decoder)
+        if len(self._cache) >= self.size:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[key] = cam
+        return cam
+
+
 def decode_camera(channel: ChannelInfo, data: bytes, decoder: Decoder) -> Camera | None:
     """A Camera from ``sensor_msgs/CameraInfo`` or ``foxglove.CameraCalibration``."""
     try:
@@ -479,6 +510,7 @@ __all__ = [
     "IMU_TYPES",
     "POSE_TYPES",
     "TF_TYPES",
+    "CameraCache",
     "CorruptMessageError",
     "TfBuffer",
     "camera_from_fields",

@@ -27,12 +27,14 @@ from logproc.io.decode import (
     IMU_TYPES,
     POSE_TYPES,
     TF_TYPES,
+    CameraCache,
     CorruptMessageError,
     TfBuffer,
     decode_camera,
     decode_imu,
     decode_poses,
     image_encoding,
+    image_fast_path,
     split_image,
 )
 from logproc.io.images import ImageDecodeError, UnknownEncodingError
@@ -413,15 +415,22 @@ class Recording:
         check = _StampCheck(self, topic, "frame")
         min_gap_ns = None if o.max_rate_hz is None else round(1e9 / o.max_rate_hz)
         last_kept: int | None = None
+        cameras = CameraCache()
         seen = 0
         index = 0
         corrupt_before = self._report.corrupt_frames
+        decoders: dict[int, Callable[[bytes], Any]] = {}
         for msg in self._messages(topics):
             channel = msg.channel
-            decoder = self._decoder(channel)
+            decoder = decoders.get(channel.id)
+            if decoder is None:
+                # The sliced CompressedImage needs no generic decoder: skip building one.
+                fast = channel.topic == topic and image_fast_path(channel) is not None
+                decoder = _no_decoder if fast else self._decoder(channel)
+                decoders[channel.id] = decoder
             if channel.topic != topic:
                 try:
-                    cam = decode_camera(channel, msg.data, decoder)
+                    cam = cameras.decode(channel, msg.data, decoder)
                 except (CorruptMessageError, GeometryError):
                     self._report.corrupt_messages += 1
                     continue
@@ -625,6 +634,10 @@ class Recording:
     def report(self) -> ReadReport:
         """Counts of what was lost or skipped so far (truncation is known at open)."""
         return self._report
+
+
+def _no_decoder(data: bytes) -> Any:
+    raise AssertionError("the fast path decodes this message")
 
 
 def _sibling(camera_topic: str, info_topics: list[str]) -> str | None:
