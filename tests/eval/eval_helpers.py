@@ -13,7 +13,7 @@ import numpy as np
 
 from logproc.eval.trajectory import Trajectory
 from logproc.geometry import Pose, exp_so3, sec_text_from_ns
-from logproc.records import LocalizationResult, LocalizationStatus, PoseSample
+from logproc.records import LocalizationResult, LocalizationStatus
 
 T0 = 1_700_086_400_000_000_000
 DT = 100_000_000  # 10 Hz
@@ -61,19 +61,19 @@ def write_output_mcap(
     *,
     camera_pose: bool = True,
 ) -> Path:
-    """An output recording as the contract says: /logproc/camera_pose + /logproc/localization."""
-    from logproc.io import RecordingWriter
+    """An output recording: logproc's results writer (the contract), or with
+    ``camera_pose=False`` one that holds only /logproc/localization."""
+    from logproc.io import RecordingWriter, write_results
+
+    if camera_pose:
+        write_results(path, results)
+        return path
 
     msgtype = "logproc/msg/LocalizationResult"
     with RecordingWriter(path, "mcap-ros2") as writer:
         writer.register_msgdef(msgtype, SCHEMA.read_text())
         t = writer.types
         for r in results:
-            if camera_pose and r.world_from_cam is not None:
-                writer.write_pose(
-                    "/logproc/camera_pose",
-                    PoseSample(r.stamp_ns, r.log_time_ns, "map", r.camera_frame_id, r.world_from_cam),
-                )
             pose = r.world_from_cam or Pose.identity()
             q = pose.quat_xyzw
             p = pose.translation
