@@ -133,6 +133,10 @@ class BagSource:
             return lambda data: store.deserialize_ros1(data, typename)
         return lambda data: store.deserialize_cdr(data, typename)
 
+    def typestore_for(self, channel: ChannelInfo) -> Any:
+        """The typestore that decodes the channel (the bag's own definitions)."""
+        return self._reader.typestore
+
     def metadata(self) -> dict[str, dict[str, str]]:
         """ROS 2 bags: ``custom_data`` keys ``name.key`` (as RecordingWriter writes them)."""
         out: dict[str, dict[str, str]] = {}

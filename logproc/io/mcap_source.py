@@ -320,6 +320,8 @@ class McapSource:
             self._stats.setdefault(cid, (0, None, None))
         self._counts = {cid: s[0] for cid, s in self._stats.items()}
         self._chunks.sort(key=lambda c: (c.start_ns, c.offset))
+        if complete and self._size >= 16 and self._read_at(self._size - 8, 8) != MAGIC:
+            self.report.notes.append("the summary section is cut off (every message was read)")
         if not complete:
             self.report.truncated = True
             self.report.truncation_note = note or "no footer"
@@ -445,6 +447,12 @@ class McapSource:
             dec = make_decoder(channel, self.path)
             self._decoders[channel.id] = dec
         return dec
+
+    def typestore_for(self, channel: ChannelInfo) -> Any:
+        """A rosbags typestore with the channel's schema types (cdr / ros1 channels)."""
+        from logproc.io.decode import _ros_store_for
+
+        return _ros_store_for(channel.msgtype, channel.schema_encoding, channel.schema_data)
 
     def messages(
         self,

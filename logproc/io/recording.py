@@ -620,6 +620,10 @@ class Recording:
         ids = None if topics is None else {c.id for t in topics for c in self._topic_channels(t)}
         return self._source.messages(ids, self.options.start_ns, self.options.end_ns)
 
+    def typestore_for(self, channel: ChannelInfo) -> Any:
+        """The rosbags typestore that decodes a ``cdr`` / ``ros1`` channel."""
+        return self._source.typestore_for(channel)  # type: ignore[attr-defined]
+
     def first_message(self, topic: str) -> RawMessage | None:
         ids = {c.id for c in self._topic_channels(topic)}
         return next(iter(self._source.messages(ids)), None) if ids else None

@@ -94,17 +94,44 @@ def _write_result(w: RecordingWriter, r: LocalizationResult) -> None:
     )
 
 
+class _Ros1ToRos2:
+    """ROS 1 messages -> ROS 2 cdr of the ROS 2 type (``Header.seq`` dropped, ``D`` -> ``d``, ...).
+
+    rosbags' own bag converter does this (``rosbags.convert``); types unknown to ROS 2 keep their
+    ROS 1 definition, serialized as cdr.
+    """
+
+    def __init__(self, rec: Recording, channel: Any) -> None:
+        from rosbags.convert.converter import generate_message_converter
+
+        src = rec.typestore_for(channel)
+        msgtype = channel.msgtype
+        ros2 = _ros.typestore(2)
+        dst = ros2 if msgtype in ros2.types else src
+        self.convert = generate_message_converter(
+            src, dst, msgtype, msgtype, {}, src_is2=False, dst_is2=True
+        )
+        self.schema = dst.generate_msgdef(msgtype, ros_version=2)[0].encode()
+        self.msgtype = msgtype
+
+
 def write_results(
     path: str | Path,
     results: Iterable[LocalizationResult],
     *,
     copy_input: Recording | None = None,
     metadata: Mapping[str, Mapping[str, str]] | None = None,
+    convert_ros1: bool = True,
 ) -> None:
     """Write the results MCAP (temp file + rename); see the module docstring for its channels.
 
     With ``copy_input``, every message of the input (its time range applied) is copied through,
-    merged with the results in log_time order so that chunks stay local in time.
+    merged with the results in log_time order so that chunks stay local in time. Channels keep
+    schema, encoding and bytes, except ``ros1``-encoded ones (ROS 1 bags, ROS 1 MCAPs): with
+    ``convert_ros1`` (default) they become ROS 2 ``cdr`` of the ROS 2 type, so that the output
+    stays a ROS 2 MCAP that rosbags and ROS 2 tools read (rosbags rejects ``ros1msg`` schemas).
+    Protobuf / JSON channels (Foxglove inputs) are copied as they are: Foxglove, Rerun and
+    logproc read the result, rosbags does not (it reads ROS 2 MCAPs only).
     """
     path = Path(path)
     if copy_input is not None and path.resolve() == copy_input.path.resolve():
@@ -126,22 +153,35 @@ def write_results(
     with RecordingWriter(path, "mcap-ros2", profile_metadata={"role": "results"}) as w:
         w.register_msgdef(RESULT_TYPE, msgdef)
         w.write_metadata("logproc.results", info)
-        for name, data in (metadata or {}).items():
-            w.write_metadata(name, dict(data))
+        for name, record in (metadata or {}).items():
+            w.write_metadata(name, dict(record))
         k = 0
+        converters: dict[int, _Ros1ToRos2] = {}
         if copy_input is not None:
             for msg in copy_input.raw_messages():
                 while k < len(ordered) and ordered[k].log_time_ns <= msg.log_time_ns:
                     _write_result(w, ordered[k])
                     k += 1
                 ch = msg.channel
+                schema_name, schema_encoding, schema_data = (
+                    ch.schema_name,
+                    ch.schema_encoding,
+                    ch.schema_data,
+                )
+                encoding, data = ch.message_encoding, msg.data
+                if convert_ros1 and encoding == "ros1":
+                    conv = converters.get(ch.id)
+                    if conv is None:
+                        conv = converters[ch.id] = _Ros1ToRos2(copy_input, ch)
+                    schema_name, schema_encoding, schema_data = conv.msgtype, "ros2msg", conv.schema
+                    encoding, data = "cdr", bytes(conv.convert(data))
                 w.write_raw(
                     ch.topic,
-                    schema_name=ch.schema_name,
-                    schema_encoding=ch.schema_encoding,
-                    schema_data=ch.schema_data,
-                    message_encoding=ch.message_encoding,
-                    data=msg.data,
+                    schema_name=schema_name,
+                    schema_encoding=schema_encoding,
+                    schema_data=schema_data,
+                    message_encoding=encoding,
+                    data=data,
                     log_time_ns=msg.log_time_ns,
                     publish_time_ns=msg.publish_time_ns,
                     sequence=msg.sequence,

@@ -197,13 +197,30 @@ def test_copy_through_keeps_every_input_message(
 
 
 def test_copy_through_of_a_ros1_bag(make_recording: Callable[..., Spec], tmp_path: Path) -> None:
+    from rosbags.highlevel import AnyReader
+
     spec = make_recording("bag1", n=3, imu=False)
     out = tmp_path / "annotated.mcap"
+    raw_out = tmp_path / "raw.mcap"
     with open_recording(spec.path) as rec:
+        frames_in = list(rec.frames())
+        camera_in = rec.camera()
         write_results(out, _results(3), copy_input=rec)
+        write_results(raw_out, _results(3), copy_input=rec, convert_ros1=False)
     with open_recording(out) as rec:
-        assert len(list(rec.frames())) == 3  # ros1-encoded channels, still decodable
+        # ROS 1 channels became ROS 2 cdr of the ROS 2 types: same content.
+        assert {t.name: t.encoding for t in rec.topics()}["/cam/image"] == "cdr"
+        assert rec.camera() == camera_in
+        frames = list(rec.frames())
+    assert [f.stamp_ns for f in frames] == [f.stamp_ns for f in frames_in]
+    np.testing.assert_array_equal(frames[2].image, frames_in[2].image)
+    with AnyReader([out]) as reader:  # a ROS 2 MCAP again: rosbags reads every channel
+        conn = next(c for c in reader.connections if c.topic == "/cam/camera_info")
+        msg = reader.deserialize(next(reader.messages([conn]))[2], conn.msgtype)
+        assert list(msg.k) == pytest.approx(list(camera_in.K.reshape(-1)))  # type: ignore[attr-defined]
+    with open_recording(raw_out) as rec:
         assert {t.name: t.encoding for t in rec.topics()}["/cam/image"] == "ros1"
+        assert len(list(rec.frames())) == 3
 
 
 def test_read_results_rejects_other_files(
