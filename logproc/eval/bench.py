@@ -370,7 +370,7 @@ class BenchResults:
         foot = ("tight / loose: each case's thresholds from the manifest ((0.03 D, 5°), (0.15 D, "
                 "15°), D = scene scale); % of ALL GT frames (no estimate = failure); 'all' pools "
                 "the frames of every case; s/frame = stage seconds / query frames; total = "
-                "pipeline total (or the sum of its stages) + eval; peak = max RSS of the run's process.")
+                "pipeline total (its 'total', else the sum of its '*_total' entries, else of its stages) + eval; peak = max RSS of the run's process.")
         return "\n".join(lines) + "\n\n" + foot + "\n"
 
     def to_dict(self) -> dict[str, Any]:
@@ -399,9 +399,17 @@ def _per_frame(spf: dict[str, float], stages: list[str]) -> list[str]:
     cells = [_num(spf[s], 4) if s in spf else "–" for s in stages]
     if not spf:
         return [*cells, "–"]
-    pipeline = {k: v for k, v in spf.items() if k != EVAL_STAGE}
-    total = pipeline.get("total", sum(pipeline.values())) + spf.get(EVAL_STAGE, 0.0)
-    return [*cells, _num(total, 4)]
+    return [*cells, _num(pipeline_total(spf) + spf.get(EVAL_STAGE, 0.0), 4)]
+
+
+def pipeline_total(timings: dict[str, float]) -> float:
+    """The pipeline's own seconds: its ``total``, else the sum of its ``*_total`` entries
+    (``map_total`` + ``localize_total``), else the sum of its stages; ``eval`` excluded."""
+    pipeline = {k: v for k, v in timings.items() if k != EVAL_STAGE}
+    if "total" in pipeline:
+        return pipeline["total"]
+    subtotals = [v for k, v in pipeline.items() if k.endswith("_total")]
+    return sum(subtotals) if subtotals else sum(pipeline.values())
 
 
 def _median(values: list[float]) -> float:

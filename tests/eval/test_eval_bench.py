@@ -18,6 +18,7 @@ from logproc.errors import RecipeError
 from logproc.eval.bench import (
     RecipeConfiguration,
     expand_configurations,
+    pipeline_total,
     recipe_names,
     resolve_configuration,
     run_bench,
@@ -104,6 +105,13 @@ def test_recipes_are_configurations_as_they_appear(tmp_path: Path) -> None:
     assert isinstance(config, RecipeConfiguration) and config.recipe.endswith("fast.toml")
     with pytest.raises(RecipeError, match="unknown configuration"):
         expand_configurations(["nope"], recipes)
+
+
+def test_pipeline_total_does_not_count_stages_twice() -> None:
+    assert pipeline_total({"map_a": 1.0, "map_total": 1.5, "b": 2.0, "localize_total": 2.5,
+                           "eval": 9.0}) == 4.0
+    assert pipeline_total({"a": 1.0, "total": 3.0}) == 3.0
+    assert pipeline_total({"a": 1.0, "b": 2.0, "eval": 5.0}) == 3.0
 
 
 @dataclass
