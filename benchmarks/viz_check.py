@@ -4,6 +4,10 @@ Builds (or takes) an .rrd of a benchmark case, reads it back with Rerun's API, a
 same data that was logged renders a top-down PNG (map points, map camera path, ground truth,
 trajectory coloured by status, failed frames) and prints figures:
 
+- ``sees_map``: share of the logged camera poses that see >= 50 map points (in front of the
+  camera, inside the image, with the logged pinhole) and ``visible_points_median``: the
+  check for any scene (orbits of an object as well as surveys of a floor);
+- ``dist_to_map_camera_median_m``: 3-D distance to the nearest map camera;
 - ``on_map``: fraction of trajectory positions whose distance to the nearest map point
   (points; the map cameras when the map has no points), measured in the ground plane
   (perpendicular to the recording's up axis), is within the case's loose threshold 0.15·D;
@@ -134,9 +138,43 @@ def build_rrd(case_dir: Path, case: dict[str, Any], results: Path, map_dir: Path
 
     query = case_dir / case["files"]["query"]
     with RerunLogger(rrd_path=rrd, recording_name=f"{case_dir.name}") as lg:
+        has_imu = any("Imu" in t for t in case.get("topics_query", {}).values())
         counts = build_recording(lg, results, map_dir=map_dir, gt_path=case_dir / "query_gt.tum",
-                                 imu_from=query, quiet=True)
+                                 imu_from=query if has_imu else None, images_from=query, quiet=True)
     print(f"logged: {counts}")
+
+
+def _sees_map(
+    summary: RrdSummary, pts: np.ndarray, min_points: int = 50, shift: np.ndarray | None = None
+) -> dict[str, float]:
+    """How many map points each logged camera pose sees (in front, inside the image).
+
+    Poses: the ``world/mission/camera`` transforms (world_from_cam, quaternion xyzw);
+    intrinsics: the last logged pinhole (column-major K, Rerun pixel space, and resolution).
+    A trajectory that lies on the map looks at it: ``sees_map`` is the share of poses that see
+    at least ``min_points`` points. ``shift`` (3,) moves every pose first: a negative control.
+    """
+    quats = summary.array(ent.CAMERA, "Transform3D:quaternion").reshape(-1, 4)
+    trans = summary.array(ent.CAMERA, "Transform3D:translation").reshape(-1, 3)
+    ks = summary.values(ent.IMAGE, "Pinhole:image_from_camera")
+    res = summary.values(ent.IMAGE, "Pinhole:resolution")
+    if not len(quats) or not ks or not res:
+        return {}
+    K = np.asarray(ks[-1], dtype=float).reshape(3, 3).T
+    width, height = np.asarray(res[-1], dtype=float).reshape(2)
+    counts = []
+    for q, t in zip(quats, trans, strict=True):
+        cam_from_world = Pose.from_quat_xyzw(q, t + (0.0 if shift is None else shift)).inverse()
+        xyz = cam_from_world.transform(pts)
+        front = xyz[:, 2] > 1e-6
+        uvw = xyz[front] @ K.T
+        uv = uvw[:, :2] / uvw[:, 2:3]
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+        counts.append(int(inside.sum()))
+    return {
+        "sees_map": float(np.mean(np.asarray(counts) >= min_points)),
+        "visible_points_median": float(np.median(counts)),
+    }
 
 
 def check(summary: RrdSummary, scale_d: float, png: Path, title: str) -> dict[str, float]:
@@ -171,7 +209,16 @@ def check(summary: RrdSummary, scale_d: float, png: Path, title: str) -> dict[st
             figures["inside_hull"] = float(np.mean(hull.find_simplex(traj[:, [a, b]]) >= 0))
         except Exception:  # degenerate reference (collinear cameras)
             figures["inside_hull"] = float("nan")
+        if len(cams):
+            d3, _ = cKDTree(cams).query(traj)
+            figures["dist_to_map_camera_median_m"] = float(np.median(d3))
         if len(pts):
+            figures.update(_sees_map(summary, pts))
+            shift = np.zeros(3)
+            shift[a] = 5.0 * scale_d  # sideways by 5 scene scales: the map leaves the view
+            control = _sees_map(summary, pts, shift=shift)
+            if control:
+                figures["sees_map_control_shifted_5D"] = control["sees_map"]
             ground = float(np.median(sign * pts[:, k]))
             figures["height_above_points_median_m"] = float(np.median(sign * traj[:, k]) - ground)
             if len(cams):

@@ -14,7 +14,7 @@ import pytest
 from conftest import Mission, camera_pose, make_mission, write_reconstruction
 
 from logproc.cli import main
-from logproc.errors import MapError, RecordingError
+from logproc.errors import LogprocError, MapError, RecordingError
 from logproc.records import Frame, ImuSample
 from logproc.viz import entities as ent
 from logproc.viz import from_files
@@ -170,3 +170,84 @@ def test_view_command_errors_are_one_line(tmp_path: Path, capsys: pytest.Capture
     assert main(["view", str(out), "--rrd", str(tmp_path / "x.rrd"), "--memory-limit", "huge"]) == 1
     assert "memory limit" in capsys.readouterr().err
     assert out.read_bytes() == b""  # input untouched
+
+
+def _write_output_mcap(path: Path, mission: Mission) -> None:
+    """An output MCAP per the contract, with logproc's RecordingWriter and the schema file."""
+    from logproc.geometry import split_stamp
+    from logproc.io import RecordingWriter
+
+    schema = Path(__file__).resolve().parents[2] / "schemas" / "LocalizationResult.msg"
+    msgtype = "logproc/msg/LocalizationResult"
+    with RecordingWriter(path, "mcap-ros2") as w:
+        w.register_msgdef(msgtype, schema.read_text())
+        t = w.types
+        for r in mission.results:
+            sec, nanosec = split_stamp(r.stamp_ns)
+            pose = r.world_from_cam
+            q = pose.quat_xyzw if pose is not None else np.array([0.0, 0.0, 0.0, 1.0])
+            xyz = pose.translation if pose is not None else np.zeros(3)
+            msg = t[msgtype](
+                header=t["std_msgs/msg/Header"](
+                    stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id="map"
+                ),
+                status=r.status.code,
+                status_name=r.status.value,
+                stage=r.stage,
+                frame_index=r.frame_index,
+                num_inliers=r.num_inliers,
+                num_matches=r.num_matches,
+                has_pose=pose is not None,
+                pose=t["geometry_msgs/msg/Pose"](
+                    position=t["geometry_msgs/msg/Point"](x=xyz[0], y=xyz[1], z=xyz[2]),
+                    orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+                ),
+                camera_frame_id=r.camera_frame_id,
+            )
+            w.write_ros("/logproc/localization", msgtype, msg, r.log_time_ns)
+
+
+def test_read_results_from_an_output_mcap(tmp_path: Path) -> None:
+    mission = make_mission()
+    out = tmp_path / "out.mcap"
+    _write_output_mcap(out, mission)
+    results = from_files.read_results(out)  # logproc.io's reader when present
+    adapter = from_files._adapter_read_results(out)
+    assert [r.frame_index for r in results] == list(range(len(mission.results)))
+    assert len(adapter) == len(results)
+    for got, alt, want in zip(results, adapter, mission.results, strict=True):
+        assert (alt.status, alt.stamp_ns, alt.log_time_ns, alt.num_inliers) == (
+            got.status, got.stamp_ns, got.log_time_ns, got.num_inliers
+        )
+        if got.world_from_cam is not None and alt.world_from_cam is not None:
+            np.testing.assert_allclose(alt.world_from_cam.matrix, got.world_from_cam.matrix)
+        assert (got.status, got.num_inliers, got.num_matches, got.stage) == (
+            want.status, want.num_inliers, want.num_matches, want.stage
+        )
+        assert (got.stamp_ns, got.log_time_ns) == (want.stamp_ns, want.log_time_ns)
+        if want.world_from_cam is None:
+            assert got.world_from_cam is None
+        else:
+            assert got.world_from_cam is not None
+            np.testing.assert_allclose(got.world_from_cam.matrix, want.world_from_cam.matrix, atol=1e-9)
+    empty = tmp_path / "empty.mcap"
+    from logproc.io import RecordingWriter
+
+    with RecordingWriter(empty, "mcap-ros2"):
+        pass
+    with pytest.raises(RecordingError, match="no /logproc/localization"):
+        from_files.read_results(empty)
+
+
+def test_gt_file_errors_name_the_line(tmp_path: Path) -> None:
+    gt = tmp_path / "gt.tum"
+    gt.write_text("# header\n1700000000.1 0 0 0 0 0 0 1\n1700000000.2 0 0 0 0 0\n")
+    with pytest.raises(LogprocError) as err:
+        from_files.read_ground_truth(gt)
+    assert "gt.tum" in err.value.one_line()
+    with pytest.raises(RecordingError, match="line 3"):
+        from_files._adapter_read_tum(gt)
+    gt.write_text("1700000000.1 1 2 3 0 0 0 1\n")
+    (sample,) = from_files.read_ground_truth(gt)
+    assert sample.stamp_ns == 1_700_000_000_100_000_000
+    np.testing.assert_allclose(sample.parent_from_child.translation, [1, 2, 3])
