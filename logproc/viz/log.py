@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
@@ -76,7 +77,9 @@ class RerunLogger:
     raw pixels, ~10x larger). ``world_up`` (``"+z"``, ``"-y"``, ...) fixes the 3-D view's up
     axis; by default it is guessed from the map cameras (:func:`entities.up_axis_from_cameras`).
 
-    ``recording_id``: None gives Rerun's random id, so two runs shown in one viewer stay apart.
+    ``recording_id``: None gives a fresh random id per logger (an identifier, not data: Rerun's
+    own default is one id per process, which would merge two loggers of one process, e.g.
+    ``map`` then ``localize`` in ``run``, into one recording). Pass the same id to merge.
     """
 
     def __init__(
@@ -123,7 +126,11 @@ class RerunLogger:
         # send_properties=False: no wall-clock start time in the recording. Rerun's own
         # automatic timelines are off too: its "log_time" is the wall clock at logging and would
         # overwrite ours (the recording's MCAP log_time); "log_tick" is noise.
-        self.rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+        self.rec = rr.RecordingStream(
+            application_id,
+            recording_id=recording_id if recording_id is not None else uuid.uuid4(),
+            send_properties=False,
+        )
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
         blueprint = to_rerun(default_layout(show_enhanced=show_enhanced))

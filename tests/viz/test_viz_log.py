@@ -205,3 +205,12 @@ def test_grpc_url() -> None:
     assert grpc_url("10.0.0.2:9877") == "rerun+http://10.0.0.2:9877/proxy"
     assert grpc_url("localhost") == "rerun+http://localhost:9876/proxy"
     assert grpc_url("rerun+http://h:1/proxy") == "rerun+http://h:1/proxy"
+
+
+def test_each_logger_gets_its_own_recording_unless_told(tmp_path: Path) -> None:
+    for name, rid in (("a", None), ("b", None), ("c", "fixed-id")):
+        with RerunLogger(rrd_path=tmp_path / f"{name}.rrd", recording_id=rid):
+            pass
+    ids = [read_rrd(tmp_path / f"{n}.rrd").recording_id for n in "abc"]
+    assert ids[0] != ids[1]
+    assert ids[2] == "fixed-id"
