@@ -144,6 +144,9 @@ def main() -> int:
         "--grow", type=int, default=10, help="the large recording is GROW x the small one"
     )
     parser.add_argument("--topic", default=TOPIC)
+    parser.add_argument(
+        "--large-rounds", type=int, default=3, help="speed rounds on the large file"
+    )
     parser.add_argument("--worker", nargs=2, metavar=("KIND", "PATH"), help=argparse.SUPPRESS)
     parser.add_argument(
         "--out", type=Path, default=ROOT / "benchmarks" / "results" / "io_read_speed.json"
@@ -245,6 +248,24 @@ def main() -> int:
                 f"(x{m['traced_large_over_small']:.3f}); {m['fps_cpu_small']:.0f} -> {m['fps_cpu_large']:.0f} fps (CPU)"
             )
         result["memory"] = memory
+        # Speed on the large file too (one-off costs amortized), interleaved, CPU time.
+        large_ratios = []
+        for _ in range(args.large_rounds):
+            fps = {}
+            for kind, loop in LOOPS.items():
+                c = time.process_time()
+                n = loop(large, args.topic)
+                fps[kind] = n / (time.process_time() - c)
+            large_ratios.append(fps["logproc"] / fps["plain_mcap"])
+        result["speed_large"] = {
+            "frames": n_large,
+            "ratio_cpu_median": statistics.median(large_ratios),
+            "ratio_cpu_per_round": large_ratios,
+        }
+        print(
+            f"speed on the {n_large}-frame recording (CPU time): ratio "
+            f"{statistics.median(large_ratios):.3f} (per round {', '.join(f'{r:.3f}' for r in large_ratios)})"
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = args.out.with_name(args.out.name + ".tmp")
     tmp_out.write_text(json.dumps(result, indent=2) + "\n")

@@ -166,6 +166,7 @@ def _print_text(s: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    args.validate_crcs = args.check
     with open_from_args(args.recording, args) as rec:
         summary = _summary(rec, args.check, args.quiet)
     if args.json:

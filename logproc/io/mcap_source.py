@@ -73,7 +73,9 @@ def _read_str_map(buf: memoryview, off: int) -> tuple[dict[str, str], int]:
     return out, end
 
 
-def _decompress(compression: str, data: bytes, size: int, *, partial: bool) -> bytes:
+def _decompress(
+    compression: str, data: bytes | memoryview, size: int, *, partial: bool
+) -> bytes | memoryview:
     """Chunk records -> bytes; with ``partial``, as much as a cut-off stream gives."""
     if compression == "":
         return data
@@ -97,8 +99,11 @@ class McapSource:
 
     kind = "mcap"
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, validate_crcs: bool = False) -> None:
         self.path = path
+        # Off by default, as in the mcap library's readers: checking costs ~5 % of a JPEG
+        # stream's decode time; corrupt image payloads are caught by decoding anyway.
+        self.validate_crcs = validate_crcs
         self.report = ReadReport()
         self._file: IO[bytes] = path.open("rb")
         self._size = path.stat().st_size
@@ -493,9 +498,10 @@ class McapSource:
             _start, _end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
             compression, off = _read_str(body, _CHUNK_HEAD.size)
             (rec_len,) = struct.unpack_from("<Q", body, off)
-            data = bytes(body[off + 8 : off + 8 + rec_len])
-            plain = _decompress(compression, data, usize, partial=partial)
-            if not partial and crc and zlib.crc32(plain) != crc:
+            plain = _decompress(
+                compression, body[off + 8 : off + 8 + rec_len], usize, partial=partial
+            )
+            if self.validate_crcs and not partial and crc and zlib.crc32(plain) != crc:
                 raise ValueError("chunk CRC mismatch")
         except RecordingError:
             raise

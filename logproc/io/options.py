@@ -66,6 +66,7 @@ def open_from_args(path: str | Path, args: argparse.Namespace) -> Recording:
         every_nth=getattr(args, "every_nth", 1) or 1,
         max_rate_hz=getattr(args, "max_rate", None),
         strict_stamps=bool(getattr(args, "strict_stamps", False)),
+        validate_crcs=bool(getattr(args, "validate_crcs", False)),
     )
     time_range = getattr(args, "time_range", None)
     if time_range:

@@ -65,7 +65,7 @@ class ReadOptions:
     strict_stamps: bool = False
 
 
-def _open_source(path: Path) -> Source:
+def _open_source(path: Path, validate_crcs: bool = False) -> Source:
     from logproc.io.bag_source import BagSource
     from logproc.io.mcap_source import MAGIC, McapSource
 
@@ -88,7 +88,7 @@ def _open_source(path: Path) -> Source:
     except OSError as err:
         raise RecordingError(f"cannot read: {err.strerror}", path=path) from err
     if head[:8] == MAGIC:
-        return McapSource(path)
+        return McapSource(path, validate_crcs=validate_crcs)
     if head.startswith(_BAG1_MAGIC):
         return BagSource(path, "bag1")
     if head.startswith(_SQLITE_MAGIC):
@@ -118,11 +118,14 @@ def open_recording(
     every_nth: int = 1,
     max_rate_hz: float | None = None,
     strict_stamps: bool = False,
+    validate_crcs: bool = False,
 ) -> Recording:
     """Open a recording. Raises RecordingError (one line, naming the file) when it cannot.
 
     ``strict_stamps``: out-of-order or duplicate header stamps raise instead of being counted
     (duplicates are skipped, out-of-order stamps kept, both reported by :meth:`Recording.report`).
+    ``validate_crcs``: check every MCAP chunk's CRC (a chunk that fails is skipped and its
+    messages counted as lost); off by default, as in the mcap library.
     """
     if every_nth < 1:
         raise RecordingError(f"every_nth must be >= 1, got {every_nth}", path=path)
@@ -143,7 +146,7 @@ def open_recording(
         max_rate_hz=max_rate_hz,
         strict_stamps=strict_stamps,
     )
-    source = _open_source(Path(path))
+    source = _open_source(Path(path), validate_crcs)
     try:
         return Recording(source, options)
     except BaseException:

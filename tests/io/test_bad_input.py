@@ -73,7 +73,9 @@ def test_truncated_before_any_message(tmp_path: Path, capsys: pytest.CaptureFixt
     _cli_error(capsys, ["info", str(cut)], str(cut), "truncated")
 
 
-def test_corrupt_chunk_in_an_indexed_file_is_counted(tmp_path: Path) -> None:
+def test_corrupt_chunk_in_an_indexed_file_is_counted(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     full = tmp_path / "full.mcap"
     _many_chunks(full, compression="none")
     data = bytearray(full.read_bytes())
@@ -81,13 +83,17 @@ def test_corrupt_chunk_in_an_indexed_file_is_counted(tmp_path: Path) -> None:
     data[mid : mid + 200] = b"\x00" * 200  # inside a chunk: its CRC no longer matches
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    with open_recording(bad) as rec:
+    with open_recording(bad, validate_crcs=True) as rec:
         frames = list(rec.frames())
         report = rec.report()
     assert report.corrupt_chunks >= 1
     assert report.lost_messages >= 1
     assert len(frames) + report.lost_messages // 2 <= 30
     assert any("corrupt chunk" in w for w in report.warnings())
+    with open_recording(bad) as rec:  # without CRC checks: read on, damage shows as bad frames
+        assert len(list(rec.frames())) <= 30
+    assert main(["info", str(bad), "--check", "-q"]) == 0  # --check validates the CRCs
+    assert "corrupt chunk(s)" in capsys.readouterr().err
 
 
 def test_corrupt_image_payload_is_skipped_and_counted(
