@@ -21,7 +21,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--check",
         action="store_true",
-        help="decode every frame: count corrupt frames and bad stamps",
+        help="decode every frame and check MCAP chunk CRCs: count corrupt frames, lost messages "
+        "and bad stamps",
     )
     add_recording_options(parser, decimation=False)
 
