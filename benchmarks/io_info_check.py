@@ -90,8 +90,12 @@ def compare(info: dict[str, Any], expected: dict[str, tuple[str, int | None]]) -
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--bench-dir", type=Path, default=Path(os.environ.get("LOGPROC_BENCH_DIR", DEFAULT_BENCH)))
-    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "io_info_check.json")
+    parser.add_argument(
+        "--bench-dir", type=Path, default=Path(os.environ.get("LOGPROC_BENCH_DIR", DEFAULT_BENCH))
+    )
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "benchmarks" / "results" / "io_info_check.json"
+    )
     args = parser.parse_args()
     manifest = json.loads((args.bench_dir / "manifest.json").read_text())
     rows: list[dict[str, Any]] = []
@@ -113,12 +117,19 @@ def main() -> int:
                 row["problems"] = [err]
             else:
                 image_topics = [t for t, m in topics.items() if "Image" in m]
-                expected = {t: (_normalize(m), n_images if t in image_topics else None) for t, m in topics.items()}
+                expected = {
+                    t: (_normalize(m), n_images if t in image_topics else None)
+                    for t, m in topics.items()
+                }
                 row["problems"] = compare(info, expected)
                 if info.get("decoded_frames") != n_images:
-                    row["problems"].append(f"decoded {info.get('decoded_frames')} frames != {n_images}")
+                    row["problems"].append(
+                        f"decoded {info.get('decoded_frames')} frames != {n_images}"
+                    )
                 row["counts"] = {t["name"]: t["count"] for t in info["topics"]}
-                row["detected"] = {k: info["detected"][k] for k in ("camera", "camera_info", "imu", "poses", "tf")}
+                row["detected"] = {
+                    k: info["detected"][k] for k in ("camera", "camera_info", "imu", "poses", "tf")
+                }
                 row["intrinsics"] = info["intrinsics"]
                 row["decoded_frames"] = info.get("decoded_frames")
                 row["warnings"] = info["warnings"]
@@ -133,7 +144,9 @@ def main() -> int:
         else:
             row["problems"] = compare(info, {k: (t, n) for k, (t, n) in expected_counts.items()})
             row["counts"] = {t["name"]: t["count"] for t in info["topics"]}
-            row["detected"] = {k: info["detected"][k] for k in ("camera", "camera_info", "imu", "poses", "tf")}
+            row["detected"] = {
+                k: info["detected"][k] for k in ("camera", "camera_info", "imu", "poses", "tf")
+            }
         rows.append(row)
     bad = 0
     for row in rows:
@@ -143,7 +156,9 @@ def main() -> int:
         print(f"{row['case']:>16} {row['split']:<34} {status}\n{'':>17} {counts}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_name(args.out.name + ".tmp")
-    tmp.write_text(json.dumps({"command": " ".join(["python", *sys.argv]), "rows": rows}, indent=2) + "\n")
+    tmp.write_text(
+        json.dumps({"command": " ".join(["python", *sys.argv]), "rows": rows}, indent=2) + "\n"
+    )
     os.replace(tmp, args.out)
     print(f"{len(rows) - bad}/{len(rows)} recordings match; -> {args.out}")
     return 1 if bad else 0
