@@ -35,6 +35,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("bench", "run configurations on every benchmark case and print the results table"),
     "features": ("features", "extract local features of a recording into a resumable HDF5 cache"),
     "match": ("match", "match frame pairs of one or two recordings: matches, inliers, timing"),
+    "synth": ("synth", "simulate a survey + a mission (underwater, planetary, indoor) with exact GT"),
 }
 
 

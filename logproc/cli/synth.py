@@ -1,0 +1,76 @@
+"""``logproc synth``: simulate a survey and a mission of a site, with exact ground truth."""
+
+from __future__ import annotations
+
+import argparse
+
+from logproc.errors import SynthError
+
+HELP = "simulate a mapping survey + a mission (underwater, planetary, indoor) with exact GT"
+
+_ENVS = ("underwater", "planetary", "indoor", "clear")
+_FORMATS = ("mcap-ros2", "mcap-protobuf", "bag1", "bag2")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", choices=_ENVS, default="underwater", help="environment (default underwater)")
+    parser.add_argument("--out", required=True, help="output folder (created)")
+    parser.add_argument("--frames", type=int, default=60, help="frames per pass (map and mission; default 60)")
+    parser.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument(
+        "--strength", type=float, default=None,
+        help="degradation strength: 0 clean, 1 the environment's look (default), up to 5",
+    )
+    parser.add_argument("--map-strength", type=float, default=None, help="strength of the map pass (default: --strength)")
+    parser.add_argument("--format", dest="fmt", choices=_FORMATS, default="mcap-ros2", help="container (default mcap-ros2)")
+    parser.add_argument("--texture", default=None, help="a photo to use as the ground texture")
+    parser.add_argument("--rate", type=float, default=5.0, help="camera rate, 5-20 Hz (default 5)")
+    parser.add_argument("--imu-rate", type=float, default=100.0, help="IMU rate in Hz (default 100)")
+    parser.add_argument("--mission-heading", type=float, default=15.0, help="mission heading off the survey's, degrees (default 15)")
+    parser.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality (default 90)")
+    parser.add_argument("--overwrite", action="store_true", help="render again even if the outputs are up to date")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"640x480"`` -> (640, 480)."""
+    parts = text.lower().split("x")
+    try:
+        width, height = (int(p) for p in parts)
+    except ValueError as err:
+        raise SynthError(f"bad --size {text!r}", hint="write it as WIDTHxHEIGHT, e.g. 640x480") from err
+    return width, height
+
+
+def run(args: argparse.Namespace) -> int:
+    from logproc.synth.mission import SynthConfig, simulate
+
+    width, height = parse_size(args.size)
+    config = SynthConfig(
+        env=args.env,
+        frames=args.frames,
+        width=width,
+        height=height,
+        seed=args.seed,
+        strength=args.strength,
+        map_strength=args.map_strength,
+        fmt=args.fmt,
+        texture=args.texture,
+        rate_hz=args.rate,
+        imu_rate_hz=args.imu_rate,
+        mission_heading_deg=args.mission_heading,
+        jpeg_quality=args.jpeg_quality,
+    )
+    out = simulate(config, args.out, overwrite=args.overwrite, quiet=args.quiet)
+    state = "up to date, nothing rendered" if out.skipped else "written"
+    print(f"{out.out_dir}: {config.env}, {config.frames} + {config.frames} frames {width}x{height}, {state}")
+    for label, path in (
+        ("map", out.map_path),
+        ("mission", out.mission_path),
+        ("mission GT", out.mission_gt_path),
+        ("map GT (TUM)", out.map_gt_tum),
+        ("mission GT (TUM)", out.mission_gt_tum),
+        ("scene", out.scene_json),
+    ):
+        print(f"  {label:17s} {path}")
+    return 0

@@ -1,0 +1,58 @@
+"""The scene simulator: sites with exact geometry, survey and mission passes, IMU, degradation.
+
+Entry point: :func:`simulate` (config -> recordings in a folder); :func:`load_scene` rebuilds
+the exact site of a simulation from its ``scene.json``. Modules: ``scene`` (height field +
+texture, ray casting), ``terrain`` (procedural sites per environment), ``render``,
+``trajectory``, ``imu``, ``environment`` (degradation models), ``mission``.
+"""
+
+from __future__ import annotations
+
+from logproc.synth.environment import ENVIRONMENTS, Environment, EnvironmentModel, FrameContext
+from logproc.synth.imu import ImuNoise, ideal_imu, integrate_imu, simulate_imu
+from logproc.synth.mission import (
+    FORMATS,
+    TOPICS,
+    SynthConfig,
+    SynthOutput,
+    SynthPlan,
+    build_site,
+    load_config,
+    load_scene,
+    make_camera,
+    plan_simulation,
+    render_frame,
+    simulate,
+)
+from logproc.synth.render import RenderOutput, render
+from logproc.synth.scene import HeightField, Scene
+from logproc.synth.trajectory import PassPlan, Trajectory
+
+__all__ = [
+    "ENVIRONMENTS",
+    "FORMATS",
+    "TOPICS",
+    "Environment",
+    "EnvironmentModel",
+    "FrameContext",
+    "HeightField",
+    "ImuNoise",
+    "PassPlan",
+    "RenderOutput",
+    "Scene",
+    "SynthConfig",
+    "SynthOutput",
+    "SynthPlan",
+    "Trajectory",
+    "build_site",
+    "ideal_imu",
+    "integrate_imu",
+    "load_config",
+    "load_scene",
+    "make_camera",
+    "plan_simulation",
+    "render",
+    "render_frame",
+    "simulate",
+    "simulate_imu",
+]
