@@ -38,7 +38,7 @@ def ns_from_sec(seconds: float | str) -> int:
         sign = -1 if text.startswith("-") else 1
         text = text.lstrip("+-")
         whole, _, frac = text.partition(".")
-        frac = (frac + "000000000")[:10]
+        frac = (frac + "0000000000")[:10]
         ns = int(whole or "0") * NS_PER_S + int(frac[:9])
         if int(frac[9]) >= 5:
             ns += 1

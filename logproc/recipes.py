@@ -78,6 +78,7 @@ class TemporalConfig:
     window: int = 30  # L
     iterations: int = 10
     max_anchors: int = 6  # nearest anchors in the window matched per frame
+    map_frames: int = 3  # map frames that support the window's anchors, matched too
 
 
 @dataclass(frozen=True)

@@ -49,15 +49,18 @@ class Correspondences:
             np.concatenate([p.point_ids for p in parts]),
         )
 
-    def unique(self) -> Correspondences:
-        """Drop repeated (keypoint, point) pairs: a link seen through several frames counts once."""
+    def unique_index(self) -> NDArray[np.int64]:
+        """Sorted indices of the first occurrence of each (keypoint, point) pair."""
         if not len(self):
-            return self
+            return np.zeros(0, np.int64)
         _, first = np.unique(
             np.stack([self.keypoint_idx, self.point_ids], axis=1), axis=0, return_index=True
         )
-        first = np.sort(first)
-        return self.select(first)
+        return np.sort(first).astype(np.int64)
+
+    def unique(self) -> Correspondences:
+        """Drop repeated (keypoint, point) pairs: a link seen through several frames counts once."""
+        return self.select(self.unique_index())
 
     def select(self, idx: NDArray[np.int64] | NDArray[np.bool_]) -> Correspondences:
         return Correspondences(

@@ -1,0 +1,79 @@
+"""Options shared by the pipeline commands (``map``, ``localize``, ``run``).
+
+Recording options come from :mod:`logproc.io.options` and viewer options from
+:mod:`logproc.viz.options`, so every command spells them the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from logproc.errors import RecordingError
+from logproc.io.options import add_recording_options as _add_recording_options
+from logproc.io.pose_files import parse_seconds
+from logproc.recipes import Recipe, load_recipe, preset_names
+from logproc.viz.options import add_viewer_arguments, logger_from_args
+
+if TYPE_CHECKING:
+    from logproc.pipeline import RecordingOptions
+    from logproc.viz.log import RerunLogger
+
+__all__ = [
+    "add_recipe_option",
+    "add_recording_options",
+    "add_viewer_arguments",
+    "logger_from_args",
+    "recipe_from",
+    "recording_options",
+]
+
+
+def add_recording_options(parser: argparse.ArgumentParser, *, poses: bool = False) -> None:
+    _add_recording_options(parser)
+    if poses:
+        parser.add_argument(
+            "--poses", type=Path, metavar="FILE.tum",
+            help="map poses from a TUM file (t tx ty tz qx qy qz qw, world_from_cam) instead of a topic",
+        )
+
+
+def recording_options(args: argparse.Namespace) -> RecordingOptions:
+    from logproc.pipeline import RecordingOptions
+
+    start = end = None
+    if args.time_range:
+        try:
+            start, end = (parse_seconds(str(v)) for v in args.time_range)
+        except ValueError as err:
+            raise RecordingError(f"--time-range needs two times in seconds, got {args.time_range}") from err
+    tf = getattr(args, "tf_frames", None)
+    return RecordingOptions(
+        camera_topic=args.camera_topic,
+        camera_info_topic=args.camera_info_topic,
+        calibration_file=args.calibration,
+        imu_topic=args.imu_topic,
+        pose_topic=getattr(args, "pose_topic", None),
+        pose_file=getattr(args, "poses", None),
+        tf_frames=(tf[0], tf[1]) if tf else None,
+        start_ns=start,
+        end_ns=end,
+        every_nth=args.every_nth,
+        max_rate_hz=args.max_rate,
+        strict_stamps=bool(args.strict_stamps),
+    )
+
+
+def add_recipe_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--recipe", default="default", help=f"a preset ({', '.join(preset_names())}) or a TOML file"
+    )
+
+
+def recipe_from(args: argparse.Namespace) -> Recipe:
+    return load_recipe(args.recipe)
+
+
+def observer_from(args: argparse.Namespace, name: str) -> RerunLogger | None:
+    return logger_from_args(args, recording_name=name)

@@ -1,0 +1,51 @@
+"""``logproc map``: build a map from a posed mapping recording."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from logproc.cli._options import (
+    add_recipe_option,
+    add_recording_options,
+    add_viewer_arguments,
+    observer_from,
+    recipe_from,
+    recording_options,
+)
+
+HELP = "build a map (3-D points, features, retrieval) from a posed mapping recording"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path, help="mapping recording: MCAP, ROS 1 .bag or ROS 2 bag folder")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="MAP_DIR", help="map directory")
+    add_recipe_option(parser)
+    add_recording_options(parser, poses=True)
+    add_viewer_arguments(parser, rerun_flag=True)
+    parser.add_argument("--overwrite", action="store_true", help="redo everything, ignoring caches")
+
+
+def run(args: argparse.Namespace) -> int:
+    from logproc.pipeline import build_map
+
+    observer = observer_from(args, f"map {args.recording.name}")
+    try:
+        built = build_map(
+            args.recording, args.output, recipe_from(args), recording_options(args),
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+        )
+    finally:
+        if observer is not None:
+            observer.close()
+    s = built.statistics
+    state = "reused (same inputs and config)" if built.reused else "built"
+    print(f"map {state}: {args.output}")
+    print(
+        f"  frames {s.num_frames}, points {s.num_points}, mean track length {s.mean_track_length:.2f}, "
+        f"mean reprojection error {s.mean_reprojection_error_px:.3f} px"
+    )
+    if built.frames_skipped_no_pose:
+        print(f"  skipped {built.frames_skipped_no_pose} frames without a pose", file=sys.stderr)
+    return 0

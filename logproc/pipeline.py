@@ -1,0 +1,653 @@
+"""The pipeline: the only place that knows the order of the stages.
+
+    map:      frames + poses -> (enhance) -> features -> pairs -> matches -> triangulation -> MAP_DIR
+    localize: frames -> (enhance) -> features -> retrieve -> global match -> temporal -> refine
+              -> LocalizationResult per frame -> output MCAP
+
+Caches (named after their configuration) make a rerun skip finished work; a killed run
+resumes from them. Stages know nothing of the CLI or the viewer: an optional
+:class:`Observer` receives what a viewer shows.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import OrderedDict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from logproc.errors import LocalizationError, MapError
+from logproc.geometry import Pose
+from logproc.progress import Progress
+from logproc.provenance import content_digest, versions
+from logproc.recipes import Recipe
+from logproc.records import Frame, ImuSample, LocalizationResult, LocalizationStatus, PoseSample
+from logproc.stages.feature_cache import FeatureCache
+from logproc.stages.features import (
+    Extractor,
+    ExtractorConfig,
+    Features,
+    config_fingerprint,
+    make_extractor,
+)
+from logproc.stages.mapping import (
+    FrameNamer,
+    Map,
+    MapFrame,
+    MapStatistics,
+    bundle_adjust_points,
+    covisible_pairs,
+    load_map,
+    point_index_from_reconstruction,
+    read_map_json,
+    sample_colors,
+    save_map,
+    statistics,
+    temporal_pairs,
+    to_reconstruction,
+    track_colors,
+    triangulate_map,
+    verify_with_poses,
+)
+from logproc.stages.matching import Matcher, MatcherConfig, make_matcher
+from logproc.stages.query import FrameState, QueryFrame, rotate_image, unrotate_keypoints
+from logproc.trajectory import PoseTrack
+
+
+class Observer(Protocol):
+    """What the pipeline tells a viewer (logproc.viz.RerunLogger implements it)."""
+
+    def log_map(
+        self,
+        points_xyz: NDArray[np.float64],
+        colors_rgb: NDArray[np.uint8],
+        map_world_from_cam: Sequence[Pose],
+        stamps_ns: Sequence[int],
+    ) -> None: ...
+
+    def log_frame(
+        self,
+        frame: Frame,
+        result: LocalizationResult | None,
+        *,
+        keypoints_xy: NDArray[np.float64] | None = None,
+        inlier_keypoints_xy: NDArray[np.float64] | None = None,
+        enhanced: NDArray[np.uint8] | None = None,
+    ) -> None: ...
+
+    def log_trajectory(self, results: Sequence[LocalizationResult]) -> None: ...
+
+    def log_imu(self, samples: Sequence[ImuSample]) -> None: ...
+
+    def log_stats(self, results: Sequence[LocalizationResult]) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class RecordingOptions:
+    """Which streams of a recording to read (None: auto-detect) and which part of it."""
+
+    camera_topic: str | None = None
+    camera_info_topic: str | None = None
+    calibration_file: Path | None = None
+    imu_topic: str | None = None
+    pose_topic: str | None = None
+    pose_file: Path | None = None
+    tf_frames: tuple[str, str] | None = None
+    start_ns: int | None = None
+    end_ns: int | None = None
+    every_nth: int = 1
+    max_rate_hz: float | None = None
+    strict_stamps: bool = False
+
+    def open(self, path: Path, *, with_poses: bool = False) -> Any:
+        from logproc.io import open_recording
+
+        return open_recording(
+            path,
+            camera_topic=self.camera_topic,
+            camera_info_topic=self.camera_info_topic,
+            calibration_file=self.calibration_file,
+            imu_topic=self.imu_topic,
+            pose_topic=self.pose_topic if with_poses else None,
+            tf_frames=self.tf_frames if with_poses else None,
+            start_ns=self.start_ns,
+            end_ns=self.end_ns,
+            every_nth=self.every_nth,
+            max_rate_hz=self.max_rate_hz,
+            strict_stamps=self.strict_stamps,
+        )
+
+
+@dataclass
+class Timings:
+    """Seconds spent per stage (durations only: no wall-clock time reaches an output)."""
+
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + seconds
+
+    def per_frame(self, frames: int) -> dict[str, float]:
+        return {k: v / max(1, frames) for k, v in self.seconds.items()}
+
+
+class _Clock:
+    def __init__(self, timings: Timings, stage: str) -> None:
+        self.timings, self.stage = timings, stage
+
+    def __enter__(self) -> None:
+        self.start = time.perf_counter()
+
+    def __exit__(self, *exc: object) -> None:
+        self.timings.add(self.stage, time.perf_counter() - self.start)
+
+
+# --- shared pieces ------------------------------------------------------------------------
+
+
+def extractor_config(recipe: Recipe) -> ExtractorConfig:
+    return ExtractorConfig(
+        name=recipe.features.extractor,
+        max_keypoints=recipe.features.max_keypoints,
+        resize_max=recipe.features.resize_max,
+    )
+
+
+def build_matcher(recipe: Recipe) -> Matcher:
+    return make_matcher(
+        MatcherConfig(name=recipe.matching.matcher, min_score=recipe.matching.min_score),
+        recipe.features.extractor,
+    )
+
+
+class FrameEnhancer(Protocol):
+    """The part of ``logproc.stages.enhance.Enhancer`` the pipeline uses."""
+
+    def enhance(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]: ...
+
+    def describe(self) -> dict[str, str]: ...
+
+
+def build_enhancer(
+    recipe: Recipe,
+    training_recordings: Sequence[Path],
+    work_dir: Path,
+    *,
+    quiet: bool,
+    model: str | None = None,
+) -> FrameEnhancer | None:
+    """The recipe's enhancer (None for ``method = "none"``). A learned enhancer uses
+    ``model``, else the recipe's model file, else is trained on ``training_recordings`` once
+    and cached in ``work_dir``."""
+    if recipe.enhance.method == "none":
+        return None
+    from logproc.stages import enhance
+
+    train = enhance.TrainConfig(
+        epochs=recipe.enhance.train_epochs, max_frames=recipe.enhance.train_max_frames, seed=recipe.seed
+    )
+    enhancer: FrameEnhancer = enhance.prepare_enhancer(
+        recipe.enhance.method,
+        model or recipe.enhance.model or None,
+        train_on=list(training_recordings),
+        work_dir=work_dir,
+        train_config=train,
+        quiet=quiet,
+    )
+    return enhancer
+
+
+class WindowedFeatures:
+    """Features from an HDF5 cache with a small LRU in front (memory flat along a mission)."""
+
+    def __init__(self, cache: FeatureCache, names: Sequence[str], capacity: int = 256) -> None:
+        self.cache = cache
+        self.names = list(names)
+        self.capacity = capacity
+        self._lru: OrderedDict[tuple[int, int], Features] = OrderedDict()
+
+    def features(self, index: int, variant: int) -> Features:
+        key = (index, variant)
+        hit = self._lru.get(key)
+        if hit is not None:
+            self._lru.move_to_end(key)
+            return hit
+        feats = self.cache.get(variant_name(self.names[index], variant))
+        self._lru[key] = feats
+        if len(self._lru) > self.capacity:
+            self._lru.popitem(last=False)
+        return feats
+
+
+def variant_name(name: str, variant: int) -> str:
+    """Cache key of a rotation variant of a frame's features."""
+    return name if variant == 0 else f"{name}@rot{variant}"
+
+
+def extract_variants(
+    extractor: Extractor, image: NDArray[np.uint8], variants: Sequence[int]
+) -> dict[int, Features]:
+    """Features of the image rotated by each variant (degrees), keypoints in the unrotated image."""
+    h, w = image.shape[:2]
+    out = {}
+    for v in variants:
+        f = extractor.extract(np.ascontiguousarray(rotate_image(image, v)))
+        kp = unrotate_keypoints(f.keypoints, v, w, h) if v else f.keypoints
+        out[v] = Features(kp, f.scores, f.descriptors, (w, h))
+    return out
+
+
+# --- map ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MapBuild:
+    map_dir: Path
+    statistics: MapStatistics
+    frames_skipped_no_pose: int
+    timings_s: dict[str, float]
+    reused: bool
+
+
+def build_map(
+    recording: Path,
+    map_dir: Path,
+    recipe: Recipe,
+    options: RecordingOptions | None = None,
+    *,
+    overwrite: bool = False,
+    quiet: bool = False,
+    observer: Observer | None = None,
+    pose_tolerance_ns: int = 20_000_000,
+    pose_max_gap_ns: int = 500_000_000,
+) -> MapBuild:
+    """Build a map from a posed mapping recording (poses from a topic or a TUM file)."""
+    options = options or RecordingOptions()
+    recording, map_dir = Path(recording), Path(map_dir)
+    timings = Timings()
+    digest = content_digest(recording)
+    fingerprint = recipe.fingerprint("features", "matching", "enhance", "map", "retrieval")
+    if (map_dir / "map.json").is_file() and not overwrite:
+        info = read_map_json(map_dir)
+        if info.get("input", {}).get("sha256") == digest and info.get("fingerprint") == fingerprint:
+            stats = MapStatistics(**info["statistics"])
+            return MapBuild(map_dir, stats, int(info.get("frames_skipped_no_pose", 0)), {}, True)
+    map_dir.mkdir(parents=True, exist_ok=True)
+
+    with options.open(recording, with_poses=options.pose_file is None) as rec:
+        if options.pose_file is not None:
+            from logproc.io.pose_files import read_tum
+
+            pose_samples: list[PoseSample] = read_tum(options.pose_file)
+        else:
+            pose_samples = list(rec.poses())
+        track = PoseTrack(pose_samples)
+        if not len(track):
+            raise MapError(
+                "the mapping recording has no poses",
+                path=recording,
+                hint="give --pose-topic, --tf-frames PARENT CHILD or --poses FILE.tum",
+            )
+        enhancer = build_enhancer(recipe, [recording], map_dir / "cache", quiet=quiet)
+        ext_config = extractor_config(recipe)
+        extractor = make_extractor(ext_config)
+        frames: list[MapFrame] = []
+        features: list[Features] = []
+        colors: list[NDArray[np.uint8]] = []
+        skipped = 0
+        mode = "w" if overwrite else "a"
+        cache_path = map_dir / "features.h5"
+        with FeatureCache(cache_path, config_fingerprint(ext_config), mode=mode, config=ext_config.to_dict()) as cache, Progress(
+            "map: features", quiet=quiet
+        ) as progress:
+            namer = FrameNamer()
+            for frame in rec.frames():
+                pose = track.at(frame.stamp_ns, tolerance_ns=pose_tolerance_ns, max_gap_ns=pose_max_gap_ns)
+                if pose is None or frame.camera is None:
+                    skipped += 1
+                    continue
+                name = namer(frame.stamp_ns)
+                image = frame.rgb()
+                if enhancer is not None:
+                    with _Clock(timings, "enhance"):
+                        image = enhancer.enhance(image)
+                with _Clock(timings, "features"):
+                    if name in cache:
+                        feats = cache.get(name)
+                    else:
+                        feats = extractor.extract(image)
+                        cache.put(name, feats)
+                frames.append(
+                    MapFrame(len(frames) + 1, name, frame.stamp_ns, frame.log_time_ns, pose, frame.camera)
+                )
+                features.append(feats)
+                colors.append(sample_colors(image, feats.keypoints))
+                progress.advance()
+    if len(frames) < 2:
+        raise MapError(
+            f"only {len(frames)} frames have a pose: a map needs at least 2",
+            path=recording,
+            hint="check the pose topic / TUM file covers the images' stamps",
+        )
+
+    from logproc.stages import retrieve
+
+    with _Clock(timings, "retrieval"):
+        params = {"num_clusters": recipe.retrieval.num_clusters} if recipe.retrieval.descriptor == "vlad" else {}
+        index = retrieve.build_retrieval(
+            features, [f.name for f in frames], recipe.retrieval.descriptor, seed=recipe.seed, **params
+        )
+        retrieve.save_retrieval(map_dir / "retrieval.npz", index.descriptor, index.descriptors, index.names)
+        db = index.descriptors.astype(np.float64)
+
+    pairs = temporal_pairs(len(frames), recipe.map.neighbours)
+    pairs |= covisible_pairs(frames, db @ db.T, recipe.map.covisible_pairs, pairs)
+    pair_list = sorted(pairs)
+    matcher = build_matcher(recipe)
+    matches = _match_pairs(frames, features, pair_list, matcher, recipe, map_dir, fingerprint, quiet, timings)
+
+    with _Clock(timings, "triangulation"):
+        tri = triangulate_map(
+            frames,
+            features,
+            pair_list,
+            matches,
+            max_reprojection_error_px=recipe.map.max_reprojection_error_px,
+            min_triangulation_angle_deg=recipe.map.min_triangulation_angle_deg,
+            min_track_length=recipe.map.min_track_length,
+        )
+        rec_colmap = to_reconstruction(frames, features, tri, track_colors(tri, colors))
+        if len(tri.points_xyz):
+            bundle_adjust_points(rec_colmap)
+            _drop_bad_points(rec_colmap, recipe.map.max_reprojection_error_px)
+    point_index, xyz, rgb = point_index_from_reconstruction(rec_colmap, frames, features)
+    stats = statistics(rec_colmap, len(pair_list), int(sum(len(m) for m in matches)))
+    info = {
+        "fingerprint": fingerprint,
+        "config": recipe.to_dict(),
+        "input": {"path": str(recording), "sha256": digest},
+        "versions": versions(),
+        "statistics": stats.to_json(),
+        "frames_skipped_no_pose": skipped,
+        "enhancer": enhancer.describe() if enhancer is not None else {"method": "none"},
+        "timings_s": dict(timings.seconds),
+    }
+    save_map(map_dir, frames, rec_colmap, point_index, xyz, rgb, info)
+    if observer is not None:
+        observer.log_map(xyz, rgb, [f.world_from_cam for f in frames], [f.stamp_ns for f in frames])
+    return MapBuild(map_dir, stats, skipped, dict(timings.seconds), False)
+
+
+def _drop_bad_points(rec: Any, max_error_px: float) -> None:
+    rec.update_point_3d_errors()
+    for pid in list(rec.point3D_ids()):
+        if rec.point3D(pid).error > max_error_px:
+            rec.delete_point3D(pid)
+
+
+def _match_pairs(
+    frames: Sequence[MapFrame],
+    features: Sequence[Features],
+    pairs: Sequence[tuple[int, int]],
+    matcher: Matcher,
+    recipe: Recipe,
+    map_dir: Path,
+    fingerprint: str,
+    quiet: bool,
+    timings: Timings,
+) -> list[NDArray[np.int64]]:
+    """Match and verify every pair (cached in MAP_DIR/cache: a rebuild reuses them)."""
+    import h5py
+
+    by_first: dict[int, list[int]] = {}
+    for i, j in pairs:
+        by_first.setdefault(i, []).append(j)
+    cache_path = map_dir / "cache" / f"matches-{fingerprint}.h5"
+    cache_path.parent.mkdir(parents=True, exist_ok=True)
+    result: dict[tuple[int, int], NDArray[np.int64]] = {}
+    with h5py.File(cache_path, "a") as cache, Progress("map: matching", total=len(pairs), unit="pairs", quiet=quiet) as progress:
+        for i, partners in by_first.items():
+            todo = []
+            for j in partners:
+                key = f"{frames[i].name}/{frames[j].name}"
+                if key in cache:
+                    result[(i, j)] = np.asarray(cache[key], dtype=np.int64).reshape(-1, 2)
+                else:
+                    todo.append(j)
+            if todo:
+                with _Clock(timings, "matching"):
+                    found = matcher.match_many(features[i], [features[j] for j in todo])
+                for j, m in zip(todo, found, strict=True):
+                    verified = verify_with_poses(
+                        m.indices.astype(np.int64), features[i], features[j], frames[i], frames[j],
+                        recipe.map.max_epipolar_error_px,
+                    )
+                    cache.create_dataset(f"{frames[i].name}/{frames[j].name}", data=verified)
+                    result[(i, j)] = verified
+                cache.flush()
+            progress.advance(len(partners))
+    return [result[p] for p in pairs]
+
+
+# --- localize -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Localization:
+    """What ``localize`` produced."""
+
+    output: Path
+    results: list[LocalizationResult]
+    timings_s: dict[str, float]
+    counts: dict[str, int]
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.results)
+
+
+def open_map(map_dir: Path) -> Map:
+    def load_features(path: Path, names: Sequence[str]) -> list[Features]:
+        with FeatureCache(path, None, mode="r") as cache:
+            missing = [n for n in names if n not in cache]
+            if missing:
+                raise MapError(f"features of {len(missing)} map frames missing", path=path)
+            return [cache.get(n) for n in names]
+
+    return load_map(map_dir, load_features)
+
+
+def check_compatible(the_map: Map, recipe: Recipe) -> None:
+    for section, keys in (("features", ("extractor", "max_keypoints", "resize_max")), ("enhance", ("method",))):
+        built = the_map.config.get(section, {})
+        wanted = recipe.to_dict()[section]
+        for key in keys:
+            if built.get(key) == wanted[key]:
+                continue
+            raise LocalizationError(
+                f"the map was built with {section}.{key} = {built.get(key)!r}, the recipe asks for {wanted[key]!r}",
+                path=the_map.directory,
+                hint="rebuild the map with this recipe, or use the recipe the map was built with",
+            )
+
+
+def localize(
+    mission: Path,
+    map_dir: Path,
+    output: Path,
+    recipe: Recipe,
+    options: RecordingOptions | None = None,
+    *,
+    copy_input: bool = False,
+    cache_dir: Path | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+    observer: Observer | None = None,
+) -> Localization:
+    """Localize every frame of a mission recording against a map; write the output MCAP."""
+    from logproc.stages import retrieve
+    from logproc.stages.global_match import global_match
+    from logproc.stages.refine import refine
+    from logproc.stages.temporal import temporal_match
+
+    options = options or RecordingOptions()
+    mission, map_dir, output = Path(mission), Path(map_dir), Path(output)
+    timings = Timings()
+    with _Clock(timings, "load_map"):
+        the_map = open_map(map_dir)
+        check_compatible(the_map, recipe)
+        index = retrieve.load_retrieval(map_dir / "retrieval.npz")
+    if observer is not None:
+        observer.log_map(
+            the_map.points_xyz, the_map.points_rgb,
+            [f.world_from_cam for f in the_map.frames], [f.stamp_ns for f in the_map.frames],
+        )
+    cache_dir = Path(cache_dir) if cache_dir is not None else output.with_name(output.name + ".cache")
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    ext_config = extractor_config(recipe)
+    extractor = make_extractor(ext_config)
+    matcher = build_matcher(recipe)
+    variants = sorted({v % 360 for v in recipe.features.query_rotations_deg} | {0})
+    # Map and mission must see the same enhancer: features are compared across them.
+    map_model = the_map.info.get("enhancer", {}).get("model") if recipe.enhance.method == "learned" else None
+    enhancer = build_enhancer(recipe, [mission], cache_dir, quiet=quiet, model=map_model)
+    feature_path = cache_dir / f"features-{recipe.fingerprint('features', 'enhance')}.h5"
+    frames: list[QueryFrame] = []
+    states: list[FrameState] = []
+    imu: list[ImuSample] = []
+    mode = "w" if overwrite else "a"
+    with options.open(mission) as rec, FeatureCache(
+        feature_path, config_fingerprint(ext_config), mode=mode, config=ext_config.to_dict()
+    ) as cache:
+        source = WindowedFeatures(cache, [])
+        with Progress("localize: global matching", quiet=quiet) as progress:
+            namer = FrameNamer()
+            for frame in rec.frames():
+                if frame.camera is None:
+                    raise LocalizationError(
+                        "mission frames have no intrinsics",
+                        path=mission,
+                        hint="give --camera-info-topic or --calibration FILE.yaml",
+                    )
+                name = namer(frame.stamp_ns)
+                query = QueryFrame(len(frames), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
+                frames.append(query)
+                source.names.append(name)
+                image = frame.rgb()
+                if enhancer is not None:
+                    with _Clock(timings, "enhance"):
+                        image = enhancer.enhance(image)
+                with _Clock(timings, "features"):
+                    todo = [v for v in variants if variant_name(name, v) not in cache]
+                    if todo:
+                        for v, f in extract_variants(extractor, image, todo).items():
+                            cache.put(variant_name(name, v), f)
+                with _Clock(timings, "retrieval"):
+                    scores = {}
+                    for v in variants:
+                        idx, sim = index.query([source.features(query.index, v)], recipe.retrieval.top_k)
+                        scores[v] = (idx[0], sim[0])
+                with _Clock(timings, "global_match"):
+                    state = global_match(query, source, scores, the_map, matcher, recipe.global_match, seed=recipe.seed)
+                states.append(state)
+                if observer is not None:
+                    observer.log_frame(frame, state.to_result(query), keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
+                                       inlier_keypoints_xy=state.link_xy if state.localized else None,
+                                       enhanced=image if enhancer is not None else None)
+                progress.advance(note=f"{sum(s.localized for s in states)} anchors")
+        if not frames:
+            raise LocalizationError("the mission recording has no camera frames", path=mission)
+        if observer is not None:
+            imu = list(rec.imu()) if rec.detected().imu else []
+        if recipe.temporal.enabled:
+            with _Clock(timings, "temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
+                temporal_match(
+                    frames, states, source, the_map, matcher, recipe.temporal, recipe.global_match,
+                    map_frames=recipe.temporal.map_frames, seed=recipe.seed,
+                    on_pass=lambda it, new, left: progress.advance(note=f"+{new}, {left} left"),
+                )
+        if recipe.refine.enabled:
+            with _Clock(timings, "refine"):
+                refine(frames, states, source, the_map, matcher, recipe.refine, recipe.temporal, recipe.global_match, seed=recipe.seed)
+        results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
+        counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
+        metadata = _output_metadata(recipe, mission, map_dir, timings, len(frames), counts)
+        with _Clock(timings, "write"):
+            from logproc.io import write_results
+
+            write_results(output, results, copy_input=rec if copy_input else None, metadata=metadata)
+    if observer is not None:
+        observer.log_trajectory(results)
+        observer.log_stats(results)
+        if imu:
+            observer.log_imu(imu)
+    return Localization(output, results, dict(timings.seconds), counts)
+
+
+def _output_metadata(
+    recipe: Recipe, mission: Path, map_dir: Path, timings: Timings, frames: int, counts: Mapping[str, int]
+) -> dict[str, dict[str, str]]:
+    return {
+        "logproc.config": {"recipe": json.dumps(recipe.to_dict(), sort_keys=True)},
+        "logproc.versions": versions(),
+        "logproc.inputs": {
+            "mission": str(mission),
+            "mission_sha256": content_digest(mission),
+            "map": str(map_dir),
+            "map_fingerprint": str(read_map_json(map_dir).get("fingerprint", "")),
+        },
+        "logproc.timings": {
+            "frames": str(frames),
+            **{f"{k}_s": f"{v:.4f}" for k, v in timings.seconds.items()},
+            **{f"{k}_s_per_frame": f"{v:.4f}" for k, v in timings.per_frame(frames).items()},
+        },
+        "logproc.counts": {k: str(v) for k, v in counts.items()},
+    }
+
+
+# --- a whole case -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CaseRun:
+    """One map + localize run (the benchmark runner's unit)."""
+
+    output: Path
+    map_dir: Path
+    timings_s: dict[str, float]
+    num_frames: int
+
+
+def run_case(
+    map_recording: Path,
+    query_recording: Path,
+    recipe: str | Recipe,
+    work_dir: Path,
+    *,
+    quiet: bool = True,
+    overwrite: bool = False,
+) -> CaseRun:
+    """Build (or reuse) the map, localize the query recording; per-stage seconds included."""
+    from logproc.recipes import load_recipe
+
+    the_recipe = load_recipe(recipe) if isinstance(recipe, str) else recipe
+    work_dir = Path(work_dir)
+    map_dir = work_dir / f"map-{the_recipe.fingerprint('features', 'matching', 'enhance', 'map', 'retrieval')}"
+    start = time.perf_counter()
+    built = build_map(Path(map_recording), map_dir, the_recipe, overwrite=overwrite, quiet=quiet)
+    map_seconds = time.perf_counter() - start
+    output = work_dir / f"{the_recipe.name}.mcap"
+    loc = localize(Path(query_recording), map_dir, output, the_recipe, overwrite=overwrite, quiet=quiet)
+    timings = {f"map_{k}": v for k, v in built.timings_s.items()}
+    timings["map_total"] = map_seconds
+    timings.update(loc.timings_s)
+    timings["localize_total"] = sum(loc.timings_s.values())
+    return CaseRun(output, map_dir, timings, loc.num_frames)

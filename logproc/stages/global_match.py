@@ -1,0 +1,133 @@
+"""Global matching: retrieve map frames, match, lift to 2D-3D, PnP. Frames that reach the
+inlier threshold ``s`` become anchors."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from logproc.recipes import GlobalMatchConfig
+from logproc.records import LocalizationStatus
+from logproc.stages.features import Features
+from logproc.stages.mapping import Map
+from logproc.stages.matching import Matcher, Matches
+from logproc.stages.pose_estimation import Correspondences, PoseEstimate, estimate_pose
+from logproc.stages.query import FeatureSource, FrameState, QueryFrame
+
+
+def map_correspondences(
+    query: Features, the_map: Map, map_index: int, matches: Matches
+) -> Correspondences:
+    """2D-3D links of the query through matches with map frame ``map_index``."""
+    m = matches.indices
+    if not len(m):
+        return Correspondences.empty()
+    point = the_map.point_index[map_index][m[:, 1]]
+    ok = point >= 0
+    q = m[ok, 0]
+    return Correspondences(
+        keypoint_idx=q.astype(np.int64),
+        points_xy=query.keypoints[q].astype(np.float64),
+        points_xyz=the_map.points_xyz[point[ok]],
+        point_ids=point[ok].astype(np.int64),
+    )
+
+
+def state_from_estimate(
+    estimate: PoseEstimate,
+    corr: Correspondences,
+    sources: NDArray[np.int64],
+    *,
+    status: LocalizationStatus,
+    stage: str,
+    variant: int,
+) -> FrameState:
+    """A localized state; its links are the inlier correspondences (one per keypoint).
+
+    ``sources`` (M,) tells for each correspondence the map frame it came through (-1: none)."""
+    inl = np.flatnonzero(estimate.inliers)
+    _, first = np.unique(corr.keypoint_idx[inl], return_index=True)
+    keep = inl[first]
+    support: dict[int, int] = {}
+    for s in sources[inl]:
+        if s >= 0:
+            support[int(s)] = support.get(int(s), 0) + 1
+    return FrameState(
+        status=status,
+        stage=stage,
+        cam_from_world=estimate.cam_from_world,
+        num_inliers=estimate.num_inliers,
+        num_matches=estimate.num_matches,
+        variant=variant,
+        link_keypoint=corr.keypoint_idx[keep],
+        link_point=corr.point_ids[keep],
+        link_xyz=corr.points_xyz[keep],
+        link_xy=corr.points_xy[keep],
+        map_support=support,
+    )
+
+
+def match_map_frames(
+    query: Features,
+    the_map: Map,
+    map_indices: Sequence[int],
+    matcher: Matcher,
+) -> tuple[Correspondences, NDArray[np.int64]]:
+    """Match the query with map frames; links and, per link, the map frame it came through."""
+    if not map_indices:
+        return Correspondences.empty(), np.zeros(0, np.int64)
+    all_matches = matcher.match_many(query, [the_map.features[j] for j in map_indices])
+    parts, sources = [], []
+    for j, matches in zip(map_indices, all_matches, strict=True):
+        c = map_correspondences(query, the_map, j, matches)
+        parts.append(c)
+        sources.append(np.full(len(c), j, np.int64))
+    corr = Correspondences.concat(parts)
+    src = np.concatenate(sources) if sources else np.zeros(0, np.int64)
+    return corr, src
+
+
+def global_match(
+    frame: QueryFrame,
+    source: FeatureSource,
+    variant_scores: Mapping[int, tuple[NDArray[np.int64], NDArray[np.float32]]],
+    the_map: Map,
+    matcher: Matcher,
+    config: GlobalMatchConfig,
+    *,
+    seed: int = 0,
+) -> FrameState:
+    """Localize one frame against the map.
+
+    ``variant_scores[v]`` = (retrieved map frame indices (k,), similarities (k,)) for the
+    frame's rotation variant ``v``. Variants are tried best retrieval score first, until one
+    reaches ``config.min_inliers``; the best attempt is kept. A frame that does not reach the
+    threshold is FAILED (its best inlier count is kept for diagnostics, its pose is not).
+    """
+    order = sorted(variant_scores, key=lambda v: -float(np.max(variant_scores[v][1], initial=-np.inf)))
+    best: FrameState | None = None
+    for variant in order:
+        retrieved, _ = variant_scores[variant]
+        query = source.features(frame.index, variant)
+        corr, src = match_map_frames(query, the_map, [int(j) for j in retrieved], matcher)
+        keep = corr.unique_index()
+        corr, src = corr.select(keep), src[keep]
+        estimate = estimate_pose(corr, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
+        if estimate is None:
+            continue
+        ratio = estimate.num_inliers / max(1, estimate.num_matches)
+        anchor = estimate.num_inliers >= config.min_inliers and ratio >= config.min_inlier_ratio
+        if anchor:
+            return state_from_estimate(
+                estimate, corr, src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
+            )
+        if best is None or estimate.num_inliers > best.best_failed_inliers:
+            best = FrameState(
+                stage="global_match",
+                num_matches=estimate.num_matches,
+                variant=variant,
+                best_failed_inliers=estimate.num_inliers,
+            )
+    return best if best is not None else FrameState(stage="global_match")
