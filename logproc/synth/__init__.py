@@ -3,7 +3,8 @@
 Entry point: :func:`simulate` (config -> recordings in a folder); :func:`load_scene` rebuilds
 the exact site of a simulation from its ``scene.json``. Modules: ``scene`` (height field +
 texture, ray casting), ``terrain`` (procedural sites per environment), ``render``,
-``trajectory``, ``imu``, ``environment`` (degradation models), ``mission``.
+``trajectory``, ``imu``, ``environment`` (degradation models), ``mission``. (The renderer is
+``logproc.synth.render.render``; it is not re-exported, so the module name stays importable.)
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from logproc.synth.mission import (
     render_frame,
     simulate,
 )
-from logproc.synth.render import RenderOutput, render
+from logproc.synth.render import RenderOutput
 from logproc.synth.scene import HeightField, Scene
 from logproc.synth.trajectory import PassPlan, Trajectory
 
@@ -51,7 +52,6 @@ __all__ = [
     "load_scene",
     "make_camera",
     "plan_simulation",
-    "render",
     "render_frame",
     "simulate",
     "simulate_imu",

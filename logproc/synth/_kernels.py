@@ -447,3 +447,99 @@ def shade(
             albedo[r, c, 2] = acc[2]
             light[r, c] = acc[3]
     return albedo, light, nrm, pts, rng_m, unit
+
+
+# --- environment models ---------------------------------------------------------------------
+
+
+@njit(cache=True)
+def underwater_direct(
+    albedo: Array, light: Array, normals: Array, dirs: Array, range_m: Array, axis: Array,
+    beta: Array, ambient_tint: Array, lamp_power: float, w: float, far: float,
+) -> tuple[Array, Array]:
+    """Direct light reaching the camera (H, W, 3) and the lamp's beam factor (H, W).
+
+    Light = (1 - w) static + w (dim tinted ambient + lamp at the camera with a cos^8 beam and
+    inverse-square fall-off), attenuated per channel over the path back to the camera.
+    """
+    hgt, wid, _ = albedo.shape
+    out = np.empty((hgt, wid, 3), dtype=np.float32)
+    spot = np.empty((hgt, wid), dtype=np.float32)
+    for r in range(hgt):
+        for c in range(wid):
+            rr = range_m[r, c]
+            if not math.isfinite(rr):
+                rr = far
+            cos_n = -(normals[r, c, 0] * dirs[r, c, 0] + normals[r, c, 1] * dirs[r, c, 1] + normals[r, c, 2] * dirs[r, c, 2])
+            cos_n = min(max(cos_n, 0.0), 1.0)
+            ca = dirs[r, c, 0] * axis[0] + dirs[r, c, 1] * axis[1] + dirs[r, c, 2] * axis[2]
+            ca = min(max(ca, 0.0), 1.0)
+            ca2 = ca * ca
+            ca4 = ca2 * ca2
+            beam = ca4 * ca4
+            spot[r, c] = beam
+            lamp = lamp_power * cos_n * beam / max(rr, 0.3) ** 2
+            lit_static = light[r, c]
+            for k in range(3):
+                t = math.exp(-beta[k] * rr)
+                lit = (1.0 - w) * lit_static + w * (0.35 * lit_static * ambient_tint[k] + lamp * t)
+                out[r, c, k] = albedo[r, c, k] * lit * t
+    return out, spot
+
+
+@njit(cache=True)
+def underwater_scatter(
+    direct: Array, blurred: Array, range_m: Array, spot: Array, beta_veil: float,
+    veil: Array, s: float, far: float,
+) -> Array:
+    """Forward scatter (blend toward the blurred image with distance) + backscatter veil."""
+    hgt, wid, _ = direct.shape
+    out = np.empty((hgt, wid, 3), dtype=np.float32)
+    for r in range(hgt):
+        for c in range(wid):
+            rr = range_m[r, c]
+            if not math.isfinite(rr):
+                rr = far
+            mix = min(max(1.0 - math.exp(-0.2 * s * rr), 0.0), 0.85)
+            back = (0.4 + 0.6 * spot[r, c]) * (1.0 - math.exp(-beta_veil * 2.0 * rr))
+            for k in range(3):
+                out[r, c, k] = direct[r, c, k] * (1.0 - mix) + blurred[r, c, k] * mix + veil[k] * back
+    return out
+
+
+@njit(cache=True)
+def sensor(img: Array, noise: Array, pre_gain: float, shot: float, read: float, post_gain: float) -> Array:
+    """((img * pre_gain) + sqrt(shot * . + read^2) * noise) * post_gain, elementwise."""
+    out = np.empty_like(img)
+    flat_in = img.reshape(-1)
+    flat_n = noise.reshape(-1)
+    flat_out = out.reshape(-1)
+    r2 = read * read
+    for k in range(flat_in.shape[0]):
+        v = flat_in[k] * pre_gain
+        sigma = math.sqrt(max(v, 0.0) * shot + r2)
+        flat_out[k] = (v + sigma * flat_n[k]) * post_gain
+    return out
+
+
+@njit(cache=True)
+def image_flow(
+    points: Array, hit: Array, rot: Array, trans: Array, fx: float, fy: float, cx: float, cy: float
+) -> tuple[Array, Array]:
+    """Pixel displacements (H, W) x2 of the points (H, W, 3) seen by each pixel, projected with
+    ``cam_from_world`` = (rot, trans); 0 where a pixel sees nothing."""
+    hgt, wid = hit.shape
+    fu = np.zeros((hgt, wid), dtype=np.float32)
+    fv = np.zeros((hgt, wid), dtype=np.float32)
+    for r in range(hgt):
+        for c in range(wid):
+            if not hit[r, c]:
+                continue
+            x, y, z = points[r, c, 0], points[r, c, 1], points[r, c, 2]
+            pcx = rot[0, 0] * x + rot[0, 1] * y + rot[0, 2] * z + trans[0]
+            pcy = rot[1, 0] * x + rot[1, 1] * y + rot[1, 2] * z + trans[1]
+            pcz = rot[2, 0] * x + rot[2, 1] * y + rot[2, 2] * z + trans[2]
+            pcz = max(pcz, 1e-6)
+            fu[r, c] = fx * pcx / pcz + cx - c
+            fv[r, c] = fy * pcy / pcz + cy - r
+    return fu, fv

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
 
 from logproc.geometry import Camera, Pose
+from logproc.synth import _kernels as _k
 from logproc.synth.render import RenderOutput
 from logproc.synth.scene import F32
 
@@ -47,13 +48,16 @@ class EnvironmentModel(Protocol):
     def apply(self, render: RenderOutput, ctx: FrameContext, strength: float) -> F32: ...
 
 
-def _sensor_noise(img: F32, rng: np.random.Generator, shot: float, read: float) -> F32:
-    """Poisson-Gaussian noise: variance ``shot * I + read**2`` per pixel and channel."""
+def _sensor_noise(
+    img: F32, rng: np.random.Generator, shot: float, read: float, pre_gain: float = 1.0, post_gain: float = 1.0
+) -> F32:
+    """Poisson-Gaussian noise on ``img * pre_gain`` (variance ``shot * I + read**2`` per pixel
+    and channel), then ``post_gain`` (a camera's gain after a dim exposure)."""
     if shot <= 0 and read <= 0:
-        return img
-    sigma = np.sqrt(np.maximum(img, 0.0) * np.float32(shot) + np.float32(read * read))
+        return np.asarray(img * np.float32(pre_gain * post_gain), dtype=np.float32)
     noise = rng.standard_normal(img.shape, dtype=np.float32)
-    return np.asarray(img + sigma * noise, dtype=np.float32)
+    sensor: Any = _k.sensor
+    return np.asarray(sensor(np.ascontiguousarray(img, dtype=np.float32), noise, pre_gain, shot, read, post_gain))
 
 
 def _scale_px(camera: Camera) -> float:
@@ -65,7 +69,11 @@ def _optical_axis(ctx: FrameContext) -> F32:
     return np.asarray(ctx.world_from_cam.rotation[:, 2], dtype=np.float32)
 
 
-def _finite_range(render: RenderOutput, far: float = 50.0) -> F32:
+#: range (m) given to rays that miss the terrain (sky): far enough to be all medium.
+_FAR_M = 50.0
+
+
+def _finite_range(render: RenderOutput, far: float = _FAR_M) -> F32:
     return np.asarray(np.where(render.hit, render.range_m, far), dtype=np.float32)
 
 
@@ -92,30 +100,20 @@ class Underwater:
         if s <= 0:
             return render.radiance
         w = min(s, 1.0)
-        r = _finite_range(render)[:, :, None]
-        beta = np.asarray(self.attenuation, dtype=np.float32) * np.float32(s)
-        dirs = render.directions
-        cos_n = np.clip(-np.sum(render.normals * dirs, axis=2), 0.0, 1.0)
-        cos_axis = np.clip(dirs @ _optical_axis(ctx), 0.0, 1.0)
-        spot = cos_axis**8  # lamp beam: hot centre, dark corners
-        lamp = self.lamp_power * cos_n * spot / np.maximum(r[:, :, 0], 0.3) ** 2
+        beta = np.asarray(self.attenuation, dtype=np.float64) * s
         ambient_tint = np.exp(-beta * self.water_depth_m)
-        light = render.light[:, :, None]
-        lit = (1 - w) * light + w * (0.35 * light * ambient_tint + lamp[:, :, None] * np.exp(-beta * r))
-        direct = render.albedo * lit * np.exp(-beta * r)
+        kernels: Any = _k
+        direct, spot = kernels.underwater_direct(
+            render.albedo, render.light, render.normals, render.directions, render.range_m,
+            _optical_axis(ctx).astype(np.float64), beta, ambient_tint, self.lamp_power, w, _FAR_M,
+        )
         # Forward scatter: a blur that grows with distance (blend toward a blurred copy).
-        sigma = 1.2 * s * _scale_px(ctx.camera)
-        blurred = cv2.GaussianBlur(direct, (0, 0), sigma)
-        mix = np.clip(1.0 - np.exp(-0.2 * s * r), 0.0, 0.85)
-        img = direct * (1 - mix) + blurred * mix
-        veil = np.asarray(self.backscatter, dtype=np.float32) * np.float32(min(s, 2.0))
-        veil_spatial = (0.4 + 0.6 * spot)[:, :, None]
-        img = img + veil * veil_spatial * (1.0 - np.exp(-beta[1] * 2.0 * r))
-        img = self._marine_snow(img.astype(np.float32), ctx, s)
+        blurred = cv2.GaussianBlur(direct, (0, 0), 1.2 * s * _scale_px(ctx.camera))
+        veil = np.asarray(self.backscatter, dtype=np.float64) * min(s, 2.0)
+        img = kernels.underwater_scatter(direct, blurred, render.range_m, spot, float(beta[1]), veil, s, _FAR_M)
+        img = self._marine_snow(img, ctx, s)
         # Low light: the sensor sees less, gain brings it back partly (noise grows).
-        dim = 1.0 / (1.0 + 0.7 * w)
-        img = _sensor_noise(img * np.float32(dim), ctx.rng, 0.003 * s, 0.008 * s)
-        return np.asarray(img * np.float32(1.0 + 0.35 * w), dtype=np.float32)
+        return _sensor_noise(img, ctx.rng, 0.003 * s, 0.008 * s, 1.0 / (1.0 + 0.7 * w), 1.0 + 0.35 * w)
 
     def _marine_snow(self, img: F32, ctx: FrameContext, s: float) -> F32:
         h, w = img.shape[:2]
@@ -161,7 +159,7 @@ class Indoor:
     """Dim warehouse: exposure ``exposure_s`` at strength 1 (motion blur), dim warm light."""
 
     exposure_s: float = 0.03
-    taps: int = 9
+    taps: int = 12
 
     def apply(self, render: RenderOutput, ctx: FrameContext, strength: float) -> F32:
         s = float(strength)
@@ -175,34 +173,43 @@ class Indoor:
         rho2 = ((xx - ctx.camera.cx) / (0.5 * wd)) ** 2 + ((yy - ctx.camera.cy) / (0.5 * wd)) ** 2
         vignette = (1.0 - 0.3 * w * rho2).clip(0.2, 1.0)
         warm = (1 - w) + w * np.array([1.0, 0.86, 0.66], dtype=np.float32)
-        dim = 1.0 / (1.0 + 3.0 * w)
-        img = img * (vignette[:, :, None] * warm * np.float32(dim))
-        img = _sensor_noise(img.astype(np.float32), ctx.rng, 0.003 * s, 0.006 * s)
-        return np.asarray(img * np.float32(1.0 + 1.4 * w), dtype=np.float32)
+        img = img * (vignette[:, :, None] * warm * np.float32(1.0 / (1.0 + 3.0 * w)))
+        return _sensor_noise(img.astype(np.float32), ctx.rng, 0.003 * s, 0.006 * s, 1.0, 1.0 + 1.4 * w)
 
     def _motion_blur(self, img: F32, render: RenderOutput, ctx: FrameContext, exposure: float) -> F32:
         """Average of the image seen over the exposure, centred on the frame's time.
 
         The point seen at pixel p moves to q_dt = project(pose(dt), X(p)); the image at dt is
-        sampled at p - (q_dt - p) (first order), for ``taps`` times across the exposure.
+        sampled at p - (q_dt - p) (first order), at enough times across the exposure that
+        consecutive samples are about a pixel apart (at most ``taps``); between the exposure's
+        two ends the displacement is taken as linear in time.
         """
         if exposure <= 0:
             return img
         cam = ctx.camera
         h, w = img.shape[:2]
-        pts = np.where(render.hit[:, :, None], render.points, 0.0).reshape(-1, 3)
         uu, vv = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+        image_flow: Any = _k.image_flow
+
+        def flow(dt: float) -> tuple[F32, F32]:
+            cam_from_world = ctx.pose_at(dt).inverse()
+            fu, fv = image_flow(
+                render.points, render.hit, cam_from_world.rotation, cam_from_world.translation,
+                cam.fx, cam.fy, cam.cx, cam.cy,
+            )
+            return np.asarray(fu), np.asarray(fv)
+
+        # The exposure is short: the flow is linear in time between its two ends.
+        fu1, fv1 = flow(0.5 * exposure)
+        fu0, fv0 = flow(-0.5 * exposure)
+        streak = float(np.sqrt((fu1 - fu0) ** 2 + (fv1 - fv0) ** 2).max())  # pixels
+        taps = int(np.clip(np.ceil(streak) + 1, 2, self.taps))
         acc = np.zeros_like(img)
-        for dt in np.linspace(-0.5 * exposure, 0.5 * exposure, self.taps):
-            cam_from_world = ctx.pose_at(float(dt)).inverse()
-            pc = pts @ cam_from_world.rotation.T + cam_from_world.translation
-            z = np.maximum(pc[:, 2], 1e-6)
-            u = (cam.fx * pc[:, 0] / z + cam.cx).reshape(h, w).astype(np.float32)
-            v = (cam.fy * pc[:, 1] / z + cam.cy).reshape(h, w).astype(np.float32)
-            du = np.where(render.hit, u - uu, 0.0).astype(np.float32)
-            dv = np.where(render.hit, v - vv, 0.0).astype(np.float32)
-            acc += cv2.remap(img, uu - du, vv - dv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        return np.asarray(acc / np.float32(self.taps), dtype=np.float32)
+        for a in np.linspace(0.0, 1.0, taps, dtype=np.float32):
+            fu = fu0 + a * (fu1 - fu0)
+            fv = fv0 + a * (fv1 - fv0)
+            acc += cv2.remap(img, uu - fu, vv - fv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        return np.asarray(acc / np.float32(taps), dtype=np.float32)
 
 
 @dataclass(frozen=True)

@@ -320,7 +320,8 @@ def _gt_samples(epoch_ns: int, times_s: F64, poses: list[Pose]) -> list[PoseSamp
     return out
 
 
-def _versions() -> dict[str, str]:
+def software_versions() -> dict[str, str]:
+    """Versions of what the simulation depends on (recorded in scene.json)."""
     import cv2
     import numba
     import scipy
@@ -432,7 +433,7 @@ def _scene_record(plan: SynthPlan, scene: Scene, imu: ImuData, paths: dict[str, 
         "strength": cfg.resolved_strength,
         "map_strength": cfg.resolved_map_strength,
         "environment": ENVIRONMENTS[cfg.env].description,
-        "versions": _versions(),
+        "versions": software_versions(),
         "camera": {
             "width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
             "distortion_model": "none", "frame_id": CAMERA_FRAME,

@@ -227,42 +227,51 @@ def underwater(ctx: SiteContext) -> Layers:
     rocks = _blob_field(hg, blobs, lumps)
     heights = (base + ripples + rocks).astype(np.float64)
 
-    rocks_t = _resample(rocks, hg, tg)
-    ripples_t = _resample(ripples, hg, tg)
     shape = tg.shape
     sand = linear_from_srgb([0.78, 0.74, 0.62])
     silt = linear_from_srgb([0.50, 0.52, 0.38])
     rock_col = linear_from_srgb([0.45, 0.42, 0.38])
-    fine = fbm(shape, _cells(tg, 0.05), rng, octaves=4)
-    mid = fbm(shape, _cells(tg, 0.4), rng, octaves=3)
-    grain = fbm(shape, _cells(tg, 0.012), rng, octaves=2)
-    albedo = sand[None, None, :] * (1.0 + 0.05 * fine + 0.08 * mid + 0.07 * grain)[:, :, None]
-    albedo *= _speckles(shape, _cells(tg, 0.006), rng, 0.25)[:, :, None]
+    # Sand: low contrast at every scale, grit specks, darker debris in the ripple troughs.
+    m_sand = 1.0 + 0.05 * fbm(shape, _cells(tg, 0.05), rng, octaves=4)
+    m_sand += 0.08 * fbm(shape, _cells(tg, 0.4), rng, octaves=3)
+    m_sand += 0.07 * fbm(shape, _cells(tg, 0.012), rng, octaves=2)
+    m_sand *= _speckles(shape, _cells(tg, 0.006), rng, 0.25)
+    m_sand *= 1.0 - 12.0 * np.clip(-_resample(ripples, hg, tg), 0, None)
+    # Silt / weed patches: darker, greener, more textured.
     patch = smoothstep(0.2, 0.9, fbm(shape, _cells(tg, 1.5), rng, octaves=3))
-    patch_tex = 1.0 + 0.3 * fbm(shape, _cells(tg, 0.03), rng, octaves=4)
-    albedo = albedo * (1 - patch[:, :, None]) + (silt[None, None, :] * patch_tex[:, :, None]) * patch[:, :, None]
-    albedo *= (1.0 - 1.2 * np.clip(-ripples_t, 0, None) / 0.008 * 0.08)[:, :, None]  # debris in troughs
+    m_silt = (1.0 + 0.3 * fbm(shape, _cells(tg, 0.03), rng, octaves=4)) * patch
+    m_sand *= 1.0 - patch
+    del patch
+    albedo = m_sand[:, :, None] * sand + m_silt[:, :, None] * silt
+    del m_sand, m_silt
     # Concrete slabs: a man-made, repetitive patch inside the surveyed area.
-    x, y = tg.node_xy()
     sx0, sy0, sx1, sy1 = ctx.survey_xy
     cx, cy = rng.uniform(sx0, sx1), rng.uniform(sy0, sy1)
     half = 0.22 * min(sx1 - sx0, sy1 - sy0) + 0.3
     ang = rng.uniform(0, np.pi / 2)
-    grout, jitter = _tile_pattern(x - cx, y - cy, 0.3, 0.02, ang, rng)
-    ca, sa = np.cos(ang), np.sin(ang)
-    du = np.abs((x - cx) * ca + (y - cy) * sa)
-    dv = np.abs(-(x - cx) * sa + (y - cy) * ca)
-    inside = (1.0 - smoothstep(half - 0.02, half + 0.02, np.maximum(du, dv).astype(np.float32)))
-    slab = linear_from_srgb([0.62, 0.62, 0.58])[None, None, :] * (
-        1.0 + 0.08 * jitter + 0.12 * fine
-    )[:, :, None] * (1.0 - 0.55 * grout)[:, :, None]
-    albedo = albedo * (1 - inside[:, :, None]) + slab * inside[:, :, None]
+    loc = _local(tg, cx, cy, half * np.sqrt(2) + 0.05)
+    if loc is not None:
+        rs, cs, lx, ly = loc
+        grout, jitter = _tile_pattern(lx - cx, ly - cy, 0.3, 0.02, ang, rng)
+        ca, sa = np.cos(ang), np.sin(ang)
+        du = np.abs((lx - cx) * ca + (ly - cy) * sa)
+        dv = np.abs(-(lx - cx) * sa + (ly - cy) * ca)
+        inside = 1.0 - smoothstep(half - 0.02, half + 0.02, np.maximum(du, dv).astype(np.float32))
+        wear = fbm(inside.shape, _cells(tg, 0.05), rng, octaves=4)
+        slab = (1.0 + 0.08 * jitter + 0.12 * wear) * (1.0 - 0.55 * grout)
+        _blend(albedo, rs, cs, inside, slab[:, :, None] * linear_from_srgb([0.62, 0.62, 0.58]))
     # Rocks: darker, mottled, with encrusting spots.
-    rock_mask = smoothstep(0.004, 0.02, rocks_t)[:, :, None]
-    mottle = 1.0 + 0.35 * fbm(shape, _cells(tg, 0.05), rng, octaves=4)
-    tint = 1.0 + 0.12 * fbm(shape, _cells(tg, 0.2), rng, octaves=2)
-    rock_alb = rock_col[None, None, :] * (mottle * tint)[:, :, None]
-    albedo = albedo * (1 - rock_mask) + rock_alb * rock_mask
+    for blob in blobs:
+        loc = _local(tg, blob.x, blob.y, 1.8 * max(blob.ra, blob.rb))
+        if loc is None:
+            continue
+        rs, cs, lx, ly = loc
+        sub = GridSpec((float(lx[0, 0]), float(ly[0, 0])), tg.cell, (ly.shape[0], lx.shape[1]))
+        mask = smoothstep(0.004, 0.02, _resample(rocks, hg, sub))
+        mottle = (1.0 + 0.35 * fbm(sub.shape, _cells(tg, 0.05), rng, octaves=4)) * (
+            1.0 + 0.12 * fbm(sub.shape, _cells(tg, 0.2), rng, octaves=2)
+        )
+        _blend(albedo, rs, cs, mask, mottle[:, :, None] * rock_col)
     # Shells, pebbles and weed tufts: sparse, distinct, many scales.
     sb = ctx.texel_grid.bounds_xy
     pts = _uniform_points(rng, sb, density=45.0)
@@ -272,9 +281,10 @@ def underwater(ctx: SiteContext) -> Layers:
     )
     cols = palette[rng.integers(0, len(palette), len(pts))] * rng.uniform(0.8, 1.1, (len(pts), 1)).astype(np.float32)
     _splat_discs(albedo, tg, pts, radii, cols.astype(np.float32), rng)
+    np.clip(albedo, 0.0, 1.0, out=albedo)
     return Layers(
         heights=heights,
-        albedo=np.clip(albedo, 0.0, 1.0).astype(np.float32),
+        albedo=albedo.astype(np.float32, copy=False),
         lighting=Lighting(75.0, rng.uniform(0, 360), sun=0.55, ambient=0.45, shadows=False),
         info={"rocks": len(blobs), "pebbles": len(pts), "slab_patch_xy": [float(cx), float(cy), float(half)]},
     )
@@ -381,6 +391,26 @@ def _stencils(albedo: F32, grid: GridSpec, rng: np.random.Generator, density: fl
         patch[:] = patch * (1 - a) + col[None, None, :] * a
 
 
+def _local(
+    grid: GridSpec, cx: float, cy: float, radius: float
+) -> tuple[slice, slice, F64, F64] | None:
+    """The window of ``grid`` within ``radius`` metres of (cx, cy): slices and the world x
+    (1, w) and y (h, 1) of its nodes; None outside."""
+    win = window(((cy - grid.origin_xy[1]) / grid.cell, (cx - grid.origin_xy[0]) / grid.cell), radius / grid.cell, grid.shape)
+    if win is None:
+        return None
+    rs, cs, dr, dc = win
+    return rs, cs, cx + dc * grid.cell, cy + dr * grid.cell
+
+
+def _blend(albedo: F32, rs: slice, cs: slice, alpha: F32, colour: F32) -> None:
+    """albedo[rs, cs] = lerp(albedo, colour, alpha) in place; alpha (h, w), colour (3,) or (h, w, 3)."""
+    patch = albedo[rs, cs]
+    a = alpha[:, :, None]
+    patch *= 1.0 - a
+    patch += a * colour
+
+
 def indoor(ctx: SiteContext) -> Layers:
     """A warehouse floor: repetitive tiles (with per-tile marbling), tape lines, rugs, and
     boxes with labels (sparse distinct objects); ceiling lamps light it unevenly."""
@@ -398,58 +428,71 @@ def indoor(ctx: SiteContext) -> Layers:
     x, y = tg.node_xy()
     ang = rng.uniform(-0.1, 0.1)
     grout, jitter = _tile_pattern(x, y, 0.45, 0.008, ang, rng)
-    marble = fbm(shape, _cells(tg, 0.08), rng, octaves=5)
-    floor = linear_from_srgb([0.7, 0.68, 0.64])[None, None, :] * (
-        1.0 + 0.06 * jitter + 0.07 * marble + 0.04 * fbm(shape, _cells(tg, 1.5), rng, octaves=2)
-    )[:, :, None]
-    floor *= (1.0 - 0.6 * grout)[:, :, None]
-    albedo = floor
-    # Tape lines (yellow), a few rugs with stripes.
+    shade = 1.0 + 0.06 * jitter + 0.07 * fbm(shape, _cells(tg, 0.08), rng, octaves=5)
+    shade += 0.04 * fbm(shape, _cells(tg, 1.5), rng, octaves=2)
+    shade *= 1.0 - 0.6 * grout
+    albedo = shade[:, :, None] * linear_from_srgb([0.7, 0.68, 0.64])[None, None, :]
+    del shade, grout, jitter
+    # Tape lines (yellow) across the floor.
+    tape = linear_from_srgb([0.85, 0.7, 0.1])
+    xf, yf = x.astype(np.float32), y.astype(np.float32)
     for _ in range(3):
         a = rng.uniform(0, np.pi)
-        off = rng.uniform(-2, 2)
-        dist = np.abs(x * np.cos(a) + y * np.sin(a) - off)
-        m = (1.0 - smoothstep(0.025, 0.03, dist.astype(np.float32)))[:, :, None]
-        albedo = albedo * (1 - m) + linear_from_srgb([0.85, 0.7, 0.1])[None, None, :] * m
+        off = np.float32(rng.uniform(-2, 2))
+        dist = np.abs(xf * np.float32(np.cos(a)) + yf * np.float32(np.sin(a)) - off)
+        rows, cols = np.nonzero(dist < 0.031)
+        if len(rows):
+            rs, cs = slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1)
+            _blend(albedo, rs, cs, 1.0 - smoothstep(0.025, 0.03, dist[rs, cs]), tape)
+    # Rugs with stripes.
     sx0, sy0, sx1, sy1 = ctx.survey_xy
     for _ in range(max(1, int(rng.poisson(0.04 * (sx1 - sx0 + 2) * (sy1 - sy0 + 2))))):
         rx, ry = rng.uniform(sx0, sx1), rng.uniform(sy0, sy1)
         hw, hl, a = rng.uniform(0.4, 0.9), rng.uniform(0.3, 0.6), rng.uniform(0, np.pi)
-        u = (x - rx) * np.cos(a) + (y - ry) * np.sin(a)
-        v = -(x - rx) * np.sin(a) + (y - ry) * np.cos(a)
-        m = (1.0 - smoothstep(0.0, 0.01, (np.maximum(np.abs(u) - hw, np.abs(v) - hl)).astype(np.float32)))[:, :, None]
+        loc = _local(tg, rx, ry, np.hypot(hw, hl) + 0.02)
+        if loc is None:
+            continue
+        rs, cs, lx, ly = loc
+        u = (lx - rx) * np.cos(a) + (ly - ry) * np.sin(a)
+        v = -(lx - rx) * np.sin(a) + (ly - ry) * np.cos(a)
+        m = 1.0 - smoothstep(0.0, 0.01, (np.maximum(np.abs(u) - hw, np.abs(v) - hl)).astype(np.float32))
         col = linear_from_srgb(rng.uniform(0.15, 0.7, 3))
         stripes = (0.5 + 0.5 * np.sign(np.sin(2 * np.pi * u / rng.uniform(0.05, 0.15)))).astype(np.float32)
-        rug = col[None, None, :] * (0.7 + 0.3 * stripes + 0.1 * fbm(shape, _cells(tg, 0.03), rng, octaves=3))[:, :, None]
-        albedo = albedo * (1 - m) + rug * m
+        weave = fbm(m.shape, _cells(tg, 0.03), rng, octaves=3)
+        _blend(albedo, rs, cs, m, (0.7 + 0.3 * stripes + 0.1 * weave)[:, :, None] * col)
     _stencils(albedo, tg, rng, density=0.35)
     # Scuffs: low-contrast dark strokes.
     pts = _uniform_points(rng, tg.bounds_xy, density=6.0)
     radii = np.exp(rng.uniform(np.log(0.01), np.log(0.05), len(pts)))
     _splat_discs(albedo, tg, pts, radii, (albedo[0, 0][None, :] * 0.75).repeat(len(pts), 0).astype(np.float32), rng)
     # Boxes: cardboard tops with labels and barcodes.
-    box_t = _resample(box_h, hg, tg)
-    on_box = smoothstep(0.01, 0.05, box_t)[:, :, None]
-    card = linear_from_srgb([0.62, 0.47, 0.3])[None, None, :] * (1.0 + 0.1 * fbm(shape, _cells(tg, 0.03), rng, octaves=4))[:, :, None]
-    albedo = albedo * (1 - on_box) + card * on_box
+    card = linear_from_srgb([0.62, 0.47, 0.3])
     for bx, by, hw, hl, a, _h in boxes:
+        loc = _local(tg, bx, by, np.hypot(hw, hl) + 0.08)
+        if loc is None:
+            continue
+        rs, cs, lx, ly = loc
+        box_t = _resample(box_h, hg, GridSpec((float(lx[0, 0]), float(ly[0, 0])), tg.cell, (ly.shape[0], lx.shape[1])))
+        on_box = smoothstep(0.01, 0.05, box_t)
+        grain = 1.0 + 0.1 * fbm(on_box.shape, _cells(tg, 0.03), rng, octaves=4)
+        _blend(albedo, rs, cs, on_box, grain[:, :, None] * card)
         lw, ll = hw * rng.uniform(0.3, 0.6), hl * rng.uniform(0.3, 0.6)
         ox, oy = rng.uniform(-0.3, 0.3) * hw, rng.uniform(-0.3, 0.3) * hl
-        u = (x - bx) * np.cos(a) + (y - by) * np.sin(a) - ox
-        v = -(x - bx) * np.sin(a) + (y - by) * np.cos(a) - oy
+        u = (lx - bx) * np.cos(a) + (ly - by) * np.sin(a) - ox
+        v = -(lx - bx) * np.sin(a) + (ly - by) * np.cos(a) - oy
         lab = (np.maximum(np.abs(u) - lw, np.abs(v) - ll) < 0).astype(np.float32)
         bars = (np.sin(u * rng.uniform(150, 300) + 3 * np.sin(u * 37)) > 0.3) & (np.abs(v) < 0.5 * ll)
-        label = np.where(bars, 0.05, 0.9).astype(np.float32)[:, :, None] * np.ones(3, np.float32)
-        lab3 = lab[:, :, None]
-        albedo = albedo * (1 - lab3) + label * lab3
+        ink = np.where(bars, 0.05, 0.9).astype(np.float32)
+        _blend(albedo, rs, cs, lab, ink[:, :, None] * np.ones(3, np.float32))
     # Ceiling lamps on a grid: a static pattern of light pools.
     lamp_pitch = 2.5
-    lx = (x / lamp_pitch) - np.floor(x / lamp_pitch) - 0.5
-    ly = (y / lamp_pitch) - np.floor(y / lamp_pitch) - 0.5
-    pools = (0.55 + 0.45 * np.exp(-(lx * lx + ly * ly) / 0.08)).astype(np.float32)
+    px = (xf / lamp_pitch) - np.floor(xf / lamp_pitch) - 0.5
+    py = (yf / lamp_pitch) - np.floor(yf / lamp_pitch) - 0.5
+    pools = (0.55 + 0.45 * np.exp(-(px * px + py * py) / 0.08)).astype(np.float32)
+    np.clip(albedo, 0.0, 1.0, out=albedo)
     return Layers(
         heights=heights,
-        albedo=np.clip(albedo, 0.0, 1.0).astype(np.float32),
+        albedo=albedo.astype(np.float32, copy=False),
         lighting=Lighting(90.0, 0.0, sun=0.45, ambient=0.55, shadows=False),
         light_pattern=pools,
         info={"boxes": len(boxes)},

@@ -7,8 +7,9 @@ import itertools
 import numpy as np
 import pytest
 
-from logproc.synth import ENVIRONMENTS, FrameContext, RenderOutput, Scene, SynthPlan, render
+from logproc.synth import ENVIRONMENTS, FrameContext, RenderOutput, Scene, SynthPlan
 from logproc.synth.environment import srgb8_from_linear
+from logproc.synth.render import render
 
 
 def _ctx(plan: SynthPlan, t: float, seed: int = 0) -> FrameContext:

@@ -7,7 +7,8 @@ import cv2
 import numpy as np
 
 from logproc.geometry import Pose
-from logproc.synth import Scene, SynthPlan, render, render_frame
+from logproc.synth import Scene, SynthPlan, render_frame
+from logproc.synth.render import render
 
 
 def test_depth_maps_of_two_frames_agree(small_plan: SynthPlan, small_scene: Scene) -> None:
