@@ -60,6 +60,10 @@ class EnhancerConfig:
     channels: int = 64
     num_blocks: int = 3
     downscale: int = 4  # pixel-unshuffle factor r; 1 = the paper's full-resolution f
+    # f's output is scaled by this constant: with Adam every weight moves by ~lr per step, and
+    # unscaled, one step at lr 1e-4 changed a murky frame by ~10 % of its contrast (RMS 0.0025
+    # against a gray std of 0.027), far outside the region where the gradient holds.
+    residual_scale: float = 0.1
 
     def __post_init__(self) -> None:
         if self.channels < 1 or self.num_blocks < 0 or self.downscale < 1:
@@ -67,6 +71,8 @@ class EnhancerConfig:
                 f"invalid enhancer architecture {self}",
                 hint="channels >= 1, num_blocks >= 0, downscale >= 1",
             )
+        if not self.residual_scale > 0:
+            raise EnhanceError(f"residual_scale must be > 0, got {self.residual_scale}")
 
 
 class _ResidualBlock(nn.Module):
@@ -109,7 +115,7 @@ class ResidualEnhancer(nn.Module):
             mode = "reflect" if min(h, w) > max(pad_h, pad_w) else "replicate"
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
         y = F.pixel_unshuffle(x, r) if r > 1 else x
-        y = self.tail(self.blocks(F.relu(self.head(y))))
+        y = self.tail(self.blocks(F.relu(self.head(y)))) * self.config.residual_scale
         y = F.pixel_shuffle(y, r) if r > 1 else y
         out: torch.Tensor = y[..., :h, :w]
         return out

@@ -1,0 +1,127 @@
+"""``logproc enhancer train REC [REC ...] -o ENHANCER.pt`` and ``logproc enhancer info FILE``.
+
+Trains the self-supervised image enhancer (see :mod:`logproc.stages.enhance`) on the frames of
+the given recordings; no clean images are needed. Checkpoints every epoch; rerunning the same
+command resumes (or returns at once when the training is finished).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+HELP = "train the self-supervised image enhancer on recordings (or show an enhancer file)"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    actions = parser.add_subparsers(dest="enhancer_action", metavar="ACTION", required=True)
+    train = actions.add_parser(
+        "train",
+        help="train an enhancer on the frames of one or more recordings",
+        description="Train the residual enhancer I = I' + f(I') self-supervised: random "
+        "homographies of each frame, matched by a frozen XFeat + LighterGlue (or ALIKED + "
+        "LightGlue), loss = matcher assignment NLL + lambda * mean squared change.",
+    )
+    _common(train)
+    train.add_argument("recordings", nargs="+", metavar="REC", help="recordings to train on")
+    train.add_argument("-o", "--output", type=Path, required=True, metavar="ENHANCER.pt")
+    train.add_argument("--epochs", type=int, default=10, help="epochs (default 10)")
+    train.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (default 1e-4)")
+    train.add_argument(
+        "--lambda",
+        dest="lambda_change",
+        type=float,
+        default=1.0,
+        help="weight of the mean squared change from the input (default 1)",
+    )
+    train.add_argument(
+        "--max-frames", type=int, default=500, help="frames used, evenly spaced (default 500)"
+    )
+    train.add_argument(
+        "--size", type=int, default=480, help="longest side frames are resized to (default 480)"
+    )
+    train.add_argument(
+        "--crop", type=int, default=256, help="training crop side, multiple of 32 (default 256)"
+    )
+    train.add_argument(
+        "--steps-per-epoch",
+        type=int,
+        default=160,
+        help="frames drawn per epoch (default 160; 0: every frame)",
+    )
+    train.add_argument("--max-keypoints", type=int, default=256, help="keypoints per view")
+    train.add_argument("--extractor", choices=("xfeat", "aliked"), default="xfeat")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument(
+        "--downscale",
+        type=int,
+        default=4,
+        help="the CNN runs pixel-unshuffled by this factor (1: full resolution, the paper's)",
+    )
+    train.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
+    train.add_argument(
+        "--no-resume", action="store_true", help="start over even if the output exists"
+    )
+    info = actions.add_parser("info", help="show an enhancer file's configuration and data")
+    _common(info)
+    info.add_argument("model", type=Path, metavar="ENHANCER.pt")
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    # SUPPRESS: given before the action, the outer parser's value must not be overwritten
+    parser.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS)
+    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.enhancer_action == "info":
+        return _info(args)
+    from logproc.models.enhancer import EnhancerConfig, load_checkpoint
+    from logproc.stages.enhance import TrainConfig, train_enhancer
+
+    config = TrainConfig(
+        epochs=args.epochs,
+        lr=args.lr,
+        lambda_change=args.lambda_change,
+        seed=args.seed,
+        size=args.size,
+        crop=args.crop,
+        max_frames=args.max_frames if args.max_frames > 0 else None,
+        steps_per_epoch=args.steps_per_epoch if args.steps_per_epoch > 0 else None,
+        extractor=args.extractor,
+        max_keypoints=args.max_keypoints,
+        model=dataclasses.replace(EnhancerConfig(), downscale=args.downscale),
+        device=args.device,
+    )
+    out = train_enhancer(
+        args.recordings, config, args.output, resume=not args.no_resume, quiet=args.quiet
+    )
+    checkpoint = load_checkpoint(out)
+    if not args.quiet:
+        last = checkpoint.loss_history[-1] if checkpoint.loss_history else float("nan")
+        print(
+            f"enhancer -> {out} (epoch {checkpoint.epoch}/{config.epochs}, "
+            f"{checkpoint.data.frame_count} frames, last epoch loss {last:.4f})",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from logproc.models.enhancer import load_checkpoint
+
+    ck = load_checkpoint(args.model)
+    print(f"enhancer {args.model}")
+    print(f"  architecture: {dataclasses.asdict(ck.model_config)}")
+    print(f"  trained: epoch {ck.epoch}, step {ck.step}, seed {ck.seed}")
+    if ck.loss_history:
+        print("  loss per epoch: " + ", ".join(f"{x:.4f}" for x in ck.loss_history))
+    print(f"  data: {ck.data.frame_count} frames")
+    for rec in ck.data.recordings:
+        print(f"    {rec.path}: {rec.frames} frames, sha256 {rec.sha256[:16]}")
+    config = {k: v for k, v in ck.train_config.items() if k != "model"}
+    print("  config: " + ", ".join(f"{k}={v}" for k, v in sorted(config.items())))
+    print("  versions: " + ", ".join(f"{k} {v}" for k, v in sorted(ck.versions.items())))
+    return 0

@@ -1,0 +1,595 @@
+"""The enhance stage: classical baselines and the learned, self-supervised enhancer.
+
+Applying: ``enhancer = make_enhancer(EnhanceConfig(method="clahe"))`` then
+``enhance_frames(frames, enhancer)`` yields the frames with enhanced images (same stamps,
+topic, camera). Methods are an explicit registry (:data:`ENHANCERS`): ``none``, ``clahe``,
+``grayworld`` and ``learned`` (a model file from :func:`train_enhancer`).
+
+Training (the paper's method, no clean images needed): for each frame, draw a seeded random
+homography, enhance the frame crop and its warp, detect + match both with the frozen
+detector and matcher (gradients flow to the image through
+:mod:`logproc.models.differentiable`), take the true matches and unmatched keypoints from the
+homography, and minimise the matcher's assignment NLL (matches + dustbins) plus
+``lambda_change`` times the mean squared change from the input; Adam.
+
+CPU budget choices (see ``benchmarks/enhance_train_speed.py``; ~500 frames at <= 480 px must
+train in <= 10 min on a 2-core CPU): the network's residual branch runs pixel-unshuffled by
+4 (the enhancer's ``downscale``; ~95 % of a step was the full-resolution 64-channel CNN),
+training uses ``crop`` x ``crop`` crops of the frames, each epoch draws ``steps_per_epoch``
+frames (without replacement, seeded), and the detector keeps ``max_keypoints`` = 256.
+The matcher runs all its layers (it costs little next to the CNN).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from logproc.errors import EnhanceError
+from logproc.models.enhancer import (
+    Checkpoint,
+    DataIdentity,
+    EnhancerConfig,
+    RecordingIdentity,
+    ResidualEnhancer,
+    content_hash,
+    enhance_array,
+    load_checkpoint,
+    resolve_device,
+    save_checkpoint,
+    versions,
+)
+from logproc.progress import Progress
+from logproc.records import Frame
+
+__all__ = [
+    "ENHANCERS",
+    "ClaheEnhancer",
+    "EnhanceConfig",
+    "Enhancer",
+    "GrayWorldEnhancer",
+    "LearnedEnhancer",
+    "NoEnhancer",
+    "TrainConfig",
+    "enhance_frames",
+    "load_training_frames",
+    "make_enhancer",
+    "prepare_enhancer",
+    "random_homography_pair",
+    "train_enhancer",
+    "train_enhancer_on_images",
+]
+
+Image = NDArray[np.uint8]
+
+
+# --------------------------------------------------------------------------- applying
+
+
+class Enhancer(Protocol):
+    """Turns one uint8 image, (H, W) mono or (H, W, 3) RGB, into one of the same shape."""
+
+    name: str
+
+    def enhance(self, image: Image) -> Image: ...
+
+    def describe(self) -> dict[str, str]:
+        """Configuration recorded in outputs."""
+        ...
+
+
+@dataclass(frozen=True)
+class EnhanceConfig:
+    """Which enhancer to apply. ``model`` is the file for ``method="learned"``."""
+
+    method: str = "none"  # none | clahe | grayworld | learned
+    model: str | None = None
+    clahe_clip_limit: float = 2.0
+    clahe_tiles: int = 8
+    device: str = "auto"
+
+
+class NoEnhancer:
+    """The identity: the raw images."""
+
+    name = "none"
+
+    def enhance(self, image: Image) -> Image:
+        return image
+
+    def describe(self) -> dict[str, str]:
+        return {"method": self.name}
+
+
+class ClaheEnhancer:
+    """Contrast-limited adaptive histogram equalisation of the lightness (CIE L*a*b* L)."""
+
+    name = "clahe"
+
+    def __init__(self, clip_limit: float = 2.0, tiles: int = 8) -> None:
+        self.clip_limit = clip_limit
+        self.tiles = tiles
+        self._clahe = cv2.createCLAHE(clipLimit=clip_limit, tileGridSize=(tiles, tiles))
+
+    def enhance(self, image: Image) -> Image:
+        if image.ndim == 2:
+            return np.asarray(self._clahe.apply(image), dtype=np.uint8)
+        lab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB)
+        lab[..., 0] = self._clahe.apply(np.ascontiguousarray(lab[..., 0]))
+        return np.asarray(cv2.cvtColor(lab, cv2.COLOR_LAB2RGB), dtype=np.uint8)
+
+    def describe(self) -> dict[str, str]:
+        return {"method": self.name, "clip_limit": str(self.clip_limit), "tiles": str(self.tiles)}
+
+
+class GrayWorldEnhancer:
+    """Gray-world white balance: scale each channel so its mean is the mean of all channels."""
+
+    name = "grayworld"
+
+    def enhance(self, image: Image) -> Image:
+        if image.ndim == 2:
+            return image
+        rgb = image.astype(np.float32)
+        means = rgb.reshape(-1, 3).mean(axis=0)
+        gains = means.mean() / np.maximum(means, 1.0)
+        out: Image = np.clip(rgb * gains + 0.5, 0, 255).astype(np.uint8)
+        return out
+
+    def describe(self) -> dict[str, str]:
+        return {"method": self.name}
+
+
+class LearnedEnhancer:
+    """The trained residual CNN of an enhancer file (CUDA when available)."""
+
+    name = "learned"
+
+    def __init__(self, model_path: str | Path, device: str = "auto") -> None:
+        self.model_path = Path(model_path)
+        self.device = resolve_device(device)
+        self.checkpoint = load_checkpoint(self.model_path)
+        try:
+            self.model = self.checkpoint.model(self.device)
+        except RuntimeError as err:
+            raise EnhanceError(
+                f"weights do not fit the recorded architecture: {err}", path=self.model_path
+            ) from err
+
+    def enhance(self, image: Image) -> Image:
+        return enhance_array(self.model, image, self.device)
+
+    def describe(self) -> dict[str, str]:
+        return {
+            "method": self.name,
+            "model": str(self.model_path),
+            "epoch": str(self.checkpoint.epoch),
+            "trained_on": ",".join(r.sha256[:12] for r in self.checkpoint.data.recordings),
+        }
+
+
+def _none(config: EnhanceConfig) -> Enhancer:
+    return NoEnhancer()
+
+
+def _clahe(config: EnhanceConfig) -> Enhancer:
+    return ClaheEnhancer(config.clahe_clip_limit, config.clahe_tiles)
+
+
+def _grayworld(config: EnhanceConfig) -> Enhancer:
+    return GrayWorldEnhancer()
+
+
+def _learned(config: EnhanceConfig) -> Enhancer:
+    if not config.model:
+        raise EnhanceError(
+            "the learned enhancer needs a model file",
+            hint="train one with `logproc enhancer train REC -o ENHANCER.pt` and pass it",
+        )
+    return LearnedEnhancer(config.model, config.device)
+
+
+#: method name -> factory. Explicit: a new method is one line here.
+ENHANCERS: Mapping[str, Callable[[EnhanceConfig], Enhancer]] = {
+    "none": _none,
+    "clahe": _clahe,
+    "grayworld": _grayworld,
+    "learned": _learned,
+}
+
+
+def make_enhancer(config: EnhanceConfig) -> Enhancer:
+    """The enhancer ``config`` names; :class:`EnhanceError` for an unknown method."""
+    try:
+        factory = ENHANCERS[config.method]
+    except KeyError:
+        raise EnhanceError(
+            f"unknown enhancement method {config.method!r}",
+            hint=f"choose one of {', '.join(ENHANCERS)}",
+        ) from None
+    return factory(config)
+
+
+def enhance_frames(frames: Iterable[Frame], enhancer: Enhancer) -> Iterator[Frame]:
+    """The frames with their images enhanced; every other field unchanged. Lazy."""
+    for frame in frames:
+        yield dataclasses.replace(frame, image=enhancer.enhance(frame.image))
+
+
+def prepare_enhancer(
+    method: str,
+    model: str | Path | None = None,
+    *,
+    train_on: Sequence[str | Path] = (),
+    work_dir: str | Path | None = None,
+    train_config: TrainConfig | None = None,
+    device: str = "auto",
+    quiet: bool = False,
+) -> Enhancer:
+    """The enhancer a recipe asks for (``method``, ``model``).
+
+    For ``learned`` without a model file, train one on ``train_on`` (the map recording) into
+    ``work_dir / "enhancer-<config hash>.pt"``; an existing file of the same configuration and
+    data is reused (training resumes or is skipped).
+    """
+    if method != "learned" or model:
+        return make_enhancer(
+            EnhanceConfig(method=method, model=str(model) if model else None, device=device)
+        )
+    if not train_on or work_dir is None:
+        raise EnhanceError(
+            "the learned enhancer needs a model file or a recording to train on",
+            hint="set `model = PATH` in the recipe's [enhance] table",
+        )
+    config = train_config if train_config is not None else TrainConfig(device=device)
+    out = Path(work_dir) / f"enhancer-{config.fingerprint()}.pt"
+    train_enhancer(train_on, config, out, resume=True, quiet=quiet)
+    return LearnedEnhancer(out, device)
+
+
+# --------------------------------------------------------------------------- training
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Self-supervised training of the enhancer (defaults: paper's epochs, lr, lambda)."""
+
+    epochs: int = 10
+    lr: float = 1e-4
+    lambda_change: float = 1.0  # weight of the mean squared change from the input
+    seed: int = 0
+    size: int = 480  # frames are resized so their longest side is at most this
+    crop: int = 256  # training crop side (a multiple of 32: XFeat's resize is then exact)
+    max_frames: int | None = 500  # frames kept from the recordings, evenly spaced
+    steps_per_epoch: int | None = 160  # frames drawn per epoch; None: every frame
+    extractor: str = "xfeat"  # frozen front end: xfeat (+ LighterGlue) | aliked (+ LightGlue)
+    max_keypoints: int = 256
+    matcher_layers: int | None = None  # None: all of the matcher's layers
+    match_threshold_px: float = 3.0  # reprojection error of a true match
+    unmatched_threshold_px: float = 5.0  # beyond this a keypoint is a dustbin term
+    max_corner_shift: float = 0.12  # random homography: corner jitter, fraction of the crop
+    max_rotation_deg: float = 10.0
+    max_scale_change: float = 0.15  # scale in [1 / (1 + s), 1 + s]
+    view_noise: float = 0.01  # std of independent Gaussian noise per view ([0, 1] intensities)
+    min_keypoints: int = 16  # a pair with fewer keypoints in either view is skipped
+    model: EnhancerConfig = field(default_factory=EnhancerConfig)
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.crop < 64 or self.crop % 32:
+            raise EnhanceError(f"crop must be a multiple of 32 and >= 64, got {self.crop}")
+        if self.epochs < 0 or self.lr <= 0 or self.lambda_change < 0:
+            raise EnhanceError(
+                "epochs >= 0, lr > 0 and lambda >= 0 are required",
+                hint=f"got epochs={self.epochs}, lr={self.lr}, lambda={self.lambda_change}",
+            )
+        if self.size < 64:
+            raise EnhanceError(f"size must be at least 64 px, got {self.size}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def fingerprint(self) -> str:
+        """Short hash of everything that changes the trained weights (not epochs, device)."""
+        import hashlib
+        import json
+
+        data = {k: v for k, v in self.to_dict().items() if k not in ("epochs", "device")}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def _resize_longest(image: Image, size: int) -> Image:
+    h, w = image.shape[:2]
+    scale = size / max(h, w)
+    if scale >= 1.0:
+        return image
+    new = (max(1, round(w * scale)), max(1, round(h * scale)))
+    return np.asarray(cv2.resize(image, new, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+
+
+def load_training_frames(
+    recordings: Sequence[str | Path],
+    *,
+    size: int,
+    max_frames: int | None,
+    quiet: bool = False,
+) -> tuple[list[Image], DataIdentity]:
+    """RGB frames of the recordings, resized to ``size`` (longest side), evenly subsampled to
+    ``max_frames`` over all recordings; and the data's identity (paths, hashes, counts)."""
+    from logproc.io import open_recording  # the io layer; imported only for training
+
+    counts: list[int] = []
+    for path in recordings:
+        with open_recording(path) as rec:
+            camera = rec.detected().camera
+            counts.append(sum(t.count for t in rec.topics() if t.name == camera))
+    total = sum(counts)
+    if total == 0:
+        raise EnhanceError(
+            "no camera frames in the training recordings",
+            path=recordings[0] if recordings else None,
+            hint="pass a recording with an image topic",
+        )
+    keep = total if max_frames is None else min(total, max_frames)
+    # evenly spaced global indices over the concatenated recordings
+    wanted = set(np.linspace(0, total - 1, keep).round().astype(int).tolist())
+    images: list[Image] = []
+    identities: list[RecordingIdentity] = []
+    offset = 0
+    with Progress("enhancer: load frames", total=len(wanted), quiet=quiet) as progress:
+        for path, count in zip(recordings, counts, strict=True):
+            used = 0
+            with open_recording(path) as rec:
+                for frame in rec.frames():
+                    if offset + frame.index in wanted:
+                        images.append(_resize_longest(frame.rgb(), size))
+                        used += 1
+                        progress.advance()
+            identities.append(RecordingIdentity(str(path), content_hash(path), used))
+            offset += count
+    return images, DataIdentity(tuple(identities), len(images))
+
+
+def random_homography_pair(
+    image: Image, crop: int, rng: np.random.Generator, config: TrainConfig
+) -> tuple[Image, Image, NDArray[np.float64]]:
+    """A crop of ``image`` and a random perspective view of the same area.
+
+    Returns ``view0`` (S, S, 3), ``view1`` (S, S, 3) and ``H_1_from_0`` (3, 3) mapping view0
+    pixels to view1 pixels (OpenCV pixel centres). view1 samples the full frame, so it has no
+    black border while its source quadrilateral stays inside the frame.
+    """
+    h, w = image.shape[:2]
+    s = crop
+    c = (s - 1) / 2.0
+    square = np.array([[0, 0], [s - 1, 0], [s - 1, s - 1], [0, s - 1]], dtype=np.float64)
+    angle = math.radians(rng.uniform(-config.max_rotation_deg, config.max_rotation_deg))
+    scale = math.exp(rng.uniform(-1.0, 1.0) * math.log1p(config.max_scale_change))
+    rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    jitter = rng.uniform(-config.max_corner_shift, config.max_corner_shift, (4, 2)) * s
+    quad = (square - c) @ rot.T * scale + jitter  # view1's corners in the frame, centred
+    lo = np.maximum(c, -quad.min(axis=0))  # centre positions keeping both windows inside
+    hi = np.array([w - 1, h - 1], dtype=np.float64) - np.maximum(c, quad.max(axis=0))
+    centre = np.where(
+        hi >= lo, lo + rng.uniform(0.0, 1.0, 2) * (hi - lo), (np.array([w - 1, h - 1]) / 2.0)
+    )
+    origin = np.clip(np.round(centre - c), 0, [max(w - s, 0), max(h - s, 0)]).astype(int)
+    centre = origin + c
+    view0 = np.ascontiguousarray(image[origin[1] : origin[1] + s, origin[0] : origin[0] + s])
+    src_from_1 = cv2.getPerspectiveTransform(
+        square.astype(np.float32), (quad + centre).astype(np.float32)
+    )
+    view1 = cv2.warpPerspective(
+        image,
+        src_from_1,
+        (s, s),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+    )
+    src_from_0 = np.array([[1, 0, origin[0]], [0, 1, origin[1]], [0, 0, 1]], dtype=np.float64)
+    h_1_from_0 = np.linalg.inv(src_from_1) @ src_from_0
+    return view0, np.asarray(view1, dtype=np.uint8), h_1_from_0 / h_1_from_0[2, 2]
+
+
+def _to_tensor(image: Image, device: torch.device) -> torch.Tensor:
+    return torch.from_numpy(image).to(device).permute(2, 0, 1).float() / 255.0
+
+
+def _check_resume(
+    checkpoint: Checkpoint, config: TrainConfig, data: DataIdentity, path: Path
+) -> None:
+    hint = "pass --no-resume (or another -o) to train a new one"
+    theirs = {k: v for k, v in checkpoint.train_config.items() if k not in ("epochs", "device")}
+    mine = {k: v for k, v in config.to_dict().items() if k not in ("epochs", "device")}
+    if theirs != mine:
+        changed = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+        raise EnhanceError(
+            f"the existing enhancer was trained with another configuration ({', '.join(changed)})",
+            path=path,
+            hint=hint,
+        )
+    if not checkpoint.data.same_content(data):
+        raise EnhanceError("the existing enhancer was trained on other data", path=path, hint=hint)
+
+
+def train_enhancer(
+    recordings: Sequence[str | Path],
+    config: TrainConfig,
+    out_path: str | Path,
+    *,
+    resume: bool = True,
+    quiet: bool = False,
+) -> Path:
+    """Train the enhancer on the recordings' frames; write (and each epoch update) ``out_path``.
+
+    With ``resume``, an existing ``out_path`` of the same configuration and data continues
+    from its last finished epoch (a finished one is returned as is).
+    """
+    if not recordings:
+        raise EnhanceError("no training recordings given", hint="pass at least one recording")
+    images, data = load_training_frames(
+        recordings, size=config.size, max_frames=config.max_frames, quiet=quiet
+    )
+    return train_enhancer_on_images(images, config, out_path, data=data, resume=resume, quiet=quiet)
+
+
+def train_enhancer_on_images(
+    images: Sequence[Image],
+    config: TrainConfig,
+    out_path: str | Path,
+    *,
+    data: DataIdentity | None = None,
+    resume: bool = True,
+    quiet: bool = False,
+    front_end: Any = None,
+) -> Path:
+    """Train on in-memory RGB uint8 images (already resized); see :func:`train_enhancer`.
+
+    ``front_end`` may pass an already built :class:`~logproc.models.differentiable.FrozenFrontEnd`
+    of the same configuration (tests and benchmarks reuse one).
+    """
+    from logproc.models.differentiable import FrontEndConfig, make_front_end
+
+    out_path = Path(out_path)
+    data = data if data is not None else DataIdentity((), len(images))
+    if not images:
+        raise EnhanceError("no frames to train the enhancer on")
+    crop = min(config.crop, min(min(im.shape[:2]) for im in images) // 32 * 32)
+    if crop < 64:
+        raise EnhanceError(
+            f"frames are too small to train on ({min(min(im.shape[:2]) for im in images)} px)",
+            hint="frames need at least 64 px per side",
+        )
+    device = resolve_device(config.device)
+    steps_per_epoch = (
+        len(images) if config.steps_per_epoch is None else min(config.steps_per_epoch, len(images))
+    )
+
+    with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
+        torch.manual_seed(config.seed)
+        model = ResidualEnhancer(config.model)
+    model.to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    start_epoch, step, history = 0, 0, []
+
+    if resume and out_path.exists():
+        checkpoint = load_checkpoint(out_path)
+        _check_resume(checkpoint, config, data, out_path)
+        model.load_state_dict(checkpoint.state_dict)
+        if checkpoint.optimizer_state is not None:
+            optimizer.load_state_dict(checkpoint.optimizer_state)
+        start_epoch, step, history = checkpoint.epoch, checkpoint.step, checkpoint.loss_history
+        if start_epoch >= config.epochs:
+            return out_path  # done already
+
+    if front_end is None:
+        front_end = make_front_end(
+            FrontEndConfig(config.extractor, config.max_keypoints, None, config.matcher_layers),
+            device,
+        )
+
+    def save(epoch: int) -> None:
+        save_checkpoint(
+            out_path,
+            Checkpoint(
+                model_config=config.model,
+                state_dict=model.state_dict(),
+                train_config=config.to_dict(),
+                data=data,
+                seed=config.seed,
+                epoch=epoch,
+                step=step,
+                optimizer_state=optimizer.state_dict(),
+                loss_history=history,
+                versions=versions(),
+            ),
+        )
+
+    total_steps = (config.epochs - start_epoch) * steps_per_epoch
+    with Progress("enhancer: train", total=total_steps, quiet=quiet, unit="steps") as progress:
+        for epoch in range(start_epoch, config.epochs):
+            rng = np.random.default_rng([config.seed, epoch])
+            order = rng.permutation(len(images))[:steps_per_epoch]
+            losses = []
+            for index in order:
+                stats = training_step(
+                    model, front_end, optimizer, images[int(index)], crop, rng, config, device
+                )
+                step += 1
+                if stats is not None:
+                    losses.append(stats["loss"])
+                mean = float(np.mean(losses)) if losses else float("nan")
+                progress.advance(note=f"epoch {epoch + 1}/{config.epochs}, loss {mean:.4f}")
+            history.append(float(np.mean(losses)) if losses else float("nan"))
+            save(epoch + 1)
+    if not out_path.exists():  # zero epochs asked: still write the (identity) model
+        save(start_epoch)
+    return out_path
+
+
+def training_step(
+    model: ResidualEnhancer,
+    front_end: Any,
+    optimizer: torch.optim.Optimizer,
+    image: Image,
+    crop: int,
+    rng: np.random.Generator,
+    config: TrainConfig,
+    device: torch.device,
+) -> dict[str, float] | None:
+    """One homography pair: forward, loss, backward, Adam step. None when skipped."""
+    loss, stats = pair_loss(model, front_end, image, crop, rng, config, device)
+    if loss is None:
+        return None
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()  # type: ignore[no-untyped-call]
+    optimizer.step()
+    return stats
+
+
+def pair_loss(
+    model: ResidualEnhancer,
+    front_end: Any,
+    image: Image,
+    crop: int,
+    rng: np.random.Generator,
+    config: TrainConfig,
+    device: torch.device,
+) -> tuple[torch.Tensor | None, dict[str, float]]:
+    """The training loss of one random homography pair of ``image`` (with gradients)."""
+    from logproc.models.differentiable import assignment_nll, homography_ground_truth
+
+    view0, view1, h_1_from_0 = random_homography_pair(image, crop, rng, config)
+    x = torch.stack([_to_tensor(view0, device), _to_tensor(view1, device)])
+    if config.view_noise > 0:
+        noise = rng.normal(0.0, config.view_noise, size=tuple(x.shape)).astype(np.float32)
+        x = (x + torch.from_numpy(noise).to(device)).clamp(0.0, 1.0)
+    y = model(x)
+    f0, f1 = front_end(y)
+    if min(len(f0), len(f1)) < config.min_keypoints:
+        return None, {}
+    matches0, matches1 = homography_ground_truth(
+        f0.keypoints,
+        f1.keypoints,
+        torch.from_numpy(h_1_from_0),
+        f1.image_size,
+        f0.image_size,
+        match_threshold_px=config.match_threshold_px,
+        unmatched_threshold_px=config.unmatched_threshold_px,
+    )
+    nll, stats = assignment_nll(front_end.log_assignment(f0, f1), matches0, matches1)
+    change = ((y - x) ** 2).mean()
+    loss = nll + config.lambda_change * change
+    stats.update(
+        {"loss": float(loss.detach()), "nll": float(nll.detach()), "change": float(change.detach())}
+    )
+    return loss, stats

@@ -1,0 +1,212 @@
+"""The enhance stage: classical baselines, the learned enhancer's training, resume."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from numpy.typing import NDArray
+
+from logproc.errors import EnhanceError
+from logproc.models.differentiable import FrontEndConfig, make_front_end
+from logproc.models.enhancer import EnhancerConfig, ResidualEnhancer, load_checkpoint
+from logproc.records import Frame
+from logproc.stages.enhance import (
+    ENHANCERS,
+    ClaheEnhancer,
+    EnhanceConfig,
+    GrayWorldEnhancer,
+    LearnedEnhancer,
+    TrainConfig,
+    enhance_frames,
+    make_enhancer,
+    pair_loss,
+    random_homography_pair,
+    train_enhancer_on_images,
+    training_step,
+)
+
+
+@pytest.fixture(autouse=True)
+def _few_threads() -> None:
+    torch.set_num_threads(1)
+
+
+def _murky(height: int = 192, width: int = 256, seed: int = 0) -> NDArray[np.uint8]:
+    """A simulated murky frame: textured scene, red-first attenuation, veil, blur, noise."""
+    rng = np.random.default_rng(seed)
+    clean = np.zeros((height, width, 3), np.float32)
+    for octave in range(1, 6):
+        coarse = rng.uniform(0, 1, (2**octave + 1, 2**octave + 1, 3)).astype(np.float32)
+        clean += cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC) / octave
+    for _ in range(40):
+        centre = (int(rng.integers(0, width)), int(rng.integers(0, height)))
+        colour = tuple(float(c) for c in rng.uniform(0, 2.5, 3))
+        cv2.circle(clean, centre, int(rng.integers(3, 14)), colour, -1)
+    clean = (clean - clean.min()) / (clean.max() - clean.min())
+    transmission = np.array([0.25, 0.55, 0.6], np.float32)
+    veil = np.array([0.05, 0.35, 0.4], np.float32)
+    img = cv2.GaussianBlur(clean, (0, 0), 1.2) * transmission + veil * (1 - transmission)
+    img += rng.normal(0, 0.015, img.shape).astype(np.float32)
+    return np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8)
+
+
+def _small_config(**changes: object) -> TrainConfig:
+    base = TrainConfig(
+        epochs=1,
+        lr=1e-3,
+        crop=128,
+        steps_per_epoch=3,
+        max_keypoints=128,
+        model=EnhancerConfig(channels=16, downscale=4),
+        device="cpu",
+    )
+    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def front_end() -> torch.nn.Module:
+    torch.set_num_threads(1)
+    return make_front_end(FrontEndConfig(max_keypoints=128))
+
+
+def test_registry_names_the_methods() -> None:
+    assert list(ENHANCERS) == ["none", "clahe", "grayworld", "learned"]
+    image = _murky()
+    assert make_enhancer(EnhanceConfig()).enhance(image) is image
+    with pytest.raises(EnhanceError, match="unknown enhancement method"):
+        make_enhancer(EnhanceConfig(method="sharpen"))
+    with pytest.raises(EnhanceError) as excinfo:
+        make_enhancer(EnhanceConfig(method="learned"))
+    assert "logproc enhancer train" in excinfo.value.one_line()
+
+
+def test_clahe_raises_local_contrast_of_rgb_and_mono() -> None:
+    image = _murky()
+    out = ClaheEnhancer().enhance(image)
+    assert out.shape == image.shape and out.dtype == np.uint8
+    gray_in = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(float)
+    gray_out = cv2.cvtColor(out, cv2.COLOR_RGB2GRAY).astype(float)
+    assert gray_out.std() > 1.5 * gray_in.std()
+    mono = ClaheEnhancer().enhance(image[..., 1])
+    assert mono.shape == image.shape[:2] and mono.std() > 1.5 * image[..., 1].std()
+
+
+def test_grayworld_balances_channel_means() -> None:
+    image = _murky()
+    means_in = image.reshape(-1, 3).mean(axis=0)
+    means_out = GrayWorldEnhancer().enhance(image).reshape(-1, 3).mean(axis=0)
+    assert np.ptp(means_in) > 40
+    assert np.ptp(means_out) < 3
+    mono = image[..., 0]
+    assert GrayWorldEnhancer().enhance(mono) is mono
+
+
+def test_enhance_frames_keeps_every_other_field() -> None:
+    frames = [Frame(i, 10 + i, 20 + i, "/cam", "camera", _murky(seed=i)) for i in range(3)]
+    out = list(enhance_frames(frames, ClaheEnhancer()))
+    assert [(f.index, f.stamp_ns, f.log_time_ns, f.topic) for f in out] == [
+        (f.index, f.stamp_ns, f.log_time_ns, f.topic) for f in frames
+    ]
+    assert not np.array_equal(out[0].image, frames[0].image)
+    assert np.array_equal(frames[0].image, _murky(seed=0))  # input untouched
+
+
+def test_random_homography_pair_is_consistent() -> None:
+    image = _murky(240, 320)
+    rng = np.random.default_rng(3)
+    view0, view1, h_1_from_0 = random_homography_pair(image, 128, rng, TrainConfig())
+    assert view0.shape == view1.shape == (128, 128, 3)
+    # warping view0 by the homography reproduces view1 where view0 has content
+    warped = cv2.warpPerspective(view0, h_1_from_0, (128, 128), flags=cv2.INTER_LINEAR)
+    valid = cv2.warpPerspective(np.ones((128, 128), np.uint8), h_1_from_0, (128, 128)) > 0
+    valid = cv2.erode(valid.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert valid.mean() > 0.5
+    diff = np.abs(warped.astype(int) - view1.astype(int))[valid]
+    assert np.median(diff) <= 2
+    assert not np.allclose(h_1_from_0, np.eye(3), atol=1e-3)
+    # seeded: the same generator state gives the same pair
+    again = random_homography_pair(image, 128, np.random.default_rng(3), TrainConfig())
+    assert np.array_equal(again[1], view1) and np.allclose(again[2], h_1_from_0)
+
+
+def test_a_few_training_steps_lower_the_loss(front_end: torch.nn.Module) -> None:
+    image = _murky(224, 288)
+    config = _small_config(lr=1e-4, view_noise=0.0)
+    torch.manual_seed(0)
+    model = ResidualEnhancer(config.model)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    device = torch.device("cpu")
+
+    def mean_loss() -> float:
+        losses = []
+        for seed in range(3):
+            loss, _ = pair_loss(
+                model, front_end, image, 128, np.random.default_rng(seed), config, device
+            )
+            assert loss is not None
+            losses.append(float(loss.detach()))
+        return float(np.mean(losses))
+
+    before = mean_loss()
+    for step in range(10):
+        stats = training_step(
+            model, front_end, optimizer, image, 128, np.random.default_rng(step % 3), config, device
+        )
+        assert stats is not None and stats["num_pos"] > 0
+    after = mean_loss()
+    assert after < 0.9 * before, (before, after)
+
+
+def test_train_writes_a_checkpoint_and_resume_continues_exactly(
+    tmp_path: Path, front_end: torch.nn.Module
+) -> None:
+    images = [_murky(160, 200, seed=s) for s in range(4)]
+    two = _small_config(epochs=2)
+    straight = train_enhancer_on_images(
+        images, two, tmp_path / "straight.pt", quiet=True, front_end=front_end
+    )
+    ckpt = load_checkpoint(straight)
+    assert (ckpt.epoch, ckpt.step, len(ckpt.loss_history)) == (2, 6, 2)
+    assert ckpt.train_config["lr"] == two.lr and ckpt.data.frame_count == 4
+    assert ckpt.seed == two.seed and ckpt.optimizer_state is not None
+
+    # one epoch, then "resume" to two: the same weights as two epochs straight
+    resumed = tmp_path / "resumed.pt"
+    train_enhancer_on_images(
+        images, _small_config(epochs=1), resumed, quiet=True, front_end=front_end
+    )
+    assert load_checkpoint(resumed).epoch == 1
+    train_enhancer_on_images(images, two, resumed, quiet=True, front_end=front_end)
+    again = load_checkpoint(resumed)
+    assert again.epoch == 2 and again.step == 6
+    for key, value in ckpt.state_dict.items():
+        assert torch.allclose(again.state_dict[key], value, atol=1e-6), key
+
+    # finished work is skipped; another configuration is refused with a hint
+    mtime = straight.stat().st_mtime_ns
+    train_enhancer_on_images(images, two, straight, quiet=True, front_end=front_end)
+    assert straight.stat().st_mtime_ns == mtime
+    with pytest.raises(EnhanceError) as excinfo:
+        train_enhancer_on_images(
+            images, _small_config(epochs=2, lr=5e-4), straight, quiet=True, front_end=front_end
+        )
+    assert "lr" in excinfo.value.one_line() and "--no-resume" in excinfo.value.one_line()
+    with pytest.raises(EnhanceError, match="other data"):
+        train_enhancer_on_images(images[:3], two, straight, quiet=True, front_end=front_end)
+
+    learned = LearnedEnhancer(straight, device="cpu")
+    out = learned.enhance(images[0])
+    assert out.shape == images[0].shape and out.dtype == np.uint8
+    assert learned.describe()["epoch"] == "2"
+
+
+def test_training_rejects_tiny_frames(tmp_path: Path) -> None:
+    with pytest.raises(EnhanceError, match="too small"):
+        train_enhancer_on_images([_murky(40, 50)], _small_config(), tmp_path / "x.pt", quiet=True)
+    with pytest.raises(EnhanceError):
+        TrainConfig(crop=100)

@@ -1,0 +1,108 @@
+"""``logproc enhancer train`` / ``logproc enhancer info`` / ``logproc enhance`` end to end."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from numpy.typing import NDArray
+
+from logproc.cli import main
+from logproc.geometry import Camera
+from logproc.io import RecordingWriter, open_recording
+from logproc.models.enhancer import load_checkpoint
+
+T0 = 1_700_000_000_000_000_000
+
+
+@pytest.fixture(autouse=True)
+def _few_threads() -> None:
+    torch.set_num_threads(1)
+
+
+def _scene(height: int, width: int, seed: int) -> NDArray[np.uint8]:
+    rng = np.random.default_rng(seed)
+    img = np.zeros((height, width, 3), np.float32)
+    for octave in range(1, 6):
+        coarse = rng.uniform(0, 1, (2**octave + 1, 2**octave + 1, 3)).astype(np.float32)
+        img += cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC) / octave
+    img = (img - img.min()) / (img.max() - img.min())
+    murky = img * [0.25, 0.55, 0.6] + np.array([0.05, 0.35, 0.4]) * [0.75, 0.45, 0.4]
+    return np.clip(murky * 255 + 0.5, 0, 255).astype(np.uint8)
+
+
+def _recording(path: Path, fmt: str = "mcap-ros2", frames: int = 4) -> Path:
+    camera = Camera(224, 160, 160.0, 160.0, 111.5, 79.5)
+    topic = "/camera/image/compressed" if fmt == "mcap-ros2" else "/camera/image"
+    info = "/camera/camera_info" if fmt == "mcap-ros2" else "/camera/calibration"
+    with RecordingWriter(path, fmt) as w:  # type: ignore[arg-type]
+        for i in range(frames):
+            t = T0 + i * 100_000_000
+            w.write_camera_info(info, t, t, camera, "camera")
+            w.write_image(topic, t, t, _scene(160, 224, i), "camera")
+    return path
+
+
+def test_train_info_and_enhance_end_to_end(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rec = _recording(tmp_path / "mission.mcap")
+    model = tmp_path / "enh.pt"
+    argv = ["enhancer", "train", str(rec), "-o", str(model), "--epochs", "1", "--crop", "128"]
+    argv += ["--steps-per-epoch", "2", "--max-keypoints", "64", "--device", "cpu", "--quiet"]
+    assert main(argv) == 0
+    ck = load_checkpoint(model)
+    assert ck.epoch == 1 and ck.data.frame_count == 4
+    assert ck.data.recordings[0].path == str(rec) and len(ck.data.recordings[0].sha256) == 64
+    assert ck.train_config["crop"] == 128 and ck.train_config["max_keypoints"] == 64
+    assert main(argv) == 0  # finished: resumes to nothing
+
+    capsys.readouterr()
+    assert main(["enhancer", "info", str(model)]) == 0
+    shown = capsys.readouterr().out
+    assert "epoch 1" in shown and "4 frames" in shown
+
+    out = tmp_path / "enhanced.mcap"
+    assert main(["enhance", str(rec), "-o", str(out), "--model", str(model), "-q"]) == 0
+    with open_recording(out, camera_topic="/camera/image/enhanced") as result:
+        topics = {t.name: t.count for t in result.topics()}
+        enhanced = list(result.frames())
+    assert topics["/camera/image/compressed"] == 4  # originals copied through
+    assert topics["/camera/camera_info"] == 4
+    assert topics["/camera/image/enhanced"] == 4
+    with open_recording(rec) as original:
+        stamps = [(f.stamp_ns, f.log_time_ns) for f in original.frames()]
+    assert [(f.stamp_ns, f.log_time_ns) for f in enhanced] == stamps
+    assert enhanced[0].image.shape == (160, 224, 3)
+
+
+def test_enhance_with_clahe_keeps_a_foxglove_recording_foxglove(tmp_path: Path) -> None:
+    rec = _recording(tmp_path / "fox.mcap", fmt="mcap-protobuf", frames=2)
+    out = tmp_path / "out.mcap"
+    assert main(["enhance", str(rec), "-o", str(out), "--method", "clahe", "-q"]) == 0
+    with open_recording(out, camera_topic="/camera/image/enhanced") as result:
+        by_topic = {t.name: t for t in result.topics()}
+        frames = list(result.frames())
+    assert by_topic["/camera/image/enhanced"].msgtype == by_topic["/camera/image"].msgtype
+    assert len(frames) == 2
+    with open_recording(rec) as original:
+        raw = next(iter(original.frames())).image
+    assert frames[0].image.std() > raw.std()  # CLAHE stretched the murky contrast
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rec = _recording(tmp_path / "m.mcap", frames=1)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"nope")
+    assert main(["enhance", str(rec), "-o", str(tmp_path / "o.mcap"), "--model", str(junk)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("logproc: error:") and "junk.pt" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o.mcap").exists()
+    assert main(["enhance", str(rec), "-o", str(rec), "--method", "clahe"]) == 1
+    assert "overwrite" in capsys.readouterr().err
+    bad = ["enhancer", "train", str(rec), "-o", str(tmp_path / "e.pt"), "--crop", "100"]
+    assert main(bad) == 1
+    assert "multiple of 32" in capsys.readouterr().err
