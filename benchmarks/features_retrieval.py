@@ -42,6 +42,7 @@ KS = (1, 5, 30)
 #: name -> (registry name, parameters)
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "vlad": ("vlad", {}),
+    "vlad-32": ("vlad", {"num_clusters": 32}),
     "vlad-64": ("vlad", {"num_clusters": 64}),
     "vlad-pca": ("vlad", {"pca_dim": 64}),
     "vlad-no-rn": ("vlad", {"residual_norm": False}),

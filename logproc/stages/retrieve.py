@@ -122,7 +122,8 @@ class VLAD:
     """VLAD (Jégou et al. 2010) with intra-normalisation (Arandjelović & Zisserman 2013).
 
     ``num_clusters`` visual words trained on at most ``max_train_descriptors`` map
-    descriptors; ``power`` (signed power normalisation exponent, 1 = off);
+    descriptors (16 by default: maps of tens to hundreds of frames retrieve better with a
+    small vocabulary, see ``benchmarks/features_retrieval.py``); ``power`` (signed power normalisation exponent, 1 = off);
     ``residual_norm`` normalises each residual before summing (Delhumeau et al. 2013), so
     a few strong residuals do not dominate a word; ``pca_dim`` (``None`` = off) PCA-whitens
     onto at most that many dimensions (bounded by the number of map images - 1).
@@ -132,7 +133,7 @@ class VLAD:
 
     def __init__(
         self,
-        num_clusters: int = 32,
+        num_clusters: int = 16,
         *,
         power: float = 0.5,
         residual_norm: bool = True,
