@@ -136,6 +136,7 @@ def test_save_and_load_round_trip(tmp_path: Path) -> None:
         index = build_retrieval(db, names, name, seed=0, **params)
         path = tmp_path / f"{name}.npz"
         save_retrieval(path, index.descriptor, index.descriptors, index.names)
+        assert path.stat().st_mode & 0o777 == 0o644  # not mkstemp's 0600
         loaded = load_retrieval(path)
         assert loaded.names == names and loaded.descriptor.name == name
         np.testing.assert_array_equal(loaded.descriptors, index.descriptors)
