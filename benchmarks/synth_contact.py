@@ -8,6 +8,7 @@ Prints the path and size of each sheet. Usage:
 from __future__ import annotations
 
 import argparse
+import io
 import sys
 from pathlib import Path
 
@@ -22,9 +23,15 @@ MAX_BYTES = 500_000
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
     out = img.copy()
-    cv2.putText(out, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(out, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
+    out[: th + 8, : tw + 8] //= 3
+    cv2.putText(out, text, (4, th + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
     return out
+
+
+def _shrink(img: np.ndarray, width: int = 240) -> np.ndarray:
+    scale = width / img.shape[1]
+    return np.asarray(cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
 
 
 def sheet(env: str, width: int, height: int, frames: int, seed: int) -> list[list[np.ndarray]]:
@@ -44,11 +51,14 @@ def sheet(env: str, width: int, height: int, frames: int, seed: int) -> list[lis
                 img = render_frame(scene, plan, traj, float(times[i]), i, code, strength)
                 row.append((img, f"{env} {label} #{i} s={strength:g}"))
         rows.append(row)
-    return [[_label(img, text) for img, text in row] for row in rows]
+    return [[_label(_shrink(img), text) for img, text in row] for row in rows]
 
 
-def write_sheet(rows: list[list[np.ndarray]], path: Path) -> int:
-    thumb_w = rows[0][0].shape[1] // 2
+def write_sheet(rows: list[list[np.ndarray]], path: Path, thumb_w: int = 240) -> int:
+    """Grid of thumbnails as an adaptive-palette PNG (noisy frames compress badly as RGB),
+    shrunk until it fits in MAX_BYTES."""
+    from PIL import Image
+
     while True:
         scale = thumb_w / rows[0][0].shape[1]
         grid = np.vstack(
@@ -57,13 +67,13 @@ def write_sheet(rows: list[list[np.ndarray]], path: Path) -> int:
                 for row in rows
             ]
         )
-        ok, data = cv2.imencode(".png", grid[:, :, ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
-        if not ok:
-            raise RuntimeError("png encoding failed")
+        buf = io.BytesIO()
+        Image.fromarray(grid).quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
+        data = buf.getvalue()
         if len(data) <= MAX_BYTES or thumb_w <= 120:
-            path.write_bytes(data.tobytes())
+            path.write_bytes(data)
             return len(data)
-        thumb_w = int(thumb_w * 0.85)
+        thumb_w = int(thumb_w * 0.9)
 
 
 def main(argv: list[str] | None = None) -> int:

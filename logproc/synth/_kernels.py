@@ -3,7 +3,9 @@ filtering. One implementation of the bilinear height serves the renderer and the
 ``Scene.height_at``, so rendered geometry and ground truth cannot drift apart.
 
 Grids are node grids: node (j, i) at ``(x0 + i * cell, y0 + j * cell)``; outside the grid
-the edge values extend (clamping).
+the edge values extend (clamping). The two per-pixel kernels (``trace_grid``, ``shade``) run
+image rows in parallel on numba's threads (all cores unless ``NUMBA_NUM_THREADS`` says less);
+the results do not depend on the thread count.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # numba's decorators are untyped; the wrappers in scene.py give the typed interface.
 Array = Any
@@ -352,7 +354,7 @@ def trilinear(
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def trace_grid(
     origin: Array, rot: Array, fx: float, fy: float, cx: float, cy: float,
     rows: Array, cols: Array, t_start: Array,
@@ -364,7 +366,7 @@ def trace_grid(
     The ray of pixel (u, v) is rot @ ((u - cx)/fx, (v - cy)/fy, 1): its t is the depth z.
     """
     out = np.empty((rows.shape[0], cols.shape[0]))
-    for r in range(rows.shape[0]):
+    for r in prange(rows.shape[0]):  # rows in parallel (NUMBA_NUM_THREADS)
         yc = (rows[r] - cy) / fy
         for c in range(cols.shape[0]):
             xc = (cols[c] - cx) / fx
@@ -378,7 +380,7 @@ def trace_grid(
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def shade(
     origin: Array, rot: Array, fx: float, fy: float, cx: float, cy: float, depth: Array,
     normals: Array, nx0: float, ny0: float, ncell: float,
@@ -395,8 +397,8 @@ def shade(
     rng_m = np.empty((hgt, wid), dtype=np.float32)
     unit = np.empty((hgt, wid, 3), dtype=np.float32)
     nrows, ncols, _ = normals.shape
-    acc = np.empty(ch)
-    for r in range(hgt):
+    for r in prange(hgt):  # rows in parallel (NUMBA_NUM_THREADS)
+        acc = np.empty(ch)
         yc = (r - cy) / fy
         for c in range(wid):
             xc = (c - cx) / fx

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from logproc.cli import main
 from logproc.errors import SynthError
 from logproc.geometry import rotation_error_deg, translation_error
 from logproc.io.pose_files import read_tum
@@ -146,8 +147,18 @@ def test_work_already_done_is_skipped(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
-def test_every_format_is_readable(fmt: str, tmp_path: Path) -> None:
+def test_every_format_is_readable(fmt: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = simulate(dataclasses.replace(TINY, fmt=fmt), tmp_path)
+    # `logproc info --check` (the io helper's) reads all three recordings cleanly.
+    for path, stream in ((out.map_path, "poses"), (out.mission_path, "imu"), (out.mission_gt_path, "poses")):
+        capsys.readouterr()
+        check = ["--check"] if path != out.mission_gt_path else []  # --check decodes camera frames
+        assert main(["info", str(path), *check, "--json", "-q"]) == 0
+        info = json.loads(capsys.readouterr().out)
+        assert info["warnings"] == [] and info.get("report", {}).get("corrupt_frames", 0) == 0
+        assert info["detected"][stream], (path, stream)
+        if path != out.mission_gt_path:
+            assert info["detected"]["camera"] == TOPICS[fmt].image and info["decoded_frames"] == 4
     ext = {"mcap-ros2": ".mcap", "mcap-protobuf": ".mcap", "bag1": ".bag", "bag2": ""}[fmt]
     assert out.map_path.name == f"map{ext}" and out.mission_path.exists() and out.mission_gt_path.exists()
     topics = TOPICS[fmt]
