@@ -161,9 +161,11 @@ def extractor_config(recipe: Recipe) -> ExtractorConfig:
     )
 
 
-def build_matcher(recipe: Recipe) -> Matcher:
+def build_matcher(recipe: Recipe, name: str | None = None) -> Matcher:
+    """The recipe's matcher, or the one ``name``d ("auto": the recipe's)."""
+    chosen = recipe.matching.matcher if name in (None, "auto") else name
     return make_matcher(
-        MatcherConfig(name=recipe.matching.matcher, min_score=recipe.matching.min_score),
+        MatcherConfig(name=chosen, min_score=recipe.matching.min_score),
         recipe.features.extractor,
     )
 
@@ -351,7 +353,7 @@ def build_map(
     pairs = temporal_pairs(len(frames), recipe.map.neighbours)
     pairs |= covisible_pairs(frames, db @ db.T, recipe.map.covisible_pairs, pairs)
     pair_list = sorted(pairs)
-    matcher = build_matcher(recipe)
+    matcher = build_matcher(recipe, recipe.map.matcher)
     matches = _match_pairs(frames, features, pair_list, matcher, recipe, map_dir, fingerprint, quiet, timings)
 
     with _Clock(timings, "triangulation"):

@@ -1,7 +1,7 @@
 """Recipes: TOML configurations of the whole pipeline, validated, with named presets.
 
 A recipe file has one table per stage (``[features]``, ``[matching]``, ``[enhance]``,
-``[map]``, ``[retrieval]``, ``[global_match]``, ``[temporal]``, ``[refine]``) plus top-level
+``[map]``, ``[retrieval]``, ``[global_match]``, ``[temporal]``, ``[refine]``, ``[run]``) plus top-level
 ``name``, ``description`` and ``extends`` (the name of a preset or a path it overrides).
 Unknown keys are rejected with the list of valid ones; wrong types are rejected with the
 expected type. Named presets live in ``recipes/NAME.toml`` at the repository root.
@@ -50,6 +50,9 @@ class EnhanceConfig:
 
 @dataclass(frozen=True)
 class MapConfig:
+    #: matcher for the map's pairs: the known poses verify every match (epipolar), so the
+    #: fast mutual nearest neighbour is enough here; "auto" uses [matching].matcher
+    matcher: str = "auto"
     neighbours: int = 50  # temporal neighbours matched per map frame (paper: 50)
     covisible_pairs: int = 10  # extra pairs per frame chosen from the known poses (revisits)
     max_epipolar_error_px: float = 4.0
@@ -89,6 +92,17 @@ class RefineConfig:
 
 
 @dataclass(frozen=True)
+class RunConfig:
+    """Inputs of ``logproc run`` (paths relative to the recipe file; empty: give them on the
+    command line)."""
+
+    map_recording: str = ""
+    mission_recording: str = ""
+    ground_truth: str = ""
+    work_dir: str = ""
+
+
+@dataclass(frozen=True)
 class Recipe:
     name: str = "default"
     description: str = ""
@@ -101,6 +115,7 @@ class Recipe:
     global_match: GlobalMatchConfig = field(default_factory=GlobalMatchConfig)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
+    run: RunConfig = field(default_factory=RunConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

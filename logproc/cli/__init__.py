@@ -33,6 +33,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "map": ("map", "build a map (3-D points, features, retrieval) from a posed mapping recording"),
     "map-info": ("map_info", "show a map's frames, points, track length, reprojection error"),
     "localize": ("localize", "localize every frame of a mission against a map; write the output MCAP"),
+    "run": ("run", "map -> localize -> eval (-> viewer) for a map and a mission recording"),
+    "demo": ("demo", "the built-in example: simulate an underwater mission, map, localize, evaluate"),
     "view": ("view", "show results (output MCAP, map, GT, IMU) in Rerun or save them as .rrd"),
     "eval": ("eval", "score estimated poses against ground truth (recall, errors, APE/RPE, plots)"),
     "bench": ("bench", "run configurations on every benchmark case and print the results table"),

@@ -1,0 +1,89 @@
+"""``logproc run``: map -> localize -> eval (-> viewer) in one command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from logproc.cli._options import add_recipe_option, add_viewer_arguments, observer_from
+from logproc.errors import RecipeError
+
+HELP = "map -> localize -> eval (-> viewer) for a map and a mission recording"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_recipe_option(parser)
+    parser.add_argument("recipe_file", nargs="?", help="recipe name or TOML file (same as --recipe)")
+    parser.add_argument("--map-recording", type=Path, help="posed mapping recording (or [run] map_recording)")
+    parser.add_argument("--mission", type=Path, help="mission recording (or [run] mission_recording)")
+    parser.add_argument("--gt", type=Path, help="mission ground truth: TUM file or recording (or [run] ground_truth)")
+    parser.add_argument("--poses", type=Path, metavar="FILE.tum", help="map poses from a TUM file instead of a topic")
+    parser.add_argument("-o", "--work-dir", type=Path, help="output folder (or [run] work_dir; default: run-<recipe>)")
+    parser.add_argument("--copy-input", action="store_true", help="copy every input channel into the output")
+    parser.add_argument("--overwrite", action="store_true", help="redo everything, ignoring caches")
+    add_viewer_arguments(parser, rerun_flag=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from logproc.pipeline import RecordingOptions, build_map, localize
+    from logproc.recipes import load_recipe
+
+    name = args.recipe_file or args.recipe
+    recipe = load_recipe(name)
+    base = Path(name).parent if Path(name).suffix == ".toml" else Path.cwd()
+
+    def pick(given: Path | None, key: str) -> Path | None:
+        if given is not None:
+            return given
+        value = getattr(recipe.run, key)
+        return (base / value) if value else None
+
+    map_rec, mission = pick(args.map_recording, "map_recording"), pick(args.mission, "mission_recording")
+    if map_rec is None or mission is None:
+        raise RecipeError(
+            "no map or mission recording given",
+            path=name,
+            hint="pass --map-recording and --mission, or set them in the recipe's [run] table",
+        )
+    gt = pick(args.gt, "ground_truth")
+    work = args.work_dir or pick(None, "work_dir") or Path(f"run-{recipe.name}")
+    work.mkdir(parents=True, exist_ok=True)
+    observer = observer_from(args, f"run {recipe.name}")
+    try:
+        built = build_map(
+            map_rec, work / "map", recipe, RecordingOptions(pose_file=args.poses),
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+        )
+        s = built.statistics
+        print(f"map: {s.num_frames} frames, {s.num_points} points, reprojection error {s.mean_reprojection_error_px:.3f} px")
+        loc = localize(
+            mission, work / "map", work / "localized.mcap", recipe, copy_input=args.copy_input,
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+        )
+    finally:
+        if observer is not None:
+            observer.close()
+    from logproc.cli.localize import print_summary
+
+    print_summary(loc)
+    if gt is not None:
+        sys.stdout.write(evaluation_table(loc.output, gt, work))
+    return 0
+
+
+def evaluation_table(estimate: Path, gt: Path, work: Path) -> str:
+    """Score the output against ground truth; write eval.json/eval.md; return the markdown."""
+    from logproc.eval.manifest import thresholds_for_file
+    from logproc.eval.metrics import DEFAULT_THRESHOLDS, EvalConfig, evaluate
+    from logproc.eval.report import result_to_dict, to_markdown, write_json, write_markdown
+    from logproc.eval.sources import load_estimate, load_ground_truth
+
+    case = thresholds_for_file(gt) if gt.is_file() else None
+    thresholds = case[1] if case is not None else DEFAULT_THRESHOLDS
+    truth, est = load_ground_truth(gt), load_estimate(estimate)
+    res = evaluate(truth.trajectory, est.trajectory, EvalConfig(thresholds=thresholds), results=est.results)
+    text = to_markdown(res, title=f"{estimate.name} vs {gt.name}")
+    write_json(work / "eval.json", result_to_dict(res))
+    write_markdown(work / "eval.md", text)
+    return text

@@ -1,0 +1,131 @@
+"""End to end on a simulated underwater mission: map, localize, the output contract."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logproc.geometry import Pose, rotation_error_deg, translation_error
+from logproc.recipes import Recipe, load_recipe
+from logproc.records import LocalizationStatus
+
+BLANK_FRAME = 7
+
+
+@pytest.fixture(scope="module")
+def recipe(tmp_path_factory: pytest.TempPathFactory) -> Recipe:
+    path = tmp_path_factory.mktemp("recipe") / "test.toml"
+    path.write_text(
+        'extends = "default"\nname = "test"\n'
+        "[features]\nmax_keypoints = 512\nresize_max = 320\n"
+        '[map]\nneighbours = 6\ncovisible_pairs = 2\n'
+        "[retrieval]\ntop_k = 4\nnum_clusters = 16\n"
+        "[global_match]\nmin_inliers = 30\n"
+    )
+    return load_recipe(path)
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory: pytest.TempPathFactory) -> object:
+    from logproc.synth.mission import SynthConfig, simulate
+
+    out = tmp_path_factory.mktemp("sim")
+    return simulate(SynthConfig(env="underwater", frames=20, width=320, height=240, seed=3, strength=0.5), out)
+
+
+@pytest.fixture(scope="module")
+def blank_mission(simulated: object, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The mission with one frame's image replaced by a black one (written with our writer)."""
+    from logproc.io import RecordingWriter, open_recording
+
+    path = tmp_path_factory.mktemp("blank") / "mission.mcap"
+    with open_recording(simulated.mission_path) as rec, RecordingWriter(path, "mcap-ros2") as out:  # type: ignore[attr-defined]
+        camera = rec.camera()
+        imu = list(rec.imu())
+        for sample in imu:
+            out.write_imu("/imu/data", sample)
+        for frame in rec.frames():
+            image = np.zeros_like(frame.rgb()) if frame.index == BLANK_FRAME else frame.rgb()
+            out.write_camera_info("/camera/camera_info", frame.stamp_ns, frame.log_time_ns, camera, frame.frame_id)
+            out.write_image("/camera/image/compressed", frame.stamp_ns, frame.log_time_ns, image, frame.frame_id)
+    return path
+
+
+@pytest.fixture(scope="module")
+def localized(simulated: object, blank_mission: Path, recipe: Recipe, tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    from logproc.pipeline import build_map, localize
+
+    work = tmp_path_factory.mktemp("run")
+    built = build_map(simulated.map_path, work / "map", recipe, quiet=True)  # type: ignore[attr-defined]
+    loc = localize(blank_mission, work / "map", work / "out.mcap", recipe, copy_input=True, quiet=True)
+    return built, loc, work
+
+
+def test_map_points_lie_on_the_simulated_terrain(simulated: object, localized: tuple) -> None:
+    from logproc.pipeline import open_map
+    from logproc.synth.mission import load_scene
+
+    built, _, work = localized
+    assert built.statistics.num_points > 500
+    assert built.statistics.mean_reprojection_error_px < 1.5
+    the_map = open_map(work / "map")
+    scene = load_scene(simulated.out_dir)  # type: ignore[attr-defined]
+    height = scene.height_at(the_map.points_xyz[:, :2])
+    dz = np.abs(the_map.points_xyz[:, 2] - height)
+    # 2 m altitude, f = 228 px, 0.2 m between frames: half a pixel is ~4 cm of depth for a
+    # two-view point, so the points hug the surface to a few cm (a wrong convention: metres)
+    assert np.median(dz) < 0.03
+    assert np.mean(dz < 0.15) > 0.95
+
+
+def test_mission_poses_within_tolerance(simulated: object, localized: tuple) -> None:
+    _, loc, _ = localized
+    gt = {s.stamp_ns: s.parent_from_child for s in simulated.mission_gt}  # type: ignore[attr-defined]
+    assert len(loc.results) == len(gt)
+    good = 0
+    for r in loc.results:
+        if r.frame_index == BLANK_FRAME:
+            continue
+        assert r.status is LocalizationStatus.FAILED or r.world_from_cam is not None
+        if r.world_from_cam is not None:
+            truth: Pose = gt[r.stamp_ns]
+            good += translation_error(r.world_from_cam, truth) < 0.05 and rotation_error_deg(r.world_from_cam, truth) < 1.0
+    assert good >= 0.9 * (len(gt) - 1)
+
+
+def test_blank_frame_reported_failed(localized: tuple) -> None:
+    _, loc, _ = localized
+    blank = next(r for r in loc.results if r.frame_index == BLANK_FRAME)
+    assert blank.status is LocalizationStatus.FAILED
+    assert blank.world_from_cam is None
+
+
+def test_output_contract_with_rosbags_and_mcap(blank_mission: Path, localized: tuple) -> None:
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    _, loc, _ = localized
+    with blank_mission.open("rb") as f:
+        source = {
+            m.log_time: m.log_time
+            for _, c, m in make_reader(f).iter_messages(topics=["/camera/image/compressed"])
+        }
+    with AnyReader([loc.output]) as reader:
+        topics = {c.topic: c for c in reader.connections}
+        assert {"/logproc/camera_pose", "/logproc/localization", "/tf", "/camera/image/compressed"} <= set(topics)
+        poses = []
+        for con, log_time, raw in reader.messages(connections=[topics["/logproc/camera_pose"]]):
+            msg = reader.deserialize(raw, con.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            assert msg.header.frame_id == "map"
+            assert stamp == log_time and log_time in source
+            poses.append(stamp)
+        statuses = [
+            reader.deserialize(raw, con.msgtype).status_name
+            for con, _, raw in reader.messages(connections=[topics["/logproc/localization"]])
+        ]
+    localized_count = sum(r.world_from_cam is not None for r in loc.results)
+    assert len(poses) == localized_count
+    assert len(statuses) == len(loc.results) and "failed" in statuses
