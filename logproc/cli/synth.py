@@ -23,6 +23,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="degradation strength: 0 clean, 1 the environment's look (default), up to 5",
     )
     parser.add_argument("--map-strength", type=float, default=None, help="strength of the map pass (default: --strength)")
+    parser.add_argument(
+        "--strength-variation", type=float, default=0.0,
+        help="0-1: the mission's strength varies smoothly by up to this fraction (default 0)",
+    )
     parser.add_argument("--format", dest="fmt", choices=_FORMATS, default="mcap-ros2", help="container (default mcap-ros2)")
     parser.add_argument("--texture", default=None, help="a photo to use as the ground texture")
     parser.add_argument("--rate", type=float, default=5.0, help="camera rate, 5-20 Hz (default 5)")
@@ -54,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         strength=args.strength,
         map_strength=args.map_strength,
+        strength_variation=args.strength_variation,
         fmt=args.fmt,
         texture=args.texture,
         rate_hz=args.rate,

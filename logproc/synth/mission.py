@@ -76,7 +76,9 @@ class SynthConfig:
     default (1). Altitudes are above the mean terrain (z = 0), headings in degrees from +x;
     the mission flies ``mission_heading_deg`` off the survey heading (XFeat is not rotation
     invariant: keep it under ~30 deg unless the features are). ``map_strength`` None uses
-    ``strength`` for the map too.
+    ``strength`` for the map too. ``strength_variation`` > 0 makes the mission's strength vary
+    smoothly over time (passing turbidity, dust, dimmer aisles): frame j gets
+    ``strength * (1 + strength_variation * v_j)``, ``v`` seeded, smooth (~1 s), in [-1, 1].
     """
 
     env: str = "underwater"
@@ -86,6 +88,7 @@ class SynthConfig:
     seed: int = 0
     strength: float | None = None
     map_strength: float | None = None
+    strength_variation: float = 0.0
     fmt: str = "mcap-ros2"
     texture: str | None = None
     rate_hz: float = 5.0
@@ -118,6 +121,8 @@ class SynthConfig:
             value = getattr(self, name)
             if value is not None and not (0.0 <= value <= 5.0):
                 raise SynthError(f"{name} {value} outside 0-5")
+        if not 0.0 <= self.strength_variation <= 1.0:
+            raise SynthError(f"strength_variation {self.strength_variation} outside 0-1")
         if min(self.map_altitude_m, self.mission_altitude_m) < 0.8:
             raise SynthError("altitudes must be at least 0.8 m (the terrain has 0.5 m rocks)")
         if not 1 <= self.jpeg_quality <= 100:
@@ -132,6 +137,21 @@ class SynthConfig:
     @property
     def resolved_map_strength(self) -> float:
         return self.resolved_strength if self.map_strength is None else float(self.map_strength)
+
+    def mission_strengths(self) -> F64:
+        """Strength (frames,) of each mission frame (constant unless ``strength_variation``)."""
+        base = self.resolved_strength
+        if self.strength_variation <= 0:
+            return np.full(self.frames, base)
+        rng = np.random.default_rng([self.seed, 0x5E7])
+        pad = 16
+        raw = rng.standard_normal(self.frames + 2 * pad)
+        sigma = max(self.rate_hz, 1.0)  # about a second of frames
+        taps = np.arange(-3 * int(sigma), 3 * int(sigma) + 1)
+        kernel = np.exp(-0.5 * (taps / sigma) ** 2)
+        smooth = np.convolve(raw, kernel / kernel.sum(), mode="same")[pad : pad + self.frames]
+        v = smooth / max(float(np.abs(smooth).max()), 1e-12)
+        return np.clip(base * (1.0 + self.strength_variation * v), 0.0, 5.0)
 
     @property
     def ext(self) -> str:
@@ -389,7 +409,7 @@ def simulate(
     fmt = cast(Any, cfg.fmt)
 
     def write_pass(
-        path: Path, traj: Trajectory, times: F64, epoch: int, pass_code: int, strength: float,
+        path: Path, traj: Trajectory, times: F64, epoch: int, pass_code: int, strengths: F64,
         gt: list[PoseSample] | None, imu_samples: list[ImuSample], label: str,
     ) -> None:
         k = 0
@@ -402,7 +422,7 @@ def simulate(
                 while k < len(imu_samples) and imu_samples[k].stamp_ns <= stamp:
                     writer.write_imu(topics.imu, imu_samples[k])
                     k += 1
-                image = render_frame(scene, plan, traj, float(t), i, pass_code, strength)
+                image = render_frame(scene, plan, traj, float(t), i, pass_code, float(strengths[i]))
                 writer.write_camera_info(topics.camera_info, stamp, stamp, plan.camera, CAMERA_FRAME)
                 writer.write_image(topics.image, stamp, stamp, image, CAMERA_FRAME, jpeg_quality=cfg.jpeg_quality)
                 if gt is not None:
@@ -411,8 +431,9 @@ def simulate(
             for sample in imu_samples[k:]:
                 writer.write_imu(topics.imu, sample)
 
-    write_pass(paths["map"], plan.map_traj, plan.map_times_s, MAP_EPOCH_NS, 1, cfg.resolved_map_strength, map_gt, [], "map")
-    write_pass(paths["mission"], plan.mission_traj, plan.mission_times_s, MISSION_EPOCH_NS, 2, cfg.resolved_strength, None, imu, "mission")
+    map_strengths = np.full(cfg.frames, cfg.resolved_map_strength)
+    write_pass(paths["map"], plan.map_traj, plan.map_times_s, MAP_EPOCH_NS, 1, map_strengths, map_gt, [], "map")
+    write_pass(paths["mission"], plan.mission_traj, plan.mission_times_s, MISSION_EPOCH_NS, 2, cfg.mission_strengths(), None, imu, "mission")
     with RecordingWriter(paths["mission_gt"], fmt, profile_metadata={**meta, "pass": "mission_gt"}) as writer:
         for sample in mission_gt:
             writer.write_pose(topics.gt_pose, sample)
@@ -432,6 +453,7 @@ def _scene_record(plan: SynthPlan, scene: Scene, imu: ImuData, paths: dict[str, 
         "seed": cfg.seed,
         "strength": cfg.resolved_strength,
         "map_strength": cfg.resolved_map_strength,
+        "mission_strengths": [round(float(v), 6) for v in cfg.mission_strengths()],
         "environment": ENVIRONMENTS[cfg.env].description,
         "versions": software_versions(),
         "camera": {

@@ -206,6 +206,7 @@ def test_texture_photo_replaces_the_albedo(tmp_path: Path) -> None:
         ({"frames": 1}, "at least 2 frames"),
         ({"rate_hz": 50.0}, "outside 5-20 Hz"),
         ({"strength": -1.0}, "strength"),
+        ({"strength_variation": 2.0}, "strength_variation"),
         ({"texture": "/nonexistent/photo.png"}, "texture image not found"),
     ],
 )
@@ -213,6 +214,16 @@ def test_bad_config_is_a_synth_error(change: dict[str, object], message: str, tm
     with pytest.raises(SynthError, match=message):
         simulate(dataclasses.replace(TINY, **change), tmp_path)  # type: ignore[arg-type]
     assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_mission_strength_can_vary_smoothly() -> None:
+    cfg = dataclasses.replace(TINY, frames=60, strength=1.0, strength_variation=0.8)
+    s = cfg.mission_strengths()
+    assert s.shape == (60,) and s.min() >= 0.2 - 1e-9 and s.max() <= 1.8 + 1e-9
+    assert s.max() - s.min() > 0.8  # it does vary ...
+    assert np.abs(np.diff(s)).max() < 0.5  # ... smoothly, frame to frame
+    np.testing.assert_array_equal(s, cfg.mission_strengths())  # seeded
+    np.testing.assert_array_equal(TINY.mission_strengths(), np.ones(4))  # constant by default
 
 
 def test_unreadable_texture_names_the_file(tmp_path: Path) -> None:
