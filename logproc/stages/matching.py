@@ -249,6 +249,13 @@ def load_lightglue(glue: str, features: str, device: torch.device, **overrides: 
     return net.eval().to(device)
 
 
+def _inside(f: Features) -> NDArray[np.float32]:
+    """Keypoints clipped into the image: kornia's LightGlue refuses any outside it (e.g. a
+    sub-pixel keypoint at -0.3, or one rotated back from a rotated copy of the image)."""
+    high = np.array([f.image_size[0] - 1, f.image_size[1] - 1], np.float32)
+    return np.clip(f.keypoints, 0.0, high)
+
+
 @dataclass
 class _Prepared:
     """An image's transformer inputs: projected descriptors (1, N, C), rotary encoding (2, 1, 1, N, h)."""
@@ -293,7 +300,7 @@ class GlueMatcher:
     def _prepare(self, f: Features) -> _Prepared:
         from kornia.feature.lightglue import normalize_keypoints
 
-        kpts = torch.from_numpy(f.keypoints).to(self.device)[None]
+        kpts = torch.from_numpy(_inside(f)).to(self.device)[None]
         size = torch.tensor([f.image_size], device=self.device, dtype=torch.float32)
         normalized = normalize_keypoints(kpts, size)
         desc = torch.from_numpy(f.descriptors).to(self.device)[None]
@@ -347,7 +354,7 @@ class GlueMatcher:
 
         def data(f: Features) -> dict[str, torch.Tensor]:
             return {
-                "keypoints": torch.from_numpy(f.keypoints).to(dev)[None],
+                "keypoints": torch.from_numpy(_inside(f)).to(dev)[None],
                 "descriptors": torch.from_numpy(f.descriptors).to(dev)[None],
                 "image_size": torch.tensor([f.image_size], device=dev, dtype=torch.float32),
             }

@@ -167,3 +167,13 @@ def test_descriptor_size_mismatch_is_refused(xfeat_pair: tuple[Features, Feature
         make_matcher(MatcherConfig(), "xfeat").match(a, wrong)
     with pytest.raises(FeatureError, match="descriptor sizes differ"):
         make_matcher(MatcherConfig(name="nn-mutual"), "xfeat").match(a, wrong)
+
+
+def test_keypoints_on_or_just_outside_the_border_are_accepted(xfeat_pair: tuple[Features, Features]) -> None:
+    a, b = xfeat_pair
+    kp = a.keypoints.copy()
+    kp[:5] = [[-0.4, 10.0], [319.4, 5.0], [10.0, -0.5], [50.0, 239.5], [-0.5, -0.5]]
+    shifted = Features(kp, a.scores, a.descriptors, a.image_size)
+    for batch_size in (1, 2):
+        matcher = make_matcher(MatcherConfig(batch_size=batch_size), "xfeat")
+        assert len(matcher.match_many(shifted, [b, b])[0]) > 50
