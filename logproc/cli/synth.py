@@ -14,25 +14,25 @@ _FORMATS = ("mcap-ros2", "mcap-protobuf", "bag1", "bag2")
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", choices=_ENVS, default="underwater", help="environment (default underwater)")
-    parser.add_argument("--out", required=True, help="output folder (created)")
-    parser.add_argument("--frames", type=int, default=60, help="frames per pass (map and mission; default 60)")
-    parser.add_argument("--size", default="640x480", help="image size WxH (default 640x480)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    parser.add_argument("--frames", type=int, default=60, metavar="N", help="frames per pass (map and mission; default 60)")
+    parser.add_argument("--size", default="640x480", metavar="WxH", help="image size WxH (default 640x480)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     parser.add_argument(
-        "--strength", type=float, default=None,
+        "--strength", type=float, default=None, metavar="X",
         help="degradation strength: 0 clean, 1 the environment's look (default), up to 5",
     )
-    parser.add_argument("--map-strength", type=float, default=None, help="strength of the map pass (default: --strength)")
+    parser.add_argument("--map-strength", type=float, default=None, metavar="X", help="strength of the map pass (default: --strength)")
     parser.add_argument(
-        "--strength-variation", type=float, default=0.0,
+        "--strength-variation", type=float, default=0.0, metavar="F",
         help="0-1: the mission's strength varies smoothly by up to this fraction (default 0)",
     )
     parser.add_argument("--format", dest="fmt", choices=_FORMATS, default="mcap-ros2", help="container (default mcap-ros2)")
-    parser.add_argument("--texture", default=None, help="a photo to use as the ground texture")
-    parser.add_argument("--rate", type=float, default=5.0, help="camera rate, 5-20 Hz (default 5)")
-    parser.add_argument("--imu-rate", type=float, default=100.0, help="IMU rate in Hz (default 100)")
-    parser.add_argument("--mission-heading", type=float, default=15.0, help="mission heading off the survey's, degrees (default 15)")
-    parser.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality (default 90)")
+    parser.add_argument("--texture", default=None, metavar="IMAGE", help="a photo to use as the ground texture")
+    parser.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="camera rate, 5-20 Hz (default 5)")
+    parser.add_argument("--imu-rate", type=float, default=100.0, metavar="HZ", help="IMU rate in Hz (default 100)")
+    parser.add_argument("--mission-heading", type=float, default=15.0, metavar="DEG", help="mission heading off the survey's, degrees (default 15)")
+    parser.add_argument("--jpeg-quality", type=int, default=90, metavar="Q", help="JPEG quality (default 90)")
     parser.add_argument("--overwrite", action="store_true", help="render again even if the outputs are up to date")
 
 

@@ -49,6 +49,7 @@ MISSION_EPOCH_NS = 1_700_086_400 * NS_PER_S  # one day later
 CAMERA_FRAME = "camera"
 WORLD_FRAME = "map"
 SCENE_JSON = "scene.json"
+TEXEL_BUDGET = 16_000_000
 
 
 @dataclass(frozen=True)
@@ -281,12 +282,17 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     # Texels about one pixel footprint at the closest range the passes see.
     closest = min(config.map_altitude_m, config.mission_altitude_m) - 0.4
     texel = max(closest / cam.fx, 0.0015)
+    # Memory: at most ~TEXEL_BUDGET texels (16 bytes each, + 1/3 for the mip levels); big
+    # sites at high resolution get coarser texels (slightly softer close-ups) instead of failing.
+    area = (bounds[2] - bounds[0]) * (bounds[3] - bounds[1])
+    texel = max(texel, float(np.sqrt(area / TEXEL_BUDGET)))
     layout = {
         "survey_lanes": n_lanes,
         "lane_length_m": lane,
         "lane_spacing_m": spacing,
         "mission_loop_half_xy_m": [half_x, half_y],
         "frame_step_m": step,
+        "texel_m": texel,
     }
     return SynthPlan(config, cam, map_traj, mission_traj, map_times, mission_times, imu_times, bounds, survey, texel, layout)
 
