@@ -11,10 +11,11 @@ resumes from them. Stages know nothing of the CLI or the viewer: an optional
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -208,13 +209,28 @@ def build_enhancer(
 
 
 class WindowedFeatures:
-    """Features from an HDF5 cache with a small LRU in front (memory flat along a mission)."""
+    """Features of mission frames from HDF5 caches (one per frame: chunks may differ), with a
+    small LRU in front, so memory stays flat along a mission."""
 
-    def __init__(self, cache: FeatureCache, names: Sequence[str], capacity: int = 256) -> None:
-        self.cache = cache
-        self.names = list(names)
+    def __init__(self, entries: Sequence[tuple[FeatureCache, str]], capacity: int = 256) -> None:
+        self.entries = list(entries)
         self.capacity = capacity
         self._lru: OrderedDict[tuple[int, int], Features] = OrderedDict()
+
+        self._owned: list[FeatureCache] = []
+
+    def add(self, cache: FeatureCache, name: str) -> None:
+        self.entries.append((cache, name))
+
+    def own(self, cache: FeatureCache) -> FeatureCache:
+        """Close ``cache`` with this source."""
+        self._owned.append(cache)
+        return cache
+
+    def close(self) -> None:
+        for cache in self._owned:
+            cache.close()
+        self._owned.clear()
 
     def features(self, index: int, variant: int) -> Features:
         key = (index, variant)
@@ -222,7 +238,8 @@ class WindowedFeatures:
         if hit is not None:
             self._lru.move_to_end(key)
             return hit
-        feats = self.cache.get(variant_name(self.names[index], variant))
+        cache, name = self.entries[index]
+        feats = cache.get(variant_name(name, variant))
         self._lru[key] = feats
         if len(self._lru) > self.capacity:
             self._lru.popitem(last=False)
@@ -481,6 +498,197 @@ def check_compatible(the_map: Map, recipe: Recipe) -> None:
             )
 
 
+@dataclass
+class Localizer:
+    """What localization loads once: the map, its retrieval index, the networks.
+
+    Picklable parts (``the_map``, ``index``) can be shipped to workers and the rest rebuilt
+    there with :meth:`from_parts`."""
+
+    recipe: Recipe
+    the_map: Map
+    index: Any  # logproc.stages.retrieve.RetrievalIndex
+    extractor: Extractor
+    matcher: Matcher
+    enhancer: FrameEnhancer | None
+    variants: list[int]
+
+    @staticmethod
+    def load(map_dir: Path, recipe: Recipe, *, mission: Path, cache_dir: Path, quiet: bool) -> Localizer:
+        from logproc.stages import retrieve
+
+        the_map = open_map(map_dir)
+        check_compatible(the_map, recipe)
+        index = retrieve.load_retrieval(Path(map_dir) / "retrieval.npz")
+        return Localizer.from_parts(recipe, the_map, index, mission=mission, cache_dir=cache_dir, quiet=quiet)
+
+    @staticmethod
+    def from_parts(
+        recipe: Recipe, the_map: Map, index: Any, *, mission: Path, cache_dir: Path, quiet: bool
+    ) -> Localizer:
+        # Map and mission must see the same enhancer: features are compared across them.
+        map_model = the_map.info.get("enhancer", {}).get("model") if recipe.enhance.method == "learned" else None
+        return Localizer(
+            recipe=recipe,
+            the_map=the_map,
+            index=index,
+            extractor=make_extractor(extractor_config(recipe)),
+            matcher=build_matcher(recipe),
+            enhancer=build_enhancer(recipe, [mission], cache_dir, quiet=quiet, model=map_model),
+            variants=sorted({v % 360 for v in recipe.features.query_rotations_deg} | {0}),
+        )
+
+    def feature_cache(self, path: Path, *, overwrite: bool) -> FeatureCache:
+        config = extractor_config(self.recipe)
+        return FeatureCache(
+            path, config_fingerprint(config), mode="w" if overwrite else "a", config=config.to_dict()
+        )
+
+
+def feature_cache_name(recipe: Recipe, chunk: int | None = None) -> str:
+    """The mission feature cache's file name, after its configuration (and chunk)."""
+    stem = f"features-{recipe.fingerprint('features', 'enhance')}"
+    return f"{stem}.h5" if chunk is None else f"{stem}-chunk{chunk:04d}.h5"
+
+
+@dataclass
+class GlobalPhase:
+    """The per-frame (independent) part of localization for a run of frames."""
+
+    frames: list[QueryFrame]
+    states: list[FrameState]
+    feature_file: Path
+    timings_s: dict[str, float]
+
+
+def localize_frames(
+    loc: Localizer,
+    frames: Iterable[Frame],
+    cache: FeatureCache,
+    *,
+    mission: Path,
+    quiet: bool = False,
+    observer: Observer | None = None,
+    label: str = "localize: global matching",
+) -> GlobalPhase:
+    """Enhance, extract (cached), retrieve and globally match each frame: independent per
+    frame, so runs of frames can go to different workers."""
+    from logproc.stages.global_match import global_match
+
+    timings = Timings()
+    queries: list[QueryFrame] = []
+    states: list[FrameState] = []
+    source = WindowedFeatures([])
+    recipe = loc.recipe
+    with Progress(label, quiet=quiet) as progress:
+        namer = FrameNamer()
+        for frame in frames:
+            if frame.camera is None:
+                raise LocalizationError(
+                    "mission frames have no intrinsics",
+                    path=mission,
+                    hint="give --camera-info-topic or --calibration FILE.yaml",
+                )
+            name = namer(frame.stamp_ns)
+            query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
+            queries.append(query)
+            source.add(cache, name)
+            image = frame.rgb()
+            if loc.enhancer is not None:
+                with _Clock(timings, "enhance"):
+                    image = loc.enhancer.enhance(image)
+            with _Clock(timings, "features"):
+                todo = [v for v in loc.variants if variant_name(name, v) not in cache]
+                if todo:
+                    for v, f in extract_variants(loc.extractor, image, todo).items():
+                        cache.put(variant_name(name, v), f)
+            with _Clock(timings, "retrieval"):
+                scores = {}
+                for v in loc.variants:
+                    idx, sim = loc.index.query([source.features(query.index, v)], recipe.retrieval.top_k)
+                    scores[v] = (idx[0], sim[0])
+            with _Clock(timings, "global_match"):
+                state = global_match(query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed)
+            states.append(state)
+            if observer is not None:
+                observer.log_frame(
+                    frame,
+                    state.to_result(query),
+                    keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
+                    inlier_keypoints_xy=state.link_xy if state.localized else None,
+                    enhanced=image if loc.enhancer is not None else None,
+                )
+            progress.advance(note=f"{sum(s.localized for s in states)} anchors")
+    return GlobalPhase(queries, states, cache.path, dict(timings.seconds))
+
+
+def sequential_phase(
+    loc: Localizer,
+    frames: Sequence[QueryFrame],
+    states: list[FrameState],
+    source: WindowedFeatures,
+    *,
+    quiet: bool = False,
+) -> dict[str, float]:
+    """Temporal matching and refinement over the whole mission (in place on ``states``)."""
+    from logproc.stages.refine import refine
+    from logproc.stages.temporal import temporal_match
+
+    timings = Timings()
+    recipe = loc.recipe
+    if recipe.temporal.enabled:
+        with _Clock(timings, "temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
+            temporal_match(
+                frames, states, source, loc.the_map, loc.matcher, recipe.temporal, recipe.global_match,
+                map_frames=recipe.temporal.map_frames, seed=recipe.seed,
+                on_pass=lambda it, new, left: progress.advance(note=f"+{new}, {left} left"),
+            )
+    if recipe.refine.enabled:
+        with _Clock(timings, "refine"):
+            refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
+                   recipe.global_match, seed=recipe.seed)
+    return dict(timings.seconds)
+
+
+def merge_phases(phases: Sequence[GlobalPhase]) -> tuple[list[QueryFrame], list[FrameState], WindowedFeatures]:
+    """Concatenate per-chunk results (in time order) into one mission, renumbering frames.
+    The source opens the chunks' feature caches read-only: close it when done."""
+    frames: list[QueryFrame] = []
+    states: list[FrameState] = []
+    caches: dict[Path, FeatureCache] = {}
+    source = WindowedFeatures([])
+    for phase in phases:
+        if phase.feature_file not in caches:
+            caches[phase.feature_file] = source.own(FeatureCache(phase.feature_file, None, mode="r"))
+        for q, st in zip(phase.frames, phase.states, strict=True):
+            frames.append(dataclasses.replace(q, index=len(frames)))
+            states.append(st)
+            source.add(caches[phase.feature_file], q.name)
+    return frames, states, source
+
+
+def finish_localization(
+    loc: Localizer,
+    frames: Sequence[QueryFrame],
+    states: list[FrameState],
+    output: Path,
+    *,
+    mission: Path,
+    map_dir: Path,
+    timings: Timings,
+    copy_input: Any = None,
+) -> Localization:
+    """Results per frame -> the output MCAP (temp file + rename), with config and timings."""
+    from logproc.io import write_results
+
+    results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
+    counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
+    metadata = _output_metadata(loc.recipe, mission, map_dir, timings, len(frames), counts)
+    with _Clock(timings, "write"):
+        write_results(output, results, copy_input=copy_input, metadata=metadata)
+    return Localization(output, results, dict(timings.seconds), counts)
+
+
 def localize(
     mission: Path,
     map_dir: Path,
@@ -495,103 +703,40 @@ def localize(
     observer: Observer | None = None,
 ) -> Localization:
     """Localize every frame of a mission recording against a map; write the output MCAP."""
-    from logproc.stages import retrieve
-    from logproc.stages.global_match import global_match
-    from logproc.stages.refine import refine
-    from logproc.stages.temporal import temporal_match
-
     options = options or RecordingOptions()
     mission, map_dir, output = Path(mission), Path(map_dir), Path(output)
-    timings = Timings()
-    with _Clock(timings, "load_map"):
-        the_map = open_map(map_dir)
-        check_compatible(the_map, recipe)
-        index = retrieve.load_retrieval(map_dir / "retrieval.npz")
-    if observer is not None:
-        observer.log_map(
-            the_map.points_xyz, the_map.points_rgb,
-            [f.world_from_cam for f in the_map.frames], [f.stamp_ns for f in the_map.frames],
-        )
     cache_dir = Path(cache_dir) if cache_dir is not None else output.with_name(output.name + ".cache")
     cache_dir.mkdir(parents=True, exist_ok=True)
-    ext_config = extractor_config(recipe)
-    extractor = make_extractor(ext_config)
-    matcher = build_matcher(recipe)
-    variants = sorted({v % 360 for v in recipe.features.query_rotations_deg} | {0})
-    # Map and mission must see the same enhancer: features are compared across them.
-    map_model = the_map.info.get("enhancer", {}).get("model") if recipe.enhance.method == "learned" else None
-    enhancer = build_enhancer(recipe, [mission], cache_dir, quiet=quiet, model=map_model)
-    feature_path = cache_dir / f"features-{recipe.fingerprint('features', 'enhance')}.h5"
-    frames: list[QueryFrame] = []
-    states: list[FrameState] = []
-    imu: list[ImuSample] = []
-    mode = "w" if overwrite else "a"
-    with options.open(mission) as rec, FeatureCache(
-        feature_path, config_fingerprint(ext_config), mode=mode, config=ext_config.to_dict()
-    ) as cache:
-        source = WindowedFeatures(cache, [])
-        with Progress("localize: global matching", quiet=quiet) as progress:
-            namer = FrameNamer()
-            for frame in rec.frames():
-                if frame.camera is None:
-                    raise LocalizationError(
-                        "mission frames have no intrinsics",
-                        path=mission,
-                        hint="give --camera-info-topic or --calibration FILE.yaml",
-                    )
-                name = namer(frame.stamp_ns)
-                query = QueryFrame(len(frames), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
-                frames.append(query)
-                source.names.append(name)
-                image = frame.rgb()
-                if enhancer is not None:
-                    with _Clock(timings, "enhance"):
-                        image = enhancer.enhance(image)
-                with _Clock(timings, "features"):
-                    todo = [v for v in variants if variant_name(name, v) not in cache]
-                    if todo:
-                        for v, f in extract_variants(extractor, image, todo).items():
-                            cache.put(variant_name(name, v), f)
-                with _Clock(timings, "retrieval"):
-                    scores = {}
-                    for v in variants:
-                        idx, sim = index.query([source.features(query.index, v)], recipe.retrieval.top_k)
-                        scores[v] = (idx[0], sim[0])
-                with _Clock(timings, "global_match"):
-                    state = global_match(query, source, scores, the_map, matcher, recipe.global_match, seed=recipe.seed)
-                states.append(state)
-                if observer is not None:
-                    observer.log_frame(frame, state.to_result(query), keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
-                                       inlier_keypoints_xy=state.link_xy if state.localized else None,
-                                       enhanced=image if enhancer is not None else None)
-                progress.advance(note=f"{sum(s.localized for s in states)} anchors")
-        if not frames:
-            raise LocalizationError("the mission recording has no camera frames", path=mission)
-        if observer is not None:
-            imu = list(rec.imu()) if rec.detected().imu else []
-        if recipe.temporal.enabled:
-            with _Clock(timings, "temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
-                temporal_match(
-                    frames, states, source, the_map, matcher, recipe.temporal, recipe.global_match,
-                    map_frames=recipe.temporal.map_frames, seed=recipe.seed,
-                    on_pass=lambda it, new, left: progress.advance(note=f"+{new}, {left} left"),
-                )
-        if recipe.refine.enabled:
-            with _Clock(timings, "refine"):
-                refine(frames, states, source, the_map, matcher, recipe.refine, recipe.temporal, recipe.global_match, seed=recipe.seed)
-        results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
-        counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
-        metadata = _output_metadata(recipe, mission, map_dir, timings, len(frames), counts)
-        with _Clock(timings, "write"):
-            from logproc.io import write_results
-
-            write_results(output, results, copy_input=rec if copy_input else None, metadata=metadata)
+    timings = Timings()
+    with _Clock(timings, "load_map"):
+        loc = Localizer.load(map_dir, recipe, mission=mission, cache_dir=cache_dir, quiet=quiet)
     if observer is not None:
-        observer.log_trajectory(results)
-        observer.log_stats(results)
+        m = loc.the_map
+        observer.log_map(m.points_xyz, m.points_rgb, [f.world_from_cam for f in m.frames], [f.stamp_ns for f in m.frames])
+    imu: list[ImuSample] = []
+    with options.open(mission) as rec, loc.feature_cache(cache_dir / feature_cache_name(recipe), overwrite=overwrite) as cache:
+        phase = localize_frames(loc, rec.frames(), cache, mission=mission, quiet=quiet, observer=observer)
+        if not phase.frames:
+            raise LocalizationError("the mission recording has no camera frames", path=mission)
+        for stage, seconds in phase.timings_s.items():
+            timings.add(stage, seconds)
+        source = WindowedFeatures([])
+        for q in phase.frames:
+            source.add(cache, q.name)
+        for stage, seconds in sequential_phase(loc, phase.frames, phase.states, source, quiet=quiet).items():
+            timings.add(stage, seconds)
+        if observer is not None and rec.detected().imu:
+            imu = list(rec.imu())
+        result = finish_localization(
+            loc, phase.frames, phase.states, output, mission=mission, map_dir=map_dir,
+            timings=timings, copy_input=rec if copy_input else None,
+        )
+    if observer is not None:
+        observer.log_trajectory(result.results)
+        observer.log_stats(result.results)
         if imu:
             observer.log_imu(imu)
-    return Localization(output, results, dict(timings.seconds), counts)
+    return result
 
 
 def _output_metadata(
