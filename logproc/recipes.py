@@ -73,6 +73,8 @@ class GlobalMatchConfig:
     min_inliers: int = 50  # s: frames with at least this many PnP inliers become anchors
     ransac_max_error_px: float = 12.0
     min_inlier_ratio: float = 0.0
+    match_batch: int = 0  # retrieved frames matched per step (0: all at once)
+    early_stop_inliers: int = 0  # stop matching once a pose has this many inliers (0: never)
 
 
 @dataclass(frozen=True)

@@ -103,31 +103,46 @@ def global_match(
 
     ``variant_scores[v]`` = (retrieved map frame indices (k,), similarities (k,)) for the
     frame's rotation variant ``v``. Variants are tried best retrieval score first, until one
-    reaches ``config.min_inliers``; the best attempt is kept. A frame that does not reach the
+    reaches ``config.min_inliers``; the best attempt is kept. Retrieved frames are matched
+    ``config.match_batch`` at a time (0: all at once); matching stops early once the pose has
+    ``config.early_stop_inliers`` inliers (0: never). A frame that does not reach the
     threshold is FAILED (its best inlier count is kept for diagnostics, its pose is not).
     """
     order = sorted(variant_scores, key=lambda v: -float(np.max(variant_scores[v][1], initial=-np.inf)))
     best: FrameState | None = None
     for variant in order:
-        retrieved, _ = variant_scores[variant]
+        retrieved = [int(j) for j in variant_scores[variant][0]]
         query = source.features(frame.index, variant)
-        corr, src = match_map_frames(query, the_map, [int(j) for j in retrieved], matcher)
-        keep = corr.unique_index()
-        corr, src = corr.select(keep), src[keep]
-        estimate = estimate_pose(corr, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
-        if estimate is None:
-            continue
-        ratio = estimate.num_inliers / max(1, estimate.num_matches)
-        anchor = estimate.num_inliers >= config.min_inliers and ratio >= config.min_inlier_ratio
-        if anchor:
-            return state_from_estimate(
-                estimate, corr, src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
-            )
-        if best is None or estimate.num_inliers > best.best_failed_inliers:
-            best = FrameState(
-                stage="global_match",
-                num_matches=estimate.num_matches,
-                variant=variant,
-                best_failed_inliers=estimate.num_inliers,
-            )
+        batch = config.match_batch if config.match_batch > 0 else max(1, len(retrieved))
+        parts: list[Correspondences] = []
+        sources: list[NDArray[np.int64]] = []
+        for start in range(0, len(retrieved), batch):
+            c, s = match_map_frames(query, the_map, retrieved[start : start + batch], matcher)
+            parts.append(c)
+            sources.append(s)
+            corr = Correspondences.concat(parts)
+            src = np.concatenate(sources)
+            keep = corr.unique_index()
+            corr, src = corr.select(keep), src[keep]
+            last = start + batch >= len(retrieved)
+            if not last and (config.early_stop_inliers <= 0 or len(corr) < config.early_stop_inliers):
+                continue  # not enough links yet to possibly stop early
+            estimate = estimate_pose(corr, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
+            if estimate is None:
+                continue
+            confident = config.early_stop_inliers > 0 and estimate.num_inliers >= config.early_stop_inliers
+            if not (last or confident):
+                continue
+            ratio = estimate.num_inliers / max(1, estimate.num_matches)
+            if estimate.num_inliers >= config.min_inliers and ratio >= config.min_inlier_ratio:
+                return state_from_estimate(
+                    estimate, corr, src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
+                )
+            if best is None or estimate.num_inliers > best.best_failed_inliers:
+                best = FrameState(
+                    stage="global_match",
+                    num_matches=estimate.num_matches,
+                    variant=variant,
+                    best_failed_inliers=estimate.num_inliers,
+                )
     return best if best is not None else FrameState(stage="global_match")
