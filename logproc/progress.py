@@ -35,6 +35,7 @@ class Progress:
         self._start = time.perf_counter()
         self._last = -float("inf")
         self._closed = False
+        self._emitted_done = -1
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
     def __enter__(self) -> Progress:
@@ -72,11 +73,16 @@ class Progress:
         if self.quiet or (now - self._last < self.interval_s and self.done != self.total):
             return
         self._last = now
+        self._emitted_done = self.done
         self._emit(self.line() + (f" ({note})" if note else ""), final=False)
 
     def close(self) -> None:
-        if not self.quiet and self.done and not self._closed:
+        # On a terminal the final line ends the live one; in a log, skip a repeat of it.
+        repeat = not self._tty and self._emitted_done == self.done
+        if not self.quiet and self.done and not self._closed and not repeat:
             self._emit(self.line(), final=True)
+        elif self._tty and not self.quiet and self.done and not self._closed:
+            self.stream.write("\n")
         self._closed = True
 
     def _emit(self, text: str, *, final: bool) -> None:
