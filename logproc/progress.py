@@ -9,7 +9,8 @@ from typing import TextIO
 
 
 class Progress:
-    """Report ``done/total`` with rate and ETA at most every ``interval_s`` seconds.
+    """Report ``done/total`` with rate and ETA at most every ``interval_s`` seconds
+    (default: 1 s on a terminal, 10 s otherwise).
 
     Usage: ``with Progress("extract", total=n, quiet=q) as p: ... p.advance()``.
     The clock is only used for display: nothing it measures is written to outputs.
@@ -22,14 +23,13 @@ class Progress:
         *,
         quiet: bool = False,
         unit: str = "frames",
-        interval_s: float = 1.0,
+        interval_s: float | None = None,
         stream: TextIO | None = None,
     ) -> None:
         self.label = label
         self.total = total
         self.quiet = quiet
         self.unit = unit
-        self.interval_s = interval_s
         self.stream = stream if stream is not None else sys.stderr
         self.done = 0
         self._start = time.perf_counter()
@@ -37,6 +37,8 @@ class Progress:
         self._closed = False
         self._emitted_done = -1
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        # A live line on a terminal; in a log file, a line every 10 s is enough.
+        self.interval_s = interval_s if interval_s is not None else (1.0 if self._tty else 10.0)
 
     def __enter__(self) -> Progress:
         return self
