@@ -196,7 +196,7 @@ def main() -> None:
     for name in args.extractors:
         for n in (512, 1024):
             slow = name in ("aliked", "aliked-n16rot", "disk")
-            repeats = args.repeats or (4 if name == "disk" else 6 if slow else 12)
+            repeats = args.repeats or (5 if name == "disk" else 8 if slow else 20)
             entry, row = measure(name, n, images, repeats)
             results.append(entry)
             rows.append(row)

@@ -263,10 +263,10 @@ class _TorchExtractor:
         for i, (arr, _, _) in enumerate(prepared):
             groups.setdefault(arr.shape, []).append(i)
         for indices in groups.values():
-            # (B, H, W, C) memory seen as (B, C, H, W): channels-last, which the CPU
-            # convolutions of ALIKED and DISK run faster on (about 15 % for ALIKED)
+            # a contiguous (B, C, H, W) copy made by torch: its allocation is aligned for the
+            # CPU convolutions, a numpy buffer need not be (ALIKED ran ~15 % slower on one)
             hwc = torch.from_numpy(np.stack([prepared[i][0] for i in indices]))
-            batch = hwc.to(self.device).permute(0, 3, 1, 2)
+            batch = hwc.permute(0, 3, 1, 2).contiguous().to(self.device)
             with torch.inference_mode():
                 outputs = self._run(batch)
             for i, (kp, sc, desc) in zip(indices, outputs, strict=True):
