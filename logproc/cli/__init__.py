@@ -43,6 +43,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "enhancer": ("enhancer", "train the self-supervised image enhancer on recordings (or show one)"),
     "enhance": ("enhance", "write a recording's images enhanced (learned or CLAHE) as a new channel"),
     "synth": ("synth", "simulate a survey + a mission (underwater, planetary, indoor) with exact GT"),
+    "batch": ("batch", "localize and evaluate every mission of a campaign against one map, locally or on Ray"),
 }
 
 

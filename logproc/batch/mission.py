@@ -1,0 +1,429 @@
+"""The units of work of a campaign, plain functions any executor can run anywhere.
+
+A whole mission is one call of :func:`run_mission`. A long mission is cut into time ranges
+of ``chunk_frames`` frames: :func:`plan_mission` lists its frames, :func:`localize_chunk`
+does the per-frame work (decode, enhance, features, retrieval, global matching) of one
+chunk, and :func:`finish_mission` merges the chunks in time order and runs the sequential
+part (temporal matching, refinement) once over the whole mission, so the output equals the
+unchunked run's.
+
+Task functions return a :class:`Failure` instead of raising: a bad input is a result to
+report, not a reason for an executor to retry (Ray retries only lost workers).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import itertools
+import json
+import os
+import tempfile
+import time
+import traceback
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from logproc.errors import BatchError, LocalizationError, LogprocError
+from logproc.geometry import Camera
+from logproc.pipeline import (
+    GlobalPhase,
+    Localization,
+    Localizer,
+    RecordingOptions,
+    Timings,
+    WindowedFeatures,
+    check_compatible,
+    feature_cache_name,
+    finish_localization,
+    localize_frames,
+    merge_phases,
+    open_map,
+    sequential_phase,
+)
+from logproc.recipes import Recipe
+from logproc.records import Frame
+from logproc.stages.mapping import Map, read_map_json
+
+DONE_MARKER = "done.json"
+OUTPUT_NAME = "localized.mcap"
+
+
+@dataclass(frozen=True)
+class MapParts:
+    """What every mission task needs of the map (picklable): loaded once, shipped once."""
+
+    the_map: Map
+    index: Any  # logproc.stages.retrieve.RetrievalIndex
+    map_dir: Path
+    fingerprint: str  # the map's configuration + input digest: part of each mission's fingerprint
+
+
+def load_map_parts(map_dir: Path) -> MapParts:
+    from logproc.stages import retrieve
+
+    map_dir = Path(map_dir)
+    info = read_map_json(map_dir)
+    fingerprint = f"{info.get('fingerprint', '')}:{info.get('input', {}).get('sha256', '')}"
+    return MapParts(open_map(map_dir), retrieve.load_retrieval(map_dir / "retrieval.npz"), map_dir, fingerprint)
+
+
+@dataclass(frozen=True)
+class MissionJob:
+    """One mission to localize (picklable: it travels to workers)."""
+
+    name: str
+    mission: Path
+    recipe: Recipe
+    options: RecordingOptions
+    ground_truth: Path | None
+    out_dir: Path  # OUT_DIR/<name>: output, eval files, caches, done marker
+    fingerprint: str
+    chunk_frames: int = 0
+    threads: int = 1
+    copy_input: bool = False
+    overwrite: bool = False
+
+    @property
+    def output(self) -> Path:
+        return self.out_dir / OUTPUT_NAME
+
+    @property
+    def cache_dir(self) -> Path:
+        return self.out_dir / "cache"
+
+    @property
+    def chunk_cache_dir(self) -> Path:
+        # after the chunk size: chunk k holds other frames when N changes
+        return self.cache_dir / f"chunks-{self.chunk_frames}"
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A task's error as a value. ``trace`` only for unexpected (non-LogprocError) errors."""
+
+    message: str
+    trace: str | None = None
+
+
+@dataclass(frozen=True)
+class MissionOutcome:
+    """One row of the campaign summary."""
+
+    name: str
+    status: str  # done | failed | skipped
+    frames: int = 0
+    counts: dict[str, int] = field(default_factory=dict)  # per LocalizationStatus value
+    recall: list[dict[str, float]] | None = None  # translation_m, rotation_deg, recall
+    seconds: float = 0.0  # worker seconds of this run (0 when skipped)
+    chunks: int = 0  # 0: localized whole
+    error: str | None = None
+    trace: str | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def localized(self) -> int:
+        return self.frames - self.counts.get("failed", 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        doc = dataclasses.asdict(self)
+        doc.pop("trace")
+        doc["localized"] = self.localized
+        return doc
+
+    @staticmethod
+    def from_dict(doc: dict[str, Any]) -> MissionOutcome:
+        names = {f.name for f in dataclasses.fields(MissionOutcome)}
+        return MissionOutcome(**{k: v for k, v in doc.items() if k in names})
+
+
+def failed(name: str, failure: Failure, *, seconds: float = 0.0, chunks: int = 0) -> MissionOutcome:
+    return MissionOutcome(name, "failed", seconds=seconds, chunks=chunks, error=failure.message, trace=failure.trace)
+
+
+def failure_of(err: BaseException) -> Failure:
+    if isinstance(err, LogprocError):
+        return Failure(err.one_line())
+    # A bug or a library error: keep its traceback for the mission's folder.
+    text = " ".join(f"{type(err).__name__}: {err}".split())
+    return Failure(text, "".join(traceback.format_exception(err)))
+
+
+# --- chunks -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ChunkSpec:
+    """A time range ``[start_ns, end_ns)`` of log_time (None: the mission's own bound) and the
+    frames it holds, ``(log_time_ns, stamp_ns)`` with their intrinsics, as the whole-mission
+    read yields them."""
+
+    index: int
+    start_ns: int | None
+    end_ns: int | None
+    frames: tuple[tuple[int, int], ...]
+    cameras: tuple[Camera | None, ...]
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    chunks: tuple[ChunkSpec, ...]
+    seconds: float
+
+    @property
+    def frames(self) -> int:
+        return sum(len(c.frames) for c in self.chunks)
+
+
+@dataclass(frozen=True)
+class ChunkDone:
+    phase: GlobalPhase
+    seconds: float
+
+
+def cut_chunks(
+    frames: Sequence[tuple[int, int, Camera | None]], chunk_frames: int,
+    start_ns: int | None = None, end_ns: int | None = None,
+) -> tuple[ChunkSpec, ...]:
+    """Runs of ``chunk_frames`` frames ``(log_time_ns, stamp_ns, camera)`` as time ranges.
+
+    A range is on log_time, so a cut never falls between two frames of the same log_time
+    (such a chunk grows by a frame or two)."""
+    if chunk_frames < 1:
+        raise BatchError(f"chunk_frames must be >= 1, got {chunk_frames}")
+    starts = [0]
+    i = chunk_frames
+    while i < len(frames):
+        while i < len(frames) and frames[i][0] == frames[i - 1][0]:
+            i += 1
+        if i >= len(frames):
+            break
+        starts.append(i)
+        i += chunk_frames
+    bounds = [*starts, len(frames)]
+    chunks = []
+    for k, (a, b) in enumerate(itertools.pairwise(bounds)):
+        part = frames[a:b]
+        chunks.append(
+            ChunkSpec(
+                index=k,
+                start_ns=start_ns if k == 0 else part[0][0],
+                end_ns=end_ns if b == len(frames) else frames[b][0],
+                frames=tuple((f[0], f[1]) for f in part),
+                cameras=tuple(f[2] for f in part),
+            )
+        )
+    return tuple(chunks)
+
+
+def chunk_options(options: RecordingOptions, chunk: ChunkSpec) -> RecordingOptions:
+    # Decimation restarts with every open recording: read all frames of the range and keep
+    # the planned ones instead (see planned_frames).
+    return dataclasses.replace(
+        options, start_ns=chunk.start_ns, end_ns=chunk.end_ns, every_nth=1, max_rate_hz=None
+    )
+
+
+def planned_frames(frames: Iterable[Frame], chunk: ChunkSpec, mission: Path) -> Iterator[Frame]:
+    """The chunk's planned frames, in order, with the intrinsics the whole-mission read gives
+    them (a chunk's reader starts from the recording's first camera-info message)."""
+    planned = iter(zip(chunk.frames, chunk.cameras, strict=True))
+    want = next(planned, None)
+    for frame in frames:
+        if want is None:
+            return
+        key, camera = want
+        if (frame.log_time_ns, frame.stamp_ns) != key:
+            continue
+        if frame.camera != camera:
+            frame = dataclasses.replace(frame, camera=camera)
+        yield frame
+        want = next(planned, None)
+    if want is not None:
+        raise LocalizationError(
+            f"chunk {chunk.index}: the frame at log_time {want[0][0]} ns is gone on rereading",
+            path=mission, hint="was the recording changed while the campaign ran? rerun it",
+        )
+
+
+# --- the task functions -------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run with ``n`` torch threads: local and Ray runs use the same count, so that their
+    floating-point results are the same bit for bit."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def localizer(job: MissionJob, parts: MapParts) -> Localizer:
+    check_compatible(parts.the_map, job.recipe)
+    return Localizer.from_parts(
+        job.recipe, parts.the_map, parts.index, mission=job.mission, cache_dir=job.cache_dir, quiet=True
+    )
+
+
+def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> MissionOutcome:
+    """Localize (and evaluate) a whole mission: what ``pipeline.localize`` does, from parts."""
+    start = time.perf_counter()
+    try:
+        with torch_threads(job.threads):
+            job.cache_dir.mkdir(parents=True, exist_ok=True)
+            loc = localizer(job, parts)
+            timings = Timings()
+            cache_path = job.cache_dir / feature_cache_name(job.recipe)
+            with job.options.open(job.mission) as rec, loc.feature_cache(cache_path, overwrite=job.overwrite) as cache:
+                phase = localize_frames(loc, rec.frames(), cache, mission=job.mission, quiet=quiet)
+                if not phase.frames:
+                    raise LocalizationError("the mission recording has no camera frames", path=job.mission)
+                for stage, seconds in phase.timings_s.items():
+                    timings.add(stage, seconds)
+                source = WindowedFeatures([(cache, q.name) for q in phase.frames])
+                for stage, seconds in sequential_phase(loc, phase.frames, phase.states, source, quiet=quiet).items():
+                    timings.add(stage, seconds)
+                result = finish_localization(
+                    loc, phase.frames, phase.states, job.output, mission=job.mission,
+                    map_dir=parts.map_dir, timings=timings, copy_input=rec if job.copy_input else None,
+                )
+            return complete(job, result, time.perf_counter() - start, chunks=0)
+    except Exception as err:
+        return failed(job.name, failure_of(err), seconds=time.perf_counter() - start)
+
+
+def plan_mission(job: MissionJob) -> MissionPlan | Failure:
+    """The mission's frames cut into chunks. The reader has no stamps-only pass, so this
+    decodes each frame once (milliseconds a frame, against seconds to localize it)."""
+    start = time.perf_counter()
+    try:
+        with job.options.open(job.mission) as rec:
+            frames = [(f.log_time_ns, f.stamp_ns, f.camera) for f in rec.frames()]
+        chunks = cut_chunks(frames, job.chunk_frames, job.options.start_ns, job.options.end_ns)
+        return MissionPlan(chunks, time.perf_counter() - start)
+    except Exception as err:
+        return failure_of(err)
+
+
+def localize_chunk(job: MissionJob, parts: MapParts, chunk: ChunkSpec) -> ChunkDone | Failure:
+    """The per-frame work of one chunk; its features go to the chunk's own HDF5 file."""
+    start = time.perf_counter()
+    try:
+        with torch_threads(job.threads):
+            job.chunk_cache_dir.mkdir(parents=True, exist_ok=True)
+            loc = localizer(job, parts)
+            cache_path = job.chunk_cache_dir / feature_cache_name(job.recipe, chunk=chunk.index)
+            with chunk_options(job.options, chunk).open(job.mission) as rec, loc.feature_cache(
+                cache_path, overwrite=job.overwrite
+            ) as cache:
+                phase = localize_frames(
+                    loc, planned_frames(rec.frames(), chunk, job.mission), cache, mission=job.mission, quiet=True
+                )
+        return ChunkDone(phase, time.perf_counter() - start)
+    except Exception as err:
+        return failure_of(err)
+
+
+def finish_mission(
+    job: MissionJob, parts: MapParts, plan: MissionPlan, chunks: Sequence[ChunkDone | Failure]
+) -> MissionOutcome:
+    """Merge the chunks (time order), run temporal matching + refinement once, write, evaluate."""
+    start = time.perf_counter()
+    before = plan.seconds + sum(c.seconds for c in chunks if isinstance(c, ChunkDone))
+    for k, chunk in enumerate(chunks):
+        if isinstance(chunk, Failure):
+            return failed(job.name, Failure(f"chunk {k}: {chunk.message}", chunk.trace), seconds=before, chunks=len(chunks))
+    done = [c for c in chunks if isinstance(c, ChunkDone)]
+    try:
+        with torch_threads(job.threads):
+            loc = localizer(job, parts)
+            timings = Timings()
+            for c in done:
+                for stage, seconds in c.phase.timings_s.items():
+                    timings.add(stage, seconds)
+            frames, states, source = merge_phases([c.phase for c in done])
+            try:
+                if not frames:
+                    raise LocalizationError("the mission recording has no camera frames", path=job.mission)
+                for stage, seconds in sequential_phase(loc, frames, states, source, quiet=True).items():
+                    timings.add(stage, seconds)
+                with contextlib.ExitStack() as stack:
+                    rec = stack.enter_context(job.options.open(job.mission)) if job.copy_input else None
+                    result = finish_localization(
+                        loc, frames, states, job.output, mission=job.mission, map_dir=parts.map_dir,
+                        timings=timings, copy_input=rec,
+                    )
+            finally:
+                source.close()
+            return complete(job, result, before + time.perf_counter() - start, chunks=len(chunks))
+    except Exception as err:
+        return failed(job.name, failure_of(err), seconds=before + time.perf_counter() - start, chunks=len(chunks))
+
+
+def complete(job: MissionJob, result: Localization, seconds: float, *, chunks: int) -> MissionOutcome:
+    """Evaluate against the ground truth (if any), then write the done marker last."""
+    recall = None
+    if job.ground_truth is not None:
+        from logproc.cli.run import evaluation_table
+
+        evaluation_table(result.output, job.ground_truth, job.out_dir)
+        doc = json.loads((job.out_dir / "eval.json").read_text())
+        recall = [
+            {"translation_m": r["translation_m"], "rotation_deg": r["rotation_deg"], "recall": r["recall"]}
+            for r in doc["recall"]
+        ]
+    outcome = MissionOutcome(
+        job.name, "done", frames=result.num_frames, counts=dict(result.counts), recall=recall,
+        seconds=seconds, chunks=chunks, timings_s=dict(result.timings_s),
+    )
+    write_marker(job, outcome)
+    return outcome
+
+
+# --- done markers -------------------------------------------------------------------------
+
+
+def write_marker(job: MissionJob, outcome: MissionOutcome) -> None:
+    doc = {"fingerprint": job.fingerprint, "output": OUTPUT_NAME, "outcome": outcome.to_dict()}
+    write_atomic(job.out_dir / DONE_MARKER, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+
+
+def read_marker(out_dir: Path, fingerprint: str) -> MissionOutcome | None:
+    """The recorded outcome when the mission was done with this fingerprint and its output
+    is still there; None otherwise (it must run)."""
+    try:
+        doc = json.loads((out_dir / DONE_MARKER).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if not isinstance(doc, dict) or doc.get("fingerprint") != fingerprint:
+        return None
+    if not (out_dir / str(doc.get("output", OUTPUT_NAME))).is_file():
+        return None
+    try:
+        return MissionOutcome.from_dict(dict(doc["outcome"]))
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write through a temporary file in the same folder and a rename (mode 0644)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+            os.chmod(tmp, 0o644)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError as err:
+        raise BatchError(f"cannot write: {err.strerror}", path=path) from err
