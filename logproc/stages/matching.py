@@ -160,21 +160,32 @@ class MutualNearestNeighbour:
             n = len(others[i])
             db[row, :n] = torch.from_numpy(others[i].descriptors).to(dev)
             valid[row, :n] = True
-        # squared distances from one product: |q|^2 + |d|^2 - 2 q.d, (K, M, N)
-        dots = torch.einsum("md,knd->kmn", q, db)
-        dist2 = (q.square().sum(-1)[None, :, None] + db.square().sum(-1)[:, None, :] - 2 * dots).clamp_min(0)
-        dist2 = dist2.masked_fill(~valid[:, None, :], float("inf"))
-        k = 2 if n_max >= 2 else 1
-        best = torch.topk(dist2, k, dim=2, largest=False)
-        nn12 = best.indices[..., 0]  # (K, M)
-        nn21 = dist2.argmin(dim=1)  # (K, N)
+        # One product S = q.d (K, M, N). For a row, the nearest neighbour maximises
+        # R = S - |d|^2 / 2 (|q - d|^2 = |q|^2 - 2 R); for a column, S - |q|^2 / 2. Unit
+        # descriptors (every extractor here) skip the norm terms.
+        S = torch.matmul(q, db.transpose(1, 2))
+        qn2 = q.square().sum(-1)
+        dn2 = db.square().sum(-1)
+        unit = bool(torch.allclose(qn2, torch.ones_like(qn2), atol=1e-3)) and bool(
+            torch.allclose(dn2[valid], torch.ones_like(dn2[valid]), atol=1e-3)
+        )
+        padded = not bool(valid.all())
+        nn21 = (S if unit else S - 0.5 * qn2[None, :, None]).argmax(dim=1)  # (K, N)
+        R = S if unit else S - 0.5 * dn2[:, None, :]  # unit: R is S, changed in place below
+        if padded:
+            R.masked_fill_(~valid[:, None, :], float("-inf"))
+        best, nn12 = R.max(dim=2)  # (K, M)
+        similarity = best if unit else S.gather(2, nn12[..., None])[..., 0]
         m_index = torch.arange(q.shape[0], device=dev)[None].expand_as(nn12)
         keep = nn21.gather(1, nn12) == m_index
-        if self.config.ratio_test is not None and k == 2:
-            ratio2 = self.config.ratio_test**2
-            # a second neighbour at infinity (padding) passes the test
-            keep &= best.values[..., 0] < ratio2 * best.values[..., 1]
-        similarity = dots.gather(2, nn12[..., None])[..., 0]
+        if self.config.ratio_test is not None and n_max >= 2:
+            R.scatter_(2, nn12[..., None], float("-inf"))
+            second = R.max(dim=2).values
+            # squared distances; with unit descriptors |d|^2 = 1 was left out of R
+            offset = qn2[None] + (1.0 if unit else 0.0)
+            d1 = (offset - 2 * best).clamp_min(0)
+            d2 = offset - 2 * second  # +inf when there is no second neighbour (padding)
+            keep &= d1 < self.config.ratio_test**2 * d2
         if self.config.min_similarity is not None:
             keep &= similarity > self.config.min_similarity
         keep_np = keep.cpu().numpy()

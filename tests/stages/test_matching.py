@@ -177,3 +177,20 @@ def test_keypoints_on_or_just_outside_the_border_are_accepted(xfeat_pair: tuple[
     for batch_size in (1, 2):
         matcher = make_matcher(MatcherConfig(batch_size=batch_size), "xfeat")
         assert len(matcher.match_many(shifted, [b, b])[0]) > 50
+
+
+def test_nn_mutual_is_the_same_for_unit_and_scaled_descriptors(xfeat_pair: tuple[Features, Features]) -> None:
+    """Unit descriptors take a shortcut; scaled ones (x3) the general distance path: same matches."""
+    a, b = xfeat_pair
+    matcher = make_matcher(MatcherConfig(name="nn-mutual", ratio_test=0.9), "xfeat")
+
+    def scaled(f: Features) -> Features:
+        return Features(f.keypoints, f.scores, 3.0 * f.descriptors, f.image_size)
+
+    for others in ([b], [b, a.subset(np.arange(100))]):
+        unit = matcher.match_many(a, others)
+        general = matcher.match_many(scaled(a), [scaled(o) for o in others])
+        for u, g in zip(unit, general, strict=True):
+            assert len(u) > 0
+            np.testing.assert_array_equal(u.indices, g.indices)
+            np.testing.assert_allclose(9.0 * u.scores, g.scores, rtol=1e-4)
