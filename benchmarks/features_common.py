@@ -28,13 +28,23 @@ CASES_WITH_SPLIT = ("dino", "pool_survey", "subvo", "subvo_murky", "temple", "te
 
 
 def add_common_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--bench-dir", type=Path, help="bench folder (default: $LOGPROC_BENCH_DIR or ../shared/bench)")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2: this machine's cores)")
-    parser.add_argument("--out", type=Path, help="results JSON (default: benchmarks/results/<script>.json)")
+    parser.add_argument(
+        "--bench-dir",
+        type=Path,
+        help="bench folder (default: $LOGPROC_BENCH_DIR or ../shared/bench)",
+    )
+    parser.add_argument(
+        "--threads", type=int, default=2, help="torch threads (default 2: this machine's cores)"
+    )
+    parser.add_argument(
+        "--out", type=Path, help="results JSON (default: benchmarks/results/<script>.json)"
+    )
 
 
 def bench_dir(arg: Path | None) -> Path:
-    path = arg or (Path(os.environ["LOGPROC_BENCH_DIR"]) if os.environ.get("LOGPROC_BENCH_DIR") else None)
+    path = arg or (
+        Path(os.environ["LOGPROC_BENCH_DIR"]) if os.environ.get("LOGPROC_BENCH_DIR") else None
+    )
     path = path or REPO.parent / "shared" / "bench"
     if not (path / "manifest.json").is_file():
         raise SystemExit(f"{path}: no manifest.json (give --bench-dir or LOGPROC_BENCH_DIR)")
@@ -117,7 +127,9 @@ def median_ms(samples: Sequence[float]) -> float:
     return round(1000.0 * float(np.median(np.asarray(samples))), 2)
 
 
-def random_homography(rng: np.random.Generator, width: int, height: int, strength: float = 1.0) -> NDArray[np.float64]:
+def random_homography(
+    rng: np.random.Generator, width: int, height: int, strength: float = 1.0
+) -> NDArray[np.float64]:
     """A random, plausible viewpoint change of an image (width x height): rotation about the
     centre up to 20 deg, scale 0.8-1.25, perspective tilt, shift up to 8 % of the size."""
     cx, cy = (width - 1) / 2, (height - 1) / 2
@@ -127,7 +139,13 @@ def random_homography(rng: np.random.Generator, width: int, height: int, strengt
     A = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     P = np.eye(3)
     P[2, :2] = rng.uniform(-0.0006, 0.0006, size=2) * strength * 640 / max(width, height)
-    T = np.array([[1, 0, rng.uniform(-0.08, 0.08) * width], [0, 1, rng.uniform(-0.08, 0.08) * height], [0, 0, 1]])
+    T = np.array(
+        [
+            [1, 0, rng.uniform(-0.08, 0.08) * width],
+            [0, 1, rng.uniform(-0.08, 0.08) * height],
+            [0, 0, 1],
+        ]
+    )
     to_centre = np.array([[1, 0, -cx], [0, 1, -cy], [0, 0, 1]])
     back = np.array([[1, 0, cx], [0, 1, cy], [0, 0, 1]])
     H: NDArray[np.float64] = back @ T @ P @ A @ to_centre

@@ -38,10 +38,18 @@ from logproc.stages.matching import MatcherConfig, make_matcher, matched_keypoin
 EXTRACTORS = ("xfeat", "aliked", "aliked-n16rot", "disk", "sift")
 
 
-def pair_metrics(pa: NDArray[np.float32], pb: NDArray[np.float32], H: NDArray[np.float64], size: tuple[int, int]) -> dict[str, Any]:
+def pair_metrics(
+    pa: NDArray[np.float32], pb: NDArray[np.float32], H: NDArray[np.float64], size: tuple[int, int]
+) -> dict[str, Any]:
     """Correct matches under the true ``H`` and what a 3-px RANSAC homography recovers."""
     m = len(pa)
-    out: dict[str, Any] = {"matches": m, "correct": 0, "precision": 0.0, "inliers": 0, "corner_error_px": None}
+    out: dict[str, Any] = {
+        "matches": m,
+        "correct": 0,
+        "precision": 0.0,
+        "inliers": 0,
+        "corner_error_px": None,
+    }
     if m == 0:
         return out
     proj = cv2.perspectiveTransform(pa[None].astype(np.float64), H)[0]
@@ -54,7 +62,10 @@ def pair_metrics(pa: NDArray[np.float32], pb: NDArray[np.float32], H: NDArray[np
             out["inliers"] = int(mask.sum())
             w, h = size
             corners = np.array([[[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]]], np.float64)
-            err = np.linalg.norm(cv2.perspectiveTransform(corners, H_est) - cv2.perspectiveTransform(corners, H), axis=2)
+            err = np.linalg.norm(
+                cv2.perspectiveTransform(corners, H_est) - cv2.perspectiveTransform(corners, H),
+                axis=2,
+            )
             out["corner_error_px"] = round(float(err.mean()), 3)
     return out
 
@@ -74,7 +85,9 @@ def main() -> None:
     env = environment(args.threads)
 
     # the same frames and homographies for every extractor
-    pairs: dict[str, list[tuple[int, NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float64]]]] = {}
+    pairs: dict[
+        str, list[tuple[int, NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float64]]]
+    ] = {}
     for case in args.cases:
         n_query = int(cases[case]["n_query"])
         picks = np.unique(np.linspace(0, n_query - 1, args.frames_per_case).round().astype(int))
@@ -107,12 +120,16 @@ def main() -> None:
                 "case": case,
                 "murky": case.endswith("_murky") or case == "pool_survey",
                 "pairs": len(per_pair),
-                "mean_keypoints": round(float(np.mean([np.mean(p["keypoints"]) for p in per_pair])), 1),
+                "mean_keypoints": round(
+                    float(np.mean([np.mean(p["keypoints"]) for p in per_pair])), 1
+                ),
                 "mean_matches": round(float(np.mean([p["matches"] for p in per_pair])), 1),
                 "mean_correct": round(float(np.mean([p["correct"] for p in per_pair])), 1),
                 "mean_precision": round(float(np.mean([p["precision"] for p in per_pair])), 4),
                 "mean_inliers": round(float(np.mean([p["inliers"] for p in per_pair])), 1),
-                "homography_success": round(float(np.mean([c is not None and c < 3.0 for c in corner])), 3),
+                "homography_success": round(
+                    float(np.mean([c is not None and c < 3.0 for c in corner])), 3
+                ),
                 "per_pair": per_pair,
             }
             results.append(summary)
@@ -145,7 +162,17 @@ def main() -> None:
     )
 
 
-HEADER = ["case", "extractor", "matcher", "kpts", "matches", "correct", "prec@3px", "inliers", "H ok"]
+HEADER = [
+    "case",
+    "extractor",
+    "matcher",
+    "kpts",
+    "matches",
+    "correct",
+    "prec@3px",
+    "inliers",
+    "H ok",
+]
 
 if __name__ == "__main__":
     main()

@@ -51,7 +51,12 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 
 
 def positives(
-    queries: list[Pose], database: list[Pose], scale: float, *, max_angle_deg: float = 30.0, max_dist: float = 0.5
+    queries: list[Pose],
+    database: list[Pose],
+    scale: float,
+    *,
+    max_angle_deg: float = 30.0,
+    max_dist: float = 0.5,
 ) -> NDArray[np.bool_]:
     """(Q, N): map frame n is a right answer for query q (viewing direction and centre close)."""
     zq = np.stack([p.rotation[:, 2] for p in queries])  # optical axes in the world
@@ -64,7 +69,9 @@ def positives(
     return result
 
 
-def features_of(path: Path, preset: str, work: Path, quiet: bool) -> tuple[list[int], list[Features]]:
+def features_of(
+    path: Path, preset: str, work: Path, quiet: bool
+) -> tuple[list[int], list[Features]]:
     frames = read_frames(path)
     config = PRESETS[preset]
     cache_path = work / f"{path.parent.name}-{path.stem}-{preset}-{config_fingerprint(config)}.h5"
@@ -77,7 +84,9 @@ def main() -> None:
     add_common_args(parser)
     parser.add_argument("--preset", default="xfeat-512", choices=sorted(PRESETS))
     parser.add_argument("--cases", nargs="+", default=list(CASES_WITH_SPLIT))
-    parser.add_argument("--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "logproc-features-bench")
+    parser.add_argument(
+        "--work-dir", type=Path, default=Path(tempfile.gettempdir()) / "logproc-features-bench"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quiet", "-q", action="store_true")
     args = parser.parse_args()
@@ -91,8 +100,12 @@ def main() -> None:
     for case in args.cases:
         info = cases[case]
         scale = float(info["scene_scale"]["D"])
-        map_stamps, map_feats = features_of(bench / case / info["files"]["map"], args.preset, args.work_dir, args.quiet)
-        q_stamps, q_feats = features_of(bench / case / info["files"]["query"], args.preset, args.work_dir, args.quiet)
+        map_stamps, map_feats = features_of(
+            bench / case / info["files"]["map"], args.preset, args.work_dir, args.quiet
+        )
+        q_stamps, q_feats = features_of(
+            bench / case / info["files"]["query"], args.preset, args.work_dir, args.quiet
+        )
         map_gt = read_tum(bench / case / info["files"]["map_gt"])
         q_gt = read_tum(bench / case / info["files"]["query_gt"])
         pos = positives([q_gt[s] for s in q_stamps], [map_gt[s] for s in map_stamps], scale)
@@ -102,15 +115,22 @@ def main() -> None:
             "n_map": len(map_feats),
             "n_query": len(q_feats),
             "queries_with_a_right_map_frame": int(has_pos.sum()),
-            "mean_right_map_frames": round(float(pos.sum(axis=1)[has_pos].mean()), 2) if has_pos.any() else 0,
+            "mean_right_map_frames": round(float(pos.sum(axis=1)[has_pos].mean()), 2)
+            if has_pos.any()
+            else 0,
             "recall": {},
         }
         for variant, (name, params) in VARIANTS.items():
-            index = build_retrieval(map_feats, [str(s) for s in map_stamps], name, seed=args.seed, **params)
+            index = build_retrieval(
+                map_feats, [str(s) for s in map_stamps], name, seed=args.seed, **params
+            )
             top, _ = index.query(q_feats, max(KS))
             hits = np.take_along_axis(pos, top, axis=1)  # (Q, k): retrieved frame is right
             recall = {
-                f"@{k}": round(float(hits[has_pos, :k].any(axis=1).mean()), 4) if has_pos.any() else None for k in KS
+                f"@{k}": round(float(hits[has_pos, :k].any(axis=1).mean()), 4)
+                if has_pos.any()
+                else None
+                for k in KS
             }
             entry["recall"][variant] = recall
             rows.append(

@@ -95,7 +95,9 @@ def direct_match(matcher: Any, a: Features, b: Features) -> Callable[[], Any]:
 
         def run_nn() -> Any:
             with torch.inference_mode():
-                return match_smnn(torch.from_numpy(a.descriptors), torch.from_numpy(b.descriptors), 0.9)
+                return match_smnn(
+                    torch.from_numpy(a.descriptors), torch.from_numpy(b.descriptors), 0.9
+                )
 
         return run_nn
     assert isinstance(matcher, GlueMatcher)
@@ -119,17 +121,24 @@ def min_ms(samples: list[float]) -> float:
     return round(1000.0 * min(samples), 2)
 
 
-def measure(name: str, n: int, images: list[np.ndarray], repeats: int) -> tuple[dict[str, Any], list[Any]]:
+def measure(
+    name: str, n: int, images: list[np.ndarray], repeats: int
+) -> tuple[dict[str, Any], list[Any]]:
     """One extractor at one keypoint budget: extraction, one pair, one query against 10."""
     extractor = make_extractor(ExtractorConfig(name=name, max_keypoints=n, device="cpu"))
     t_ext = interleaved(
-        {"logproc": partial(extractor.extract, images[0]), "direct": direct_extract(extractor, images[0])},
+        {
+            "logproc": partial(extractor.extract, images[0]),
+            "direct": direct_extract(extractor, images[0]),
+        },
         repeats,
     )
     feats = [extractor.extract(im) for im in images[:11]]
     matcher = make_matcher(MatcherConfig(device="cpu"), name)
     a, b = feats[0], feats[1]
-    t_match = interleaved({"logproc": partial(matcher.match, a, b), "direct": direct_match(matcher, a, b)}, repeats)
+    t_match = interleaved(
+        {"logproc": partial(matcher.match, a, b), "direct": direct_match(matcher, a, b)}, repeats
+    )
     many: dict[str, Callable[[], Any]] = {"default": partial(matcher.match_many, a, feats[1:11])}
     if isinstance(matcher, GlueMatcher):
         padded = make_matcher(MatcherConfig(device="cpu", batch_size=10), name)
@@ -181,8 +190,12 @@ def measure(name: str, n: int, images: list[np.ndarray], repeats: int) -> tuple[
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_common_args(parser)
-    parser.add_argument("--case", default="pool_survey", help="a 640x480 bench case (default pool_survey)")
-    parser.add_argument("--repeats", type=int, default=0, help="timed calls per figure (default: by cost)")
+    parser.add_argument(
+        "--case", default="pool_survey", help="a 640x480 bench case (default pool_survey)"
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=0, help="timed calls per figure (default: by cost)"
+    )
     parser.add_argument("--extractors", nargs="+", default=list(EXTRACTORS), choices=EXTRACTORS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
