@@ -5,8 +5,9 @@ XFeat, ``logproc.stages.matching`` LighterGlue, the same for every method):
 
 - real pairs: neighbouring frames (i, i + gap) of a recording; inliers of a fundamental-matrix
   RANSAC (OpenCV USAC_MAGSAC, 1.5 px);
-- homography pairs: a frame and its seeded random perspective warp; inliers of a homography
-  RANSAC (3 px) and ``correct`` = matches within 3 px of the true homography.
+- homography pairs: two seeded views of a frame related by a known homography, without black
+  borders (:func:`random_view_pair`); inliers of a homography RANSAC (3 px) and ``correct`` =
+  matches within 3 px of the true homography.
 
 Both images of a pair go through the same enhancer.
 """
@@ -37,28 +38,53 @@ def bench_dir(cli_value: str | None) -> Path:
     return Path(env) if env else DEFAULT_BENCH
 
 
-def load_frames(path: Path, max_frames: int | None = None) -> list[Image]:
+def load_frames(path: str | Path, max_frames: int | None = None) -> list[Image]:
     """RGB frames of a recording (evenly subsampled to ``max_frames``)."""
-    from logproc.io import open_recording
+    return load_posed_frames(path, None, max_frames)[0]
+
+
+def load_posed_frames(
+    path: str | Path, gt_tum: str | Path | None, max_frames: int | None = None
+) -> tuple[list[Image], list[Any] | None, Any]:
+    """RGB frames, their GT ``world_from_cam`` (from a TUM file, by stamp) and the camera."""
+    from logproc.io import open_recording, read_tum
 
     with open_recording(path) as rec:
-        images = [f.rgb() for f in rec.frames()]
-    if max_frames is not None and len(images) > max_frames:
-        keep = np.linspace(0, len(images) - 1, max_frames).round().astype(int)
-        images = [images[i] for i in keep]
-    return images
+        frames = list(rec.frames())
+    if max_frames is not None and len(frames) > max_frames:
+        keep = np.linspace(0, len(frames) - 1, max_frames).round().astype(int)
+        frames = [frames[i] for i in keep]
+    poses = None
+    if gt_tum is not None:
+        by_stamp = {s.stamp_ns: s.parent_from_child for s in read_tum(gt_tum)}
+        poses = [by_stamp.get(f.stamp_ns) for f in frames]
+    return [f.rgb() for f in frames], poses, frames[0].camera
 
 
-def random_warp(
-    image: Image, rng: np.random.Generator, shift: float = 0.12
-) -> tuple[Image, NDArray[np.float64]]:
-    """A perspective warp of the whole image (corners moved by up to ``shift`` of the size)."""
+def random_view_pair(
+    image: Image, rng: np.random.Generator, size: float = 0.8, shift: float = 0.08
+) -> tuple[Image, Image, NDArray[np.float64]]:
+    """Two views of one frame related by a known homography, without black borders.
+
+    ``view0`` is the central ``size`` crop; ``view1`` (same size) samples the frame through the
+    crop's corners each moved by up to ``shift`` of the frame size, which stay inside the frame
+    (a border would be a textureless region no real pair has, and edges detectors latch on).
+    Returns view0, view1 and ``H_1_from_0``.
+    """
     h, w = image.shape[:2]
-    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float32)
-    moved = corners + rng.uniform(-shift, shift, (4, 2)).astype(np.float32) * [w, h]
-    homography = cv2.getPerspectiveTransform(corners, moved.astype(np.float32))
-    warped = cv2.warpPerspective(image, homography, (w, h), flags=cv2.INTER_LINEAR)
-    return np.asarray(warped, np.uint8), np.asarray(homography, np.float64)
+    cw, ch = int(w * size), int(h * size)
+    x0, y0 = (w - cw) // 2, (h - ch) // 2
+    rect = np.array([[0, 0], [cw - 1, 0], [cw - 1, ch - 1], [0, ch - 1]], np.float64)
+    quad = rect + [x0, y0] + rng.uniform(-shift, shift, (4, 2)) * [w, h]
+    quad = np.clip(quad, 0, [w - 1, h - 1])
+    view0 = np.ascontiguousarray(image[y0 : y0 + ch, x0 : x0 + cw])
+    src_from_1 = cv2.getPerspectiveTransform(rect.astype(np.float32), quad.astype(np.float32))
+    view1 = cv2.warpPerspective(
+        image, src_from_1, (cw, ch), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    )
+    src_from_0 = np.array([[1, 0, x0], [0, 1, y0], [0, 0, 1]], np.float64)
+    h_1_from_0 = np.linalg.inv(src_from_1) @ src_from_0
+    return view0, np.asarray(view1, np.uint8), h_1_from_0 / h_1_from_0[2, 2]
 
 
 @dataclass
@@ -95,29 +121,66 @@ def homography_inliers(p0: NDArray[np.float32], p1: NDArray[np.float32]) -> int:
     return 0 if mask is None else int(mask.sum())
 
 
+def epipolar_correct(
+    p0: NDArray[np.float32],
+    p1: NDArray[np.float32],
+    camera: Any,
+    world_from_cam0: Any,
+    world_from_cam1: Any,
+    threshold_px: float = 2.0,
+) -> int:
+    """Matches whose Sampson distance to the ground-truth epipolar geometry is < threshold."""
+    if len(p0) == 0:
+        return 0
+    dist = np.asarray(camera.distortion, np.float64) if camera.has_distortion else None
+    k = camera.K
+    x0 = cv2.undistortPoints(p0.reshape(-1, 1, 2).astype(np.float64), k, dist).reshape(-1, 2)
+    x1 = cv2.undistortPoints(p1.reshape(-1, 1, 2).astype(np.float64), k, dist).reshape(-1, 2)
+    rel = world_from_cam1.inverse() @ world_from_cam0  # cam1_from_cam0
+    t = rel.translation
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    essential = tx @ rel.rotation
+    h0 = np.column_stack([x0, np.ones(len(x0))])
+    h1 = np.column_stack([x1, np.ones(len(x1))])
+    ex0 = h0 @ essential.T
+    etx1 = h1 @ essential
+    num = np.sum(h1 * ex0, axis=1) ** 2
+    den = ex0[:, 0] ** 2 + ex0[:, 1] ** 2 + etx1[:, 0] ** 2 + etx1[:, 1] ** 2
+    sampson = np.sqrt(num / np.maximum(den, 1e-18)) * camera.fx  # normalized -> pixels
+    return int((sampson < threshold_px).sum())
+
+
 def evaluate(
     frames: Sequence[Image],
     enhance: Callable[[Image], Image],
     front: FrontEnd,
     *,
+    poses: Sequence[Any] | None = None,
+    camera: Any = None,
     gap: int = 1,
     max_pairs: int = 24,
     seed: int = 0,
 ) -> dict[str, float]:
-    """Mean matches / inliers on real neighbouring pairs and on homography pairs."""
+    """Mean matches / inliers on real neighbouring pairs and on homography pairs.
+
+    With GT ``poses`` (world_from_cam per frame) and ``camera``, ``real_correct`` counts the
+    matches consistent with the true epipolar geometry (Sampson distance < 2 px).
+    """
     enhanced = [enhance(f) for f in frames]
     starts = np.linspace(0, len(frames) - 1 - gap, min(max_pairs, len(frames) - gap))
-    real_inl, real_matches = [], []
+    real_inl, real_matches, real_correct = [], [], []
     for i in starts.round().astype(int):
         p0, p1 = front.matched(enhanced[i], enhanced[i + gap])
         real_matches.append(len(p0))
         real_inl.append(fundamental_inliers(p0, p1))
+        if poses is not None and poses[i] is not None and poses[i + gap] is not None:
+            real_correct.append(epipolar_correct(p0, p1, camera, poses[i], poses[i + gap]))
     rng = np.random.default_rng(seed)
     h_inl, h_correct, h_matches = [], [], []
     picks = np.linspace(0, len(frames) - 1, min(max_pairs, len(frames))).round().astype(int)
     for i in picks:
-        warped, homography = random_warp(frames[i], rng)
-        p0, p1 = front.matched(enhanced[i], enhance(warped))
+        view0, view1, homography = random_view_pair(frames[i], rng)
+        p0, p1 = front.matched(enhance(view0), enhance(view1))
         h_matches.append(len(p0))
         h_inl.append(homography_inliers(p0, p1))
         if len(p0):
@@ -125,7 +188,7 @@ def evaluate(
             h_correct.append(int((np.linalg.norm(proj - p1, axis=1) < 3.0).sum()))
         else:
             h_correct.append(0)
-    return {
+    out = {
         "real_pairs": float(len(real_inl)),
         "real_matches": float(np.mean(real_matches)) if real_matches else 0.0,
         "real_inliers": float(np.mean(real_inl)) if real_inl else 0.0,
@@ -134,6 +197,9 @@ def evaluate(
         "homography_inliers": float(np.mean(h_inl)),
         "homography_correct": float(np.mean(h_correct)),
     }
+    if real_correct:
+        out["real_correct"] = float(np.mean(real_correct))
+    return out
 
 
 def write_result(name: str, payload: dict[str, Any]) -> Path:

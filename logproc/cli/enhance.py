@@ -39,6 +39,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--jpeg-quality", type=int, default=95, help="JPEG quality (default 95)")
     parser.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
     add_recording_options(parser)
 
 
@@ -57,6 +58,10 @@ def run(args: argparse.Namespace) -> int:
     from logproc.progress import Progress
     from logproc.stages.enhance import EnhanceConfig, enhance_frames, make_enhancer
 
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     method = "learned" if args.model is not None else args.method
     enhancer = make_enhancer(
         EnhanceConfig(

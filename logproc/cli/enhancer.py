@@ -60,7 +60,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=4,
         help="the CNN runs pixel-unshuffled by this factor (1: full resolution, the paper's)",
     )
+    train.add_argument(
+        "--detection-weight",
+        type=float,
+        default=None,
+        help="weight of -log(detection score) of the true matches' keypoints "
+        "(default: the library default; 0: the paper's loss)",
+    )
     train.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
+    train.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="CPU threads for torch (default: torch's; on a busy machine 1 is often fastest)",
+    )
     train.add_argument(
         "--no-resume", action="store_true", help="start over even if the output exists"
     )
@@ -81,7 +94,13 @@ def run(args: argparse.Namespace) -> int:
     from logproc.models.enhancer import EnhancerConfig, load_checkpoint
     from logproc.stages.enhance import TrainConfig, train_enhancer
 
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    extra = {} if args.detection_weight is None else {"detection_weight": args.detection_weight}
     config = TrainConfig(
+        **extra,
         epochs=args.epochs,
         lr=args.lr,
         lambda_change=args.lambda_change,

@@ -2,11 +2,13 @@
 
 ``f`` is a light residual CNN (the paper's: a head convolution, 3 residual blocks of 64
 channels, a tail convolution), fully convolutional, so any image size works. ``downscale``
-runs ``f`` on a pixel-unshuffled image (space-to-depth by ``r``): the same blocks and
-channels, ``r**2`` times fewer positions, an ``r`` times wider receptive field, and a tail
-that still writes every full-resolution pixel (pixel shuffle). ``downscale=1`` is the paper's
-full-resolution network; the default 4 is what makes training fit the CPU budget (see
-``benchmarks/enhance_train_speed.py``) and makes applying it ~20x cheaper.
+runs it on a pixel-unshuffled image (space-to-depth by ``r``): the same blocks and channels,
+``r**2`` times fewer positions and an ``r`` times wider receptive field; at ``r = 4`` a
+training step is ~20x cheaper (95 % of a full-resolution step was this CNN), which is what
+makes training fit the CPU budget (``benchmarks/enhance_train_speed.py``). Its output is, by
+default, a local affine colour transform per cell (3x3 matrix + offset, bilinearly
+upsampled): ``f(I') = M I' + b``; ``output="pixels", downscale=1`` is the paper's network
+writing the residual pixels directly (see :class:`EnhancerConfig` for why not by default).
 
 A checkpoint (``torch.save`` of plain types and tensors, loadable with ``weights_only=True``)
 records the model configuration, the training configuration, the training data's identity
@@ -64,8 +66,17 @@ class EnhancerConfig:
     # unscaled, one step at lr 1e-4 changed a murky frame by ~10 % of its contrast (RMS 0.0025
     # against a gray std of 0.027), far outside the region where the gradient holds.
     residual_scale: float = 0.1
+    # "affine": f(I') = M(I') I' + b(I'), a 3x3 colour matrix and an offset per r x r cell,
+    # bilinearly upsampled; "pixels": f writes every pixel (pixel shuffle). With downscale > 1,
+    # "pixels" has per-phase weights that print a fixed 4x4-periodic texture in image
+    # coordinates; the matcher then finds "matches" between identical pixels of two frames
+    # (measured: homography-pair correct matches fell from 330 to 150 while RANSAC inliers on
+    # real pairs rose, fake static matches). The affine output cannot add texture of its own.
+    output: str = "affine"
 
     def __post_init__(self) -> None:
+        if self.output not in ("affine", "pixels"):
+            raise EnhanceError(f"unknown enhancer output {self.output!r}", hint="affine or pixels")
         if self.channels < 1 or self.num_blocks < 0 or self.downscale < 1:
             raise EnhanceError(
                 f"invalid enhancer architecture {self}",
@@ -89,6 +100,9 @@ class _ResidualBlock(nn.Module):
 class ResidualEnhancer(nn.Module):
     """``I = I' + f(I')`` on RGB images (B, 3, H, W) in [0, 1]; any H, W; not clamped.
 
+    ``f`` = head conv -> residual blocks -> tail conv, on the pixel-unshuffled image; its output
+    is a local affine colour transform (``output="affine"``) or the pixels themselves.
+
     The tail is zero-initialised, so a fresh model is the identity and training starts from
     the input images (the regulariser's optimum).
     """
@@ -100,7 +114,8 @@ class ResidualEnhancer(nn.Module):
         c = self.config.channels
         self.head = nn.Conv2d(3 * r2, c, 3, padding=1)
         self.blocks = nn.Sequential(*[_ResidualBlock(c) for _ in range(self.config.num_blocks)])
-        self.tail = nn.Conv2d(c, 3 * r2, 3, padding=1)
+        outputs = 12 if self.config.output == "affine" else 3 * r2
+        self.tail = nn.Conv2d(c, outputs, 3, padding=1)
         with torch.no_grad():
             for param in self.tail.parameters():
                 param.zero_()
@@ -116,7 +131,14 @@ class ResidualEnhancer(nn.Module):
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
         y = F.pixel_unshuffle(x, r) if r > 1 else x
         y = self.tail(self.blocks(F.relu(self.head(y)))) * self.config.residual_scale
-        y = F.pixel_shuffle(y, r) if r > 1 else y
+        if self.config.output == "affine":
+            if r > 1:  # cell centres land on block centres (align_corners=False)
+                y = F.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
+            b, _, hh, ww = y.shape
+            matrix = y[:, :9].reshape(b, 3, 3, hh, ww)
+            y = torch.einsum("bijhw,bjhw->bihw", matrix, x) + y[:, 9:12]
+        elif r > 1:
+            y = F.pixel_shuffle(y, r)
         out: torch.Tensor = y[..., :h, :w]
         return out
 

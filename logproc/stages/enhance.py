@@ -16,8 +16,8 @@ CPU budget choices (see ``benchmarks/enhance_train_speed.py``; ~500 frames at <=
 train in <= 10 min on a 2-core CPU): the network's residual branch runs pixel-unshuffled by
 4 (the enhancer's ``downscale``; ~95 % of a step was the full-resolution 64-channel CNN),
 training uses ``crop`` x ``crop`` crops of the frames, each epoch draws ``steps_per_epoch``
-frames (without replacement, seeded), and the detector keeps ``max_keypoints`` = 256.
-The matcher runs all its layers (it costs little next to the CNN).
+= 160 pairs (seeded permutations of the frames, repeated for small sets), and the detector
+keeps ``max_keypoints`` = 256. The matcher runs all its layers.
 """
 
 from __future__ import annotations
@@ -270,7 +270,9 @@ class TrainConfig:
     size: int = 480  # frames are resized so their longest side is at most this
     crop: int = 256  # training crop side (a multiple of 32: XFeat's resize is then exact)
     max_frames: int | None = 500  # frames kept from the recordings, evenly spaced
-    steps_per_epoch: int | None = 160  # frames drawn per epoch; None: every frame
+    # pairs per epoch; frames are drawn in seeded permutations, repeated for small sets (each
+    # draw is a new homography); None: one pass over the frames
+    steps_per_epoch: int | None = 160
     extractor: str = "xfeat"  # frozen front end: xfeat (+ LighterGlue) | aliked (+ LightGlue)
     max_keypoints: int = 256
     matcher_layers: int | None = None  # None: all of the matcher's layers
@@ -279,8 +281,12 @@ class TrainConfig:
     max_corner_shift: float = 0.12  # random homography: corner jitter, fraction of the crop
     max_rotation_deg: float = 10.0
     max_scale_change: float = 0.15  # scale in [1 / (1 + s), 1 + s]
-    view_noise: float = 0.01  # std of independent Gaussian noise per view ([0, 1] intensities)
+    # std of independent Gaussian noise added to each view ([0, 1] intensities); 0: the frames'
+    # own noise only (0.01 is a third of a murky frame's contrast and drowned the signal)
+    view_noise: float = 0.0
     min_keypoints: int = 16  # a pair with fewer keypoints in either view is skipped
+    # weight of -log(detection score) of the true matches' keypoints (0: the paper's loss)
+    detection_weight: float = 0.0
     model: EnhancerConfig = field(default_factory=EnhancerConfig)
     device: str = "auto"
 
@@ -470,9 +476,7 @@ def train_enhancer_on_images(
             hint="frames need at least 64 px per side",
         )
     device = resolve_device(config.device)
-    steps_per_epoch = (
-        len(images) if config.steps_per_epoch is None else min(config.steps_per_epoch, len(images))
-    )
+    steps_per_epoch = len(images) if config.steps_per_epoch is None else config.steps_per_epoch
 
     with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
         torch.manual_seed(config.seed)
@@ -518,7 +522,9 @@ def train_enhancer_on_images(
     with Progress("enhancer: train", total=total_steps, quiet=quiet, unit="steps") as progress:
         for epoch in range(start_epoch, config.epochs):
             rng = np.random.default_rng([config.seed, epoch])
-            order = rng.permutation(len(images))[:steps_per_epoch]
+            passes = -(-steps_per_epoch // len(images))
+            order = np.concatenate([rng.permutation(len(images)) for _ in range(passes)])
+            order = order[:steps_per_epoch]
             losses = []
             for index in order:
                 stats = training_step(
@@ -589,6 +595,11 @@ def pair_loss(
     nll, stats = assignment_nll(front_end.log_assignment(f0, f1), matches0, matches1)
     change = ((y - x) ** 2).mean()
     loss = nll + config.lambda_change * change
+    if config.detection_weight > 0:
+        scores = torch.cat([f0.scores[matches0 >= 0], f1.scores[matches1 >= 0]])
+        detection = -torch.log(scores.clamp(min=1e-6)).mean() if len(scores) else loss * 0.0
+        loss = loss + config.detection_weight * detection
+        stats["detection"] = float(detection.detach())
     stats.update(
         {"loss": float(loss.detach()), "nll": float(nll.detach()), "change": float(change.detach())}
     )

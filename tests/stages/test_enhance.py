@@ -136,7 +136,7 @@ def test_random_homography_pair_is_consistent() -> None:
 
 def test_a_few_training_steps_lower_the_loss(front_end: torch.nn.Module) -> None:
     image = _murky(224, 288)
-    config = _small_config(lr=1e-4, view_noise=0.0)
+    config = _small_config(lr=3e-4, view_noise=0.0)
     torch.manual_seed(0)
     model = ResidualEnhancer(config.model)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
@@ -153,7 +153,7 @@ def test_a_few_training_steps_lower_the_loss(front_end: torch.nn.Module) -> None
         return float(np.mean(losses))
 
     before = mean_loss()
-    for step in range(10):
+    for step in range(15):
         stats = training_step(
             model, front_end, optimizer, image, 128, np.random.default_rng(step % 3), config, device
         )
@@ -210,3 +210,22 @@ def test_training_rejects_tiny_frames(tmp_path: Path) -> None:
         train_enhancer_on_images([_murky(40, 50)], _small_config(), tmp_path / "x.pt", quiet=True)
     with pytest.raises(EnhanceError):
         TrainConfig(crop=100)
+
+
+def test_detection_term_is_optional_and_carries_gradients(front_end: torch.nn.Module) -> None:
+    image = _murky(224, 288)
+    device = torch.device("cpu")
+    torch.manual_seed(0)
+    model = ResidualEnhancer(EnhancerConfig(channels=16, downscale=4))
+    with torch.no_grad():
+        model.tail.weight.normal_(0, 0.01)
+    plain, stats = pair_loss(
+        model, front_end, image, 128, np.random.default_rng(1), _small_config(view_noise=0.0), device
+    )
+    assert plain is not None and "detection" not in stats
+    config = _small_config(view_noise=0.0, detection_weight=0.5)
+    loss, stats = pair_loss(model, front_end, image, 128, np.random.default_rng(1), config, device)
+    assert loss is not None and stats["detection"] > 0
+    assert loss.item() == pytest.approx(plain.item() + 0.5 * stats["detection"], rel=1e-5)
+    loss.backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
