@@ -106,3 +106,35 @@ def test_bad_inputs_are_one_line_errors(tmp_path: Path, capsys: pytest.CaptureFi
     bad = ["enhancer", "train", str(rec), "-o", str(tmp_path / "e.pt"), "--crop", "100"]
     assert main(bad) == 1
     assert "multiple of 32" in capsys.readouterr().err
+
+
+def test_prepare_enhancer_trains_once_for_a_recipe(tmp_path: Path) -> None:
+    from logproc.stages.enhance import (
+        LearnedEnhancer,
+        NoEnhancer,
+        TrainConfig,
+        prepare_enhancer,
+    )
+
+    rec = _recording(tmp_path / "map.mcap", frames=3)
+    config = TrainConfig(
+        epochs=1, crop=128, steps_per_epoch=2, max_keypoints=64, device="cpu", max_frames=None
+    )
+    assert isinstance(prepare_enhancer("none"), NoEnhancer)
+    work = tmp_path / "cache"
+    work.mkdir()
+    learned = prepare_enhancer(
+        "learned", None, train_on=[rec], work_dir=work, train_config=config, quiet=True
+    )
+    assert isinstance(learned, LearnedEnhancer)
+    files = list(work.glob("enhancer-*.pt"))
+    assert len(files) == 1 and files[0].name == f"enhancer-{config.fingerprint()}.pt"
+    mtime = files[0].stat().st_mtime_ns
+    again = prepare_enhancer(
+        "learned", None, train_on=[rec], work_dir=work, train_config=config, quiet=True
+    )
+    assert files[0].stat().st_mtime_ns == mtime  # reused, not retrained
+    given = prepare_enhancer("learned", files[0])
+    assert isinstance(given, LearnedEnhancer) and given.model_path == files[0]
+    image = _scene(160, 224, 9)
+    assert np.array_equal(again.enhance(image), learned.enhance(image))
