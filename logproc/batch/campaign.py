@@ -6,6 +6,7 @@ recipe = "underwater"         # preset or TOML file (paths are relative to this 
 out_dir = "reef-out"          # default: "<stem>-out" beside this file
 chunk_frames = 0              # > 0: cut each mission into runs of N frames (Ray runs them in parallel)
 cpus_per_task = 1             # CPUs (= torch threads) per mission or chunk task
+gpus_per_task = 0             # Ray: GPUs per task (Ray hides the GPUs from tasks that ask for none)
 copy_input = false            # copy every input channel into each output
 max_retries = 3               # Ray: retries of a task whose worker died
 
@@ -56,8 +57,8 @@ _RECORDING_KEYS = (
 )
 _MAP_POSE_KEYS = ("pose_topic", "tf_frames", "poses")
 _TOP_KEYS = (
-    "name", "description", "recipe", "out_dir", "chunk_frames", "cpus_per_task", "copy_input",
-    "max_retries", "map", "missions",
+    "name", "description", "recipe", "out_dir", "chunk_frames", "cpus_per_task", "gpus_per_task",
+    "copy_input", "max_retries", "map", "missions",
 )
 _MAP_KEYS = ("recording", "directory", *_MAP_POSE_KEYS, *_RECORDING_KEYS)
 _MISSION_KEYS = ("name", "recording", "recipe", "ground_truth", "chunk_frames", *_RECORDING_KEYS)
@@ -96,6 +97,7 @@ class Campaign:
     missions: tuple[MissionSpec, ...]
     chunk_frames: int = 0
     cpus_per_task: int = 1
+    gpus_per_task: float = 0.0
     copy_input: bool = False
     max_retries: int = 3
 
@@ -109,7 +111,8 @@ def load_campaign(path: str | Path) -> Campaign:
         data = tomllib.loads(path.read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         raise BatchError(f"cannot read campaign: {err}", path=path) from err
-    base = path.parent
+    # Absolute: on a cluster, workers run in other folders (and on other machines).
+    base = path.resolve().parent
     check = _Checker(path)
     check.keys(data, _TOP_KEYS, "top level")
     recipe_name = check.typed(data, "recipe", str, "top level", "default")
@@ -150,6 +153,7 @@ def load_campaign(path: str | Path) -> Campaign:
         missions=tuple(missions),
         chunk_frames=chunk_frames,
         cpus_per_task=check.count(data, "cpus_per_task", "top level", 1, minimum=1),
+        gpus_per_task=_gpus(check, data),
         copy_input=check.typed(data, "copy_input", bool, "top level", False),
         max_retries=check.count(data, "max_retries", "top level", 3, minimum=0),
     )
@@ -210,6 +214,13 @@ class _Checker:
         ):
             raise BatchError(f"{key!r} at {where} must be a list of two values, got {value!r}", path=self.path)
         return value
+
+
+def _gpus(check: _Checker, data: Mapping[str, Any]) -> float:
+    value = float(check.typed(data, "gpus_per_task", (int, float), "top level", 0.0))
+    if value < 0:
+        raise BatchError(f"'gpus_per_task' must be >= 0, got {value}", path=check.path)
+    return value
 
 
 def _recipe(name: str, base: Path) -> Recipe:

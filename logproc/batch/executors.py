@@ -37,6 +37,7 @@ class ExecutorConfig:
     address: str | None = None  # Ray: a running cluster ("auto", "HOST:6379", "ray://HOST:10001")
     num_cpus: int | None = None  # Ray: size of the local instance started when no address (None: all)
     cpus_per_task: int = 1  # CPUs reserved per task = torch threads in it
+    gpus_per_task: float = 0.0  # Ray: GPUs reserved per task (0: Ray hides the GPUs from it)
     max_retries: int = 3  # Ray: retries of a task whose worker died (not of a bad input)
     quiet: bool = False
 
@@ -145,7 +146,10 @@ class RayExecutor:
         """``fn`` as a Ray task: its CPUs reserved, retried when its worker dies, never
         retried for an exception it raises (ours come back as values anyway)."""
         return self.ray.remote(
-            num_cpus=self.config.cpus_per_task, max_retries=self.config.max_retries, retry_exceptions=False
+            num_cpus=self.config.cpus_per_task,
+            num_gpus=self.config.gpus_per_task,
+            max_retries=self.config.max_retries,
+            retry_exceptions=False,
         )(fn)
 
     def run(self, jobs: Sequence[MissionJob], parts: MapParts, on_outcome: OnOutcome) -> list[MissionOutcome]:

@@ -21,6 +21,7 @@ import os
 import tempfile
 import time
 import traceback
+import warnings
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -117,7 +118,8 @@ class MissionOutcome:
     frames: int = 0
     counts: dict[str, int] = field(default_factory=dict)  # per LocalizationStatus value
     recall: list[dict[str, float]] | None = None  # translation_m, rotation_deg, recall
-    seconds: float = 0.0  # worker seconds of this run (0 when skipped)
+    seconds: float = 0.0  # worker seconds of this run, summed over its tasks (0 when skipped)
+    cpu_seconds: float = 0.0  # CPU seconds of those tasks (steadier than wall on a busy machine)
     chunks: int = 0  # 0: localized whole
     error: str | None = None
     trace: str | None = None
@@ -139,8 +141,33 @@ class MissionOutcome:
         return MissionOutcome(**{k: v for k, v in doc.items() if k in names})
 
 
-def failed(name: str, failure: Failure, *, seconds: float = 0.0, chunks: int = 0) -> MissionOutcome:
-    return MissionOutcome(name, "failed", seconds=seconds, chunks=chunks, error=failure.message, trace=failure.trace)
+@dataclass(frozen=True)
+class Spent:
+    """Wall and CPU seconds of task work."""
+
+    seconds: float = 0.0
+    cpu_seconds: float = 0.0
+
+    def __add__(self, other: Spent) -> Spent:
+        return Spent(self.seconds + other.seconds, self.cpu_seconds + other.cpu_seconds)
+
+
+class Stopwatch:
+    """Durations only (perf_counter, process_time): no wall-clock time reaches an output."""
+
+    def __init__(self) -> None:
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+
+    def spent(self) -> Spent:
+        return Spent(time.perf_counter() - self.wall0, time.process_time() - self.cpu0)
+
+
+def failed(name: str, failure: Failure, *, spent: Spent | None = None, chunks: int = 0) -> MissionOutcome:
+    spent = spent or Spent()
+    return MissionOutcome(
+        name, "failed", seconds=spent.seconds, cpu_seconds=spent.cpu_seconds, chunks=chunks,
+        error=failure.message, trace=failure.trace,
+    )
 
 
 def failure_of(err: BaseException) -> Failure:
@@ -170,7 +197,7 @@ class ChunkSpec:
 @dataclass(frozen=True)
 class MissionPlan:
     chunks: tuple[ChunkSpec, ...]
-    seconds: float
+    spent: Spent
 
     @property
     def frames(self) -> int:
@@ -180,7 +207,7 @@ class MissionPlan:
 @dataclass(frozen=True)
 class ChunkDone:
     phase: GlobalPhase
-    seconds: float
+    spent: Spent
 
 
 def cut_chunks(
@@ -260,7 +287,11 @@ def torch_threads(n: int) -> Iterator[None]:
     before = torch.get_num_threads()
     torch.set_num_threads(n)
     try:
-        yield
+        with warnings.catch_warnings():
+            # Arrays from Ray's object store (the shipped map) are read-only by design and
+            # never written: torch.from_numpy's warning about them is noise in every worker.
+            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+            yield
     finally:
         torch.set_num_threads(before)
 
@@ -274,7 +305,7 @@ def localizer(job: MissionJob, parts: MapParts) -> Localizer:
 
 def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> MissionOutcome:
     """Localize (and evaluate) a whole mission: what ``pipeline.localize`` does, from parts."""
-    start = time.perf_counter()
+    watch = Stopwatch()
     try:
         with torch_threads(job.threads):
             job.cache_dir.mkdir(parents=True, exist_ok=True)
@@ -294,27 +325,27 @@ def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> Mission
                     loc, phase.frames, phase.states, job.output, mission=job.mission,
                     map_dir=parts.map_dir, timings=timings, copy_input=rec if job.copy_input else None,
                 )
-            return complete(job, result, time.perf_counter() - start, chunks=0)
+            return complete(job, result, watch.spent(), chunks=0)
     except Exception as err:
-        return failed(job.name, failure_of(err), seconds=time.perf_counter() - start)
+        return failed(job.name, failure_of(err), spent=watch.spent())
 
 
 def plan_mission(job: MissionJob) -> MissionPlan | Failure:
     """The mission's frames cut into chunks. The reader has no stamps-only pass, so this
     decodes each frame once (milliseconds a frame, against seconds to localize it)."""
-    start = time.perf_counter()
+    watch = Stopwatch()
     try:
         with job.options.open(job.mission) as rec:
             frames = [(f.log_time_ns, f.stamp_ns, f.camera) for f in rec.frames()]
         chunks = cut_chunks(frames, job.chunk_frames, job.options.start_ns, job.options.end_ns)
-        return MissionPlan(chunks, time.perf_counter() - start)
+        return MissionPlan(chunks, watch.spent())
     except Exception as err:
         return failure_of(err)
 
 
 def localize_chunk(job: MissionJob, parts: MapParts, chunk: ChunkSpec) -> ChunkDone | Failure:
     """The per-frame work of one chunk; its features go to the chunk's own HDF5 file."""
-    start = time.perf_counter()
+    watch = Stopwatch()
     try:
         with torch_threads(job.threads):
             job.chunk_cache_dir.mkdir(parents=True, exist_ok=True)
@@ -326,7 +357,7 @@ def localize_chunk(job: MissionJob, parts: MapParts, chunk: ChunkSpec) -> ChunkD
                 phase = localize_frames(
                     loc, planned_frames(rec.frames(), chunk, job.mission), cache, mission=job.mission, quiet=True
                 )
-        return ChunkDone(phase, time.perf_counter() - start)
+        return ChunkDone(phase, watch.spent())
     except Exception as err:
         return failure_of(err)
 
@@ -335,11 +366,13 @@ def finish_mission(
     job: MissionJob, parts: MapParts, plan: MissionPlan, chunks: Sequence[ChunkDone | Failure]
 ) -> MissionOutcome:
     """Merge the chunks (time order), run temporal matching + refinement once, write, evaluate."""
-    start = time.perf_counter()
-    before = plan.seconds + sum(c.seconds for c in chunks if isinstance(c, ChunkDone))
+    watch = Stopwatch()
+    before = plan.spent
+    for c in chunks:
+        before = before + c.spent if isinstance(c, ChunkDone) else before
     for k, chunk in enumerate(chunks):
         if isinstance(chunk, Failure):
-            return failed(job.name, Failure(f"chunk {k}: {chunk.message}", chunk.trace), seconds=before, chunks=len(chunks))
+            return failed(job.name, Failure(f"chunk {k}: {chunk.message}", chunk.trace), spent=before, chunks=len(chunks))
     done = [c for c in chunks if isinstance(c, ChunkDone)]
     try:
         with torch_threads(job.threads):
@@ -362,12 +395,12 @@ def finish_mission(
                     )
             finally:
                 source.close()
-            return complete(job, result, before + time.perf_counter() - start, chunks=len(chunks))
+            return complete(job, result, before + watch.spent(), chunks=len(chunks))
     except Exception as err:
-        return failed(job.name, failure_of(err), seconds=before + time.perf_counter() - start, chunks=len(chunks))
+        return failed(job.name, failure_of(err), spent=before + watch.spent(), chunks=len(chunks))
 
 
-def complete(job: MissionJob, result: Localization, seconds: float, *, chunks: int) -> MissionOutcome:
+def complete(job: MissionJob, result: Localization, spent: Spent, *, chunks: int) -> MissionOutcome:
     """Evaluate against the ground truth (if any), then write the done marker last."""
     recall = None
     if job.ground_truth is not None:
@@ -381,7 +414,7 @@ def complete(job: MissionJob, result: Localization, seconds: float, *, chunks: i
         ]
     outcome = MissionOutcome(
         job.name, "done", frames=result.num_frames, counts=dict(result.counts), recall=recall,
-        seconds=seconds, chunks=chunks, timings_s=dict(result.timings_s),
+        seconds=spent.seconds, cpu_seconds=spent.cpu_seconds, chunks=chunks, timings_s=dict(result.timings_s),
     )
     write_marker(job, outcome)
     return outcome

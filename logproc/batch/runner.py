@@ -14,6 +14,7 @@ from logproc.batch.mission import (
     Failure,
     MissionJob,
     MissionOutcome,
+    Spent,
     failed,
     load_map_parts,
     read_marker,
@@ -71,7 +72,7 @@ def run_campaign(
         mission_dir = out / mission.name
         previous = None if overwrite else read_marker(mission_dir, fingerprint)
         if previous is not None:
-            outcomes[mission.name] = dataclasses.replace(previous, status="skipped", seconds=0.0)
+            outcomes[mission.name] = dataclasses.replace(previous, status="skipped", seconds=0.0, cpu_seconds=0.0)
             continue
         # A marker left from another configuration must not survive a failed rerun.
         (mission_dir / DONE_MARKER).unlink(missing_ok=True)
@@ -93,7 +94,7 @@ def run_campaign(
     if jobs:
         config = ExecutorConfig(
             address=address, num_cpus=num_cpus, cpus_per_task=campaign.cpus_per_task,
-            max_retries=campaign.max_retries, quiet=quiet,
+            gpus_per_task=campaign.gpus_per_task, max_retries=campaign.max_retries, quiet=quiet,
         )
         runner = executor_cls(config)
         try:
@@ -134,7 +135,7 @@ def _checked(outcome: MissionOutcome, mission_dir: Path) -> MissionOutcome:
                 f"{mission_dir / OUTPUT_NAME}: written by a worker but not visible to the driver "
                 "(put the campaign's inputs and out_dir on storage shared by every node)"
             ),
-            seconds=outcome.seconds, chunks=outcome.chunks,
+            spent=Spent(outcome.seconds, outcome.cpu_seconds), chunks=outcome.chunks,
         )
     if outcome.status == "failed" and outcome.trace:
         write_atomic(mission_dir / "traceback.txt", outcome.trace)

@@ -53,6 +53,7 @@ def summary_doc(result: CampaignResult) -> dict[str, Any]:
             "frames": sum(o.frames for o in result.outcomes),
             "localized": sum(o.localized for o in result.outcomes),
             "seconds": sum(o.seconds for o in result.outcomes),
+            "cpu_seconds": sum(o.cpu_seconds for o in result.outcomes),
         },
         "wall_s": result.wall_s,
         "versions": versions(),
@@ -77,7 +78,7 @@ def summary_markdown(result: CampaignResult) -> str:
     thresholds = {_thresholds(o.recall) for o in result.outcomes if o.recall}
     shared = next(iter(thresholds)) if len(thresholds) == 1 else None
     recall_head = f"recall % ({shared})" if shared else "recall %"
-    head = ["mission", "status", "frames", "localized", *STATUSES, recall_head, "chunks", "s", "error"]
+    head = ["mission", "status", "frames", "localized", *STATUSES, recall_head, "chunks", "s", "cpu s", "error"]
     lines = [
         f"# Campaign {result.name}",
         "",
@@ -97,7 +98,8 @@ def summary_markdown(result: CampaignResult) -> str:
         counts = [str(o.counts.get(s, 0)) if o.frames else "–" for s in STATUSES]
         row = [
             o.name, o.status, str(o.frames) if o.frames else "–", str(o.localized) if o.frames else "–",
-            *counts, recall, str(o.chunks) if o.chunks else "–", f"{o.seconds:.1f}", _cell(o.error or ""),
+            *counts, recall, str(o.chunks) if o.chunks else "–", f"{o.seconds:.1f}", f"{o.cpu_seconds:.1f}",
+            _cell(o.error or ""),
         ]
         lines.append("| " + " | ".join(row) + " |")
     total_frames = sum(o.frames for o in result.outcomes)
@@ -106,7 +108,7 @@ def summary_markdown(result: CampaignResult) -> str:
         "",
         f"Total: {total_loc}/{total_frames} frames localized; {sum(o.seconds for o in result.outcomes):.1f} "
         "worker seconds. Each mission's output is `<mission>/localized.mcap` (+ `eval.md`, `eval.json` with "
-        "ground truth); `s` is this run's worker time (0 for a skipped mission).",
+        "ground truth); `s` / `cpu s`: this run's worker wall / CPU seconds (0 for a skipped mission).",
         "",
     ]
     return "\n".join(lines)

@@ -44,7 +44,7 @@ def test_minimal_campaign_defaults_and_relative_paths(tmp_path: Path) -> None:
     (m,) = c.missions
     assert m.name == "dive-01" and m.recording == tmp_path / "dives" / "dive-01.mcap"
     assert m.recipe is c.recipe and m.ground_truth is None and m.chunk_frames == 0
-    assert c.cpus_per_task == 1 and c.max_retries == 3 and not c.copy_input
+    assert c.cpus_per_task == 1 and c.gpus_per_task == 0 and c.max_retries == 3 and not c.copy_input
 
 
 def test_full_campaign(tmp_path: Path) -> None:
@@ -55,6 +55,7 @@ recipe = "mine.toml"
 out_dir = "results"
 chunk_frames = 50
 cpus_per_task = 2
+gpus_per_task = 0.5
 [map]
 directory = "maps/reef"
 [[missions]]
@@ -71,7 +72,7 @@ chunk_frames = 0
 max_rate_hz = 2
 """))
     assert c.name == "reef" and c.recipe.name == "mine" and c.out_dir == tmp_path / "results"
-    assert c.map.directory == tmp_path / "maps" / "reef" and c.cpus_per_task == 2
+    assert c.map.directory == tmp_path / "maps" / "reef" and c.cpus_per_task == 2 and c.gpus_per_task == 0.5
     a, b = c.missions
     assert a.recipe.retrieval.top_k == 3 and a.ground_truth == tmp_path / "a.tum"
     assert a.options.start_ns == 1_700_000_000_500_000_000 and a.options.end_ns == 1_700_000_010_000_000_000
@@ -93,6 +94,7 @@ max_rate_hz = 2
         (MINIMAL + '[[missions]]\nrecording = "map.mcap"\n', ["plain folder name"]),
         ("chunk_frames = true\n" + MINIMAL, ["'chunk_frames' at top level must be a int, got bool"]),
         ("chunk_frames = -1\n" + MINIMAL, ["must be >= 0"]),
+        ("gpus_per_task = -1\n" + MINIMAL, ["'gpus_per_task' must be >= 0"]),
         (MINIMAL + 'every_nth = "2"\n', ["'every_nth'", "must be a int"]),
         (MINIMAL + "time_range_s = [1]\n", ["'time_range_s'", "two values"]),
         (MINIMAL + '[[missions]]\nname = "x"\n', ["has no recording"]),
@@ -185,3 +187,28 @@ def test_chunks_read_back_exactly_the_decimated_frames(missions: list[Any], tmp_
         with chunk_options(options, chunk).open(path) as rec:
             read += [(f.log_time_ns, f.stamp_ns) for f in planned_frames(rec.frames(), chunk, path)]
     assert read == whole
+
+
+def test_address_needs_the_ray_executor(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["batch", str(_write(tmp_path, MINIMAL)), "--address", "auto"]) == 1
+    assert "--address is for --executor ray" in capsys.readouterr().err
+
+
+def test_summary_table_rows_and_mixed_thresholds(tmp_path: Path) -> None:
+    from logproc.batch.mission import MissionOutcome
+    from logproc.batch.summary import CampaignResult, summary_doc, summary_markdown
+
+    counts = {"anchor": 5, "temporal": 2, "refined": 1, "failed": 2}
+    a = MissionOutcome("a", "done", 10, counts, [{"translation_m": 0.1, "rotation_deg": 5.0, "recall": 0.75}], 3.25, 3.0, 2)
+    b = MissionOutcome("b", "skipped", 10, counts, [{"translation_m": 0.2, "rotation_deg": 2.0, "recall": 0.5}])
+    c = MissionOutcome("c", "failed", error="x.mcap: bad | worse\nline", trace="Traceback ...")
+    result = CampaignResult("camp", tmp_path / "c.toml", tmp_path, "ray", tmp_path / "map", True, [a, b, c], 9.5)
+    text = summary_markdown(result)
+    assert "1 done, 1 skipped (done before), 1 failed; executor ray" in text
+    assert "| a | done | 10 | 8 | 5 | 2 | 1 | 2 | 75.0 (0.1 m 5°) | 2 | 3.2 | 3.0 |  |" in text
+    assert "| b | skipped | 10 | 8 |" in text and "50.0 (0.2 m 2°)" in text
+    assert "| c | failed | – | – | – | – | – | – | – | – | 0.0 | 0.0 | x.mcap: bad \\| worse line |" in text
+    doc = summary_doc(result)
+    assert doc["totals"] == {"missions": 3, "done": 1, "skipped": 1, "failed": 1, "frames": 20, "localized": 16, "seconds": 3.25, "cpu_seconds": 3.0}
+    assert [m["output"] for m in doc["missions"]] == ["a/localized.mcap", "b/localized.mcap", None]
+    assert "trace" not in doc["missions"][2] and doc["missions"][2]["error"].startswith("x.mcap")
