@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from logproc.errors import LocalizationError, MapError
 from logproc.geometry import Pose
+from logproc.io.recording import ReadOptions, Recording
 from logproc.progress import Progress
 from logproc.provenance import content_digest, versions
 from logproc.recipes import Recipe
@@ -92,39 +93,20 @@ class Observer(Protocol):
 
 
 @dataclass(frozen=True)
-class RecordingOptions:
-    """Which streams of a recording to read (None: auto-detect) and which part of it."""
+class RecordingOptions(ReadOptions):
+    """Which streams of a recording to read and which part of it (see
+    :class:`logproc.io.recording.ReadOptions`), and for a map, poses from a TUM file instead
+    of a topic."""
 
-    camera_topic: str | None = None
-    camera_info_topic: str | None = None
-    calibration_file: Path | None = None
-    imu_topic: str | None = None
-    pose_topic: str | None = None
     pose_file: Path | None = None
-    tf_frames: tuple[str, str] | None = None
-    start_ns: int | None = None
-    end_ns: int | None = None
-    every_nth: int = 1
-    max_rate_hz: float | None = None
-    strict_stamps: bool = False
 
-    def open(self, path: Path, *, with_poses: bool = False) -> Any:
+    def open(self, path: Path, *, with_poses: bool = False) -> Recording:
         from logproc.io import open_recording
 
-        return open_recording(
-            path,
-            camera_topic=self.camera_topic,
-            camera_info_topic=self.camera_info_topic,
-            calibration_file=self.calibration_file,
-            imu_topic=self.imu_topic,
-            pose_topic=self.pose_topic if with_poses else None,
-            tf_frames=self.tf_frames if with_poses else None,
-            start_ns=self.start_ns,
-            end_ns=self.end_ns,
-            every_nth=self.every_nth,
-            max_rate_hz=self.max_rate_hz,
-            strict_stamps=self.strict_stamps,
-        )
+        read = {f.name: getattr(self, f.name) for f in dataclasses.fields(ReadOptions)}
+        if not with_poses:
+            read.update(pose_topic=None, tf_frames=None)
+        return open_recording(path, **read)
 
 
 @dataclass

@@ -8,31 +8,10 @@ import numpy as np
 import pytest
 
 from logproc.geometry import Pose, rotation_error_deg, translation_error
-from logproc.recipes import Recipe, load_recipe
+from logproc.recipes import Recipe
 from logproc.records import LocalizationStatus
 
-BLANK_FRAME = 7
-
-
-@pytest.fixture(scope="module")
-def recipe(tmp_path_factory: pytest.TempPathFactory) -> Recipe:
-    path = tmp_path_factory.mktemp("recipe") / "test.toml"
-    path.write_text(
-        'extends = "default"\nname = "test"\n'
-        "[features]\nmax_keypoints = 512\nresize_max = 320\n"
-        '[map]\nneighbours = 6\ncovisible_pairs = 2\n'
-        "[retrieval]\ntop_k = 4\nnum_clusters = 16\n"
-        "[global_match]\nmin_inliers = 30\n"
-    )
-    return load_recipe(path)
-
-
-@pytest.fixture(scope="module")
-def simulated(tmp_path_factory: pytest.TempPathFactory) -> object:
-    from logproc.synth.mission import SynthConfig, simulate
-
-    out = tmp_path_factory.mktemp("sim")
-    return simulate(SynthConfig(env="underwater", frames=20, width=320, height=240, seed=3, strength=0.5), out)
+BLANK_FRAME = 7  # the mission frame whose image is replaced by a black one
 
 
 @pytest.fixture(scope="module")
@@ -54,23 +33,25 @@ def blank_mission(simulated: object, tmp_path_factory: pytest.TempPathFactory) -
 
 
 @pytest.fixture(scope="module")
-def localized(simulated: object, blank_mission: Path, recipe: Recipe, tmp_path_factory: pytest.TempPathFactory) -> tuple:
-    from logproc.pipeline import build_map, localize
+def localized(
+    simulated_map: object, blank_mission: Path, test_recipe: Recipe, tmp_path_factory: pytest.TempPathFactory
+) -> tuple:
+    from logproc.pipeline import localize
 
     work = tmp_path_factory.mktemp("run")
-    built = build_map(simulated.map_path, work / "map", recipe, quiet=True)  # type: ignore[attr-defined]
-    loc = localize(blank_mission, work / "map", work / "out.mcap", recipe, copy_input=True, quiet=True)
-    return built, loc, work
+    map_dir = simulated_map.map_dir  # type: ignore[attr-defined]
+    loc = localize(blank_mission, map_dir, work / "out.mcap", test_recipe, copy_input=True, quiet=True)
+    return simulated_map, loc, map_dir
 
 
 def test_map_points_lie_on_the_simulated_terrain(simulated: object, localized: tuple) -> None:
     from logproc.pipeline import open_map
     from logproc.synth.mission import load_scene
 
-    built, _, work = localized
+    built, _, map_dir = localized
     assert built.statistics.num_points > 500
     assert built.statistics.mean_reprojection_error_px < 1.5
-    the_map = open_map(work / "map")
+    the_map = open_map(map_dir)
     scene = load_scene(simulated.out_dir)  # type: ignore[attr-defined]
     height = scene.height_at(the_map.points_xyz[:, :2])
     dz = np.abs(the_map.points_xyz[:, 2] - height)

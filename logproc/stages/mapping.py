@@ -241,21 +241,13 @@ def bundle_adjust_points(rec: Any) -> None:
     """Refine the 3-D points only: poses and intrinsics held constant."""
     import pycolmap
 
+    from logproc.stages.bundle import solve_bundle
+
     config = pycolmap.BundleAdjustmentConfig()
     for image_id in rec.reg_image_ids():
         config.add_image(image_id)
         config.set_constant_rig_from_world_pose(rec.image(image_id).frame_id)
-    for camera_id in rec.cameras:
-        config.set_constant_cam_intrinsics(camera_id)
-    options = pycolmap.BundleAdjustmentOptions()
-    options.refine_focal_length = False
-    options.refine_principal_point = False
-    options.refine_extra_params = False
-    options.refine_rig_from_world = False
-    options.print_summary = False
-    options.ceres.loss_function_type = pycolmap.LossFunctionType.CAUCHY
-    adjuster = pycolmap.create_default_bundle_adjuster(options, config, rec)
-    adjuster.solve()
+    solve_bundle(rec, config, refine_poses=False)
 
 
 def point_index_from_reconstruction(

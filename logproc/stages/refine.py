@@ -217,6 +217,7 @@ def bundle_adjust_refined(
     import pycolmap
 
     from logproc.geometry import colmap_from_opencv_pixels
+    from logproc.stages.bundle import solve_bundle
 
     localized = [i for i, s in enumerate(states) if s.localized]
     rec = pycolmap.Reconstruction()
@@ -242,7 +243,12 @@ def bundle_adjust_refined(
         for k, (pid, p) in enumerate(zip(st.link_point, st.link_xyz, strict=True)):
             observations.setdefault(int(pid), []).append((i + 1, k))
             xyz[int(pid)] = p
-    useful = {pid: obs for pid, obs in observations.items() if any(o[0] - 1 in refined_set for o in obs)}
+    # Points seen by a refined frame; Ceres needs every point in two images at least.
+    useful = {
+        pid: obs
+        for pid, obs in observations.items()
+        if len({o[0] for o in obs}) >= 2 and any(o[0] - 1 in refined_set for o in obs)
+    }
     if not useful:
         return False
     config = pycolmap.BundleAdjustmentConfig()
@@ -258,15 +264,7 @@ def bundle_adjust_refined(
         config.add_image(i + 1)
         if i not in refined_set:
             config.set_constant_rig_from_world_pose(rec.image(i + 1).frame_id)
-    for camera_id in rec.cameras:
-        config.set_constant_cam_intrinsics(camera_id)
-    options = pycolmap.BundleAdjustmentOptions()
-    options.refine_focal_length = False
-    options.refine_principal_point = False
-    options.refine_extra_params = False
-    options.print_summary = False
-    options.ceres.loss_function_type = pycolmap.LossFunctionType.CAUCHY
-    pycolmap.create_default_bundle_adjuster(options, config, rec).solve()
+    solve_bundle(rec, config, refine_poses=True)
     for i in refined:
         states[i].cam_from_world = Pose.from_pycolmap(rec.image(i + 1).cam_from_world())
     return True

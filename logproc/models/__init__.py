@@ -1,0 +1,1 @@
+"""Torch networks and offline weight loading."""

@@ -1,0 +1,1 @@
+"""The pipeline stages: enhance, features, matching, retrieve, mapping, global match, temporal, refine."""
