@@ -763,13 +763,18 @@ def run_case(
     *,
     quiet: bool = True,
     overwrite: bool = False,
+    map_root: Path | None = None,
 ) -> CaseRun:
-    """Build (or reuse) the map, localize the query recording; per-stage seconds included."""
+    """Build (or reuse) the map, localize the query recording; per-stage seconds included.
+
+    Maps go to ``map_root`` (default ``work_dir``) named after their configuration, so runs
+    of recipes that differ only after mapping share one map."""
     from logproc.recipes import load_recipe
 
     the_recipe = load_recipe(recipe) if isinstance(recipe, str) else recipe
     work_dir = Path(work_dir)
-    map_dir = work_dir / f"map-{the_recipe.fingerprint('features', 'matching', 'enhance', 'map', 'retrieval')}"
+    root = Path(map_root) if map_root is not None else work_dir
+    map_dir = root / f"map-{the_recipe.fingerprint('features', 'matching', 'enhance', 'map', 'retrieval')}"
     start = time.perf_counter()
     built = build_map(Path(map_recording), map_dir, the_recipe, overwrite=overwrite, quiet=quiet)
     map_seconds = time.perf_counter() - start

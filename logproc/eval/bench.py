@@ -101,7 +101,9 @@ class RecipeConfiguration:
             raise EvalError(
                 f"recipe {self.name!r} needs logproc.pipeline.run_case, which is not there yet: {err}"
             ) from err
-        run = run_case(case.map_recording, case.query_recording, self.recipe, work_dir, quiet=quiet)
+        # Recipes that differ only after mapping share the case's map (named by its config).
+        maps = work_dir.parent.parent / "_maps" / case.name
+        run = run_case(case.map_recording, case.query_recording, self.recipe, work_dir, quiet=quiet, map_root=maps)
         return CaseOutput(Path(run.output), {k: float(v) for k, v in run.timings_s.items()})
 
 
