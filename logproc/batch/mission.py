@@ -404,9 +404,9 @@ def complete(job: MissionJob, result: Localization, spent: Spent, *, chunks: int
     """Evaluate against the ground truth (if any), then write the done marker last."""
     recall = None
     if job.ground_truth is not None:
-        from logproc.cli.run import evaluation_table
+        from logproc.eval.files import evaluate_files
 
-        evaluation_table(result.output, job.ground_truth, job.out_dir)
+        evaluate_files(result.output, job.ground_truth, job.out_dir)
         doc = json.loads((job.out_dir / "eval.json").read_text())
         recall = [
             {"translation_m": r["translation_m"], "rotation_deg": r["rotation_deg"], "recall": r["recall"]}

@@ -21,8 +21,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from logproc.cli.localize import print_summary
-    from logproc.cli.run import evaluation_table
     from logproc.errors import SynthError
+    from logproc.eval.files import evaluate_files
     from logproc.pipeline import build_map, localize
     from logproc.recipes import load_recipe
     from logproc.synth.mission import SynthConfig, simulate
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         if observer is not None:
             observer.close()
     print_summary(loc)
-    sys.stdout.write(evaluation_table(loc.output, sim.mission_gt_tum, out))
+    sys.stdout.write(evaluate_files(loc.output, sim.mission_gt_tum, out))
     print(f"\nopen the annotated recording {loc.output} in Foxglove, or run "
           f"`logproc view {loc.output} --map {out / 'map'} --gt {sim.mission_gt_tum} --rrd demo.rrd`")
     return 0

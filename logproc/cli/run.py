@@ -65,25 +65,9 @@ def run(args: argparse.Namespace) -> int:
         if observer is not None:
             observer.close()
     from logproc.cli.localize import print_summary
+    from logproc.eval.files import evaluate_files
 
     print_summary(loc)
     if gt is not None:
-        sys.stdout.write(evaluation_table(loc.output, gt, work))
+        sys.stdout.write(evaluate_files(loc.output, gt, work))
     return 0
-
-
-def evaluation_table(estimate: Path, gt: Path, work: Path) -> str:
-    """Score the output against ground truth; write eval.json/eval.md; return the markdown."""
-    from logproc.eval.manifest import thresholds_for_file
-    from logproc.eval.metrics import DEFAULT_THRESHOLDS, EvalConfig, evaluate
-    from logproc.eval.report import result_to_dict, to_markdown, write_json, write_markdown
-    from logproc.eval.sources import load_estimate, load_ground_truth
-
-    case = thresholds_for_file(gt) if gt.is_file() else None
-    thresholds = case[1] if case is not None else DEFAULT_THRESHOLDS
-    truth, est = load_ground_truth(gt), load_estimate(estimate)
-    res = evaluate(truth.trajectory, est.trajectory, EvalConfig(thresholds=thresholds), results=est.results)
-    text = to_markdown(res, title=f"{estimate.name} vs {gt.name}")
-    write_json(work / "eval.json", result_to_dict(res))
-    write_markdown(work / "eval.md", text)
-    return text
