@@ -25,7 +25,9 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     out = img.copy()
     (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
     out[: th + 8, : tw + 8] //= 3
-    cv2.putText(out, text, (4, th + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(
+        out, text, (4, th + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA
+    )
     return out
 
 
@@ -63,12 +65,19 @@ def write_sheet(rows: list[list[np.ndarray]], path: Path, thumb_w: int = 240) ->
         scale = thumb_w / rows[0][0].shape[1]
         grid = np.vstack(
             [
-                np.hstack([cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) for img in row])
+                np.hstack(
+                    [
+                        cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+                        for img in row
+                    ]
+                )
                 for row in rows
             ]
         )
         buf = io.BytesIO()
-        Image.fromarray(grid).quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
+        Image.fromarray(grid).quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
+            buf, format="PNG", optimize=True
+        )
         data = buf.getvalue()
         if len(data) <= MAX_BYTES or thumb_w <= 120:
             path.write_bytes(data)

@@ -35,7 +35,13 @@ def best_map_frame(plan: Any, scene: Any, mission_pose: Any) -> int:
     best, best_count = 0, -1
     for i, pose in enumerate(plan.map_poses()):
         uv, z = cam.project(pose.inverse(), pts)
-        inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] < cam.height)
+        inside = (
+            (z > 0)
+            & (uv[:, 0] >= 0)
+            & (uv[:, 1] >= 0)
+            & (uv[:, 0] < cam.width)
+            & (uv[:, 1] < cam.height)
+        )
         if inside.sum() > best_count:
             best, best_count = i, int(inside.sum())
     return best
@@ -52,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--every", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "synth_matchability.json"))
+    parser.add_argument(
+        "--out", default=str(Path(__file__).parent / "results" / "synth_matchability.json")
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(2)
     width, height = (int(v) for v in args.size.split("x"))
@@ -109,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
             )
     record = {
         "benchmark": "synth_matchability",
-        "command": "python benchmarks/synth_matchability.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python benchmarks/synth_matchability.py "
+        + " ".join(argv if argv is not None else sys.argv[1:]),
         "features": "xfeat-512 + lighterglue (logproc.stages defaults)",
         "size": args.size,
         "frames_per_pass": args.frames,

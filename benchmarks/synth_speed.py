@@ -49,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="underwater")
     parser.add_argument("--long", action="store_true", help="also 200 + 200 frames of 640x480")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "synth_speed.json"))
+    parser.add_argument(
+        "--out", default=str(Path(__file__).parent / "results" / "synth_speed.json")
+    )
     args = parser.parse_args(argv)
     # Compile (or load) the numba kernels outside the timings.
     with tempfile.TemporaryDirectory() as tmp:
@@ -71,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     record = {
         "benchmark": "synth_speed",
-        "command": "python benchmarks/synth_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python benchmarks/synth_speed.py "
+        + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
         "versions": software_versions(),
         "results": results,

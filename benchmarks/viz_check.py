@@ -58,7 +58,9 @@ def _read_tum(path: Path) -> list[PoseSample]:
             continue
         values = [float(v) for v in fields[1:8]]
         stamp = ns_from_sec(fields[0])
-        out.append(PoseSample(stamp, stamp, "map", "camera", Pose.from_quat_xyzw(values[3:7], values[:3])))
+        out.append(
+            PoseSample(stamp, stamp, "map", "camera", Pose.from_quat_xyzw(values[3:7], values[:3]))
+        )
     return out
 
 
@@ -80,7 +82,9 @@ def _plane_axes(up: str) -> tuple[int, int, int, float]:
     return a, b, k, 1.0 if up[0] == "+" else -1.0
 
 
-def build_dry_run_rrd(case_dir: Path, case: dict[str, Any], rrd: Path, image_every: int) -> dict[str, float]:
+def build_dry_run_rrd(
+    case_dir: Path, case: dict[str, Any], rrd: Path, image_every: int
+) -> dict[str, float]:
     """GT as the estimate, map GT as the map cameras, the query recording's images and IMU
     (when logproc.io can read it): checks logging, read-back and render on real data."""
     import time
@@ -90,16 +94,24 @@ def build_dry_run_rrd(case_dir: Path, case: dict[str, Any], rrd: Path, image_eve
     map_gt = _read_tum(case_dir / "map_gt.tum")
     query_gt = _read_tum(case_dir / "query_gt.tum")
     results = [
-        LocalizationResult(i, s.stamp_ns, s.log_time_ns, LocalizationStatus.ANCHOR, 0, 0, "gt",
-                           s.parent_from_child)
+        LocalizationResult(
+            i, s.stamp_ns, s.log_time_ns, LocalizationStatus.ANCHOR, 0, 0, "gt", s.parent_from_child
+        )
         for i, s in enumerate(query_gt)
     ]
     by_stamp = {r.stamp_ns: r for r in results}
     timings: dict[str, float] = {}
-    with RerunLogger(rrd_path=rrd, image_every=image_every,
-                     recording_name=f"{case_dir.name} (dry run: GT as estimate)") as lg:
-        lg.log_map(np.zeros((0, 3)), None, [s.parent_from_child for s in map_gt],
-                   [s.stamp_ns for s in map_gt])
+    with RerunLogger(
+        rrd_path=rrd,
+        image_every=image_every,
+        recording_name=f"{case_dir.name} (dry run: GT as estimate)",
+    ) as lg:
+        lg.log_map(
+            np.zeros((0, 3)),
+            None,
+            [s.parent_from_child for s in map_gt],
+            [s.stamp_ns for s in map_gt],
+        )
         frames: list[Any] = []
         imu: list[Any] = []
         try:
@@ -132,15 +144,24 @@ def build_dry_run_rrd(case_dir: Path, case: dict[str, Any], rrd: Path, image_eve
     return timings
 
 
-def build_rrd(case_dir: Path, case: dict[str, Any], results: Path, map_dir: Path, rrd: Path) -> None:
+def build_rrd(
+    case_dir: Path, case: dict[str, Any], results: Path, map_dir: Path, rrd: Path
+) -> None:
     from logproc.viz.from_files import build_recording
     from logproc.viz.log import RerunLogger
 
     query = case_dir / case["files"]["query"]
     with RerunLogger(rrd_path=rrd, recording_name=f"{case_dir.name}") as lg:
         has_imu = any("Imu" in t for t in case.get("topics_query", {}).values())
-        counts = build_recording(lg, results, map_dir=map_dir, gt_path=case_dir / "query_gt.tum",
-                                 imu_from=query if has_imu else None, images_from=query, quiet=True)
+        counts = build_recording(
+            lg,
+            results,
+            map_dir=map_dir,
+            gt_path=case_dir / "query_gt.tum",
+            imu_from=query if has_imu else None,
+            images_from=query,
+            quiet=True,
+        )
     print(f"logged: {counts}")
 
 
@@ -195,9 +216,12 @@ def check(summary: RrdSummary, scale_d: float, png: Path, title: str) -> dict[st
     gt = summary.array(ent.GT_POINTS, "Points3D:positions").reshape(-1, 3)
     ref = pts if len(pts) else cams
     figures: dict[str, float] = {
-        "map_points": float(len(pts)), "map_cameras": float(len(cams)),
-        "trajectory_points": float(len(traj)), "failed_markers": float(len(failed)),
-        "gt_points": float(len(gt)), "loose_threshold_m": 0.15 * scale_d,
+        "map_points": float(len(pts)),
+        "map_cameras": float(len(cams)),
+        "trajectory_points": float(len(traj)),
+        "failed_markers": float(len(failed)),
+        "gt_points": float(len(gt)),
+        "loose_threshold_m": 0.15 * scale_d,
     }
     if len(traj) and len(ref) >= 3:
         dist, _ = cKDTree(ref[:, [a, b]]).query(traj[:, [a, b]])
@@ -237,9 +261,18 @@ def check(summary: RrdSummary, scale_d: float, png: Path, title: str) -> dict[st
         sel = classes == status.code if len(classes) == len(traj) else np.zeros(len(traj), bool)
         if sel.any():
             color = np.array(ent.STATUS_COLORS[status]) / 255.0
-            ax.scatter(traj[sel, a], traj[sel, b], s=14, color=color, label=f"{status.value} ({sel.sum()})")
+            ax.scatter(
+                traj[sel, a], traj[sel, b], s=14, color=color, label=f"{status.value} ({sel.sum()})"
+            )
     if len(failed):
-        ax.scatter(failed[:, a], failed[:, b], marker="x", s=30, color="red", label=f"failed ({len(failed)})")
+        ax.scatter(
+            failed[:, a],
+            failed[:, b],
+            marker="x",
+            s=30,
+            color="red",
+            label=f"failed ({len(failed)})",
+        )
     ax.set_xlabel(f"{'xyz'[a]} (m)")
     ax.set_ylabel(f"{'xyz'[b]} (m)")
     ax.set_aspect("equal")
@@ -255,7 +288,9 @@ def check(summary: RrdSummary, scale_d: float, png: Path, title: str) -> dict[st
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", required=True)
-    parser.add_argument("--bench-dir", default=os.environ.get("LOGPROC_BENCH_DIR", str(DEFAULT_BENCH)))
+    parser.add_argument(
+        "--bench-dir", default=os.environ.get("LOGPROC_BENCH_DIR", str(DEFAULT_BENCH))
+    )
     parser.add_argument("--rrd", help="check this .rrd instead of building one")
     parser.add_argument("--results", help="output MCAP of `logproc localize` for the case")
     parser.add_argument("--map", dest="map_dir", help="map directory of the case")

@@ -53,8 +53,16 @@ def _run(path: Path, frames: list[Frame], jpeg: int | None) -> tuple[float, int]
     t = time.perf_counter()
     with RerunLogger(rrd_path=path, jpeg_quality=jpeg) as lg:
         for f in frames:
-            r = LocalizationResult(f.index, f.stamp_ns, f.log_time_ns, LocalizationStatus.ANCHOR,
-                                   80, 200, "global_match", Pose.from_quat_xyzw([0, 0, 0, 1], [f.index * 0.1, 0, 0]))
+            r = LocalizationResult(
+                f.index,
+                f.stamp_ns,
+                f.log_time_ns,
+                LocalizationStatus.ANCHOR,
+                80,
+                200,
+                "global_match",
+                Pose.from_quat_xyzw([0, 0, 0, 1], [f.index * 0.1, 0, 0]),
+            )
             lg.log_frame(f, r, keypoints_xy=kp, inlier_keypoints_xy=kp[:80])
     return (time.perf_counter() - t) / len(frames), path.stat().st_size
 
@@ -86,8 +94,10 @@ def main() -> None:
     print(f"jpeg q85: {jpg_s * 1e3:.1f} ms/frame, {jpg_b / n / 1e3:.1f} kB/frame")
     print(f"raw     : {raw_s * 1e3:.1f} ms/frame, {raw_b / n / 1e3:.1f} kB/frame")
     print(f"raw/jpeg: time x{raw_s / jpg_s:.2f}, size x{raw_b / jpg_b:.1f}")
-    print(f"imu: {args.imu} samples in {imu_s * 1e3:.1f} ms ({imu_s / args.imu * 1e6:.2f} us/sample),"
-          f" {imu_b / args.imu:.1f} B/sample")
+    print(
+        f"imu: {args.imu} samples in {imu_s * 1e3:.1f} ms ({imu_s / args.imu * 1e6:.2f} us/sample),"
+        f" {imu_b / args.imu:.1f} B/sample"
+    )
 
 
 if __name__ == "__main__":

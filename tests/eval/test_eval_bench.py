@@ -129,7 +129,7 @@ def test_recipe_runs_through_the_pipeline_hook(tmp_path: Path,
     calls = []
 
     def run_case(map_recording: Path, query_recording: Path, recipe: str, work_dir: Path, *,
-                 quiet: bool) -> _CaseRun:
+                 quiet: bool, map_root: Path | None = None) -> _CaseRun:
         calls.append((map_recording.name, query_recording.name, recipe, quiet))
         gt_file = query_recording.parent / "query_gt.tum"
         out = work_dir / "out.tum"
