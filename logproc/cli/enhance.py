@@ -138,13 +138,12 @@ def _copy_stream(rec: Any) -> Iterator[_Raw]:
         schema = (ch.schema_name, ch.schema_encoding, ch.schema_data)
         encoding, data = ch.message_encoding, msg.data
         if encoding == "ros1":
-            # ADAPTER (enhancer helper): the io helper's ROS 1 -> ROS 2 copy-through converter
-            # is private to logproc.io.results; asked for a public one in the report.
-            from logproc.io.results import _Ros1ToRos2
+            # The output is ROS 2 MCAP: ROS 1 channels are copied through as cdr.
+            from logproc.io.results import Ros1ToRos2
 
             conv = converters.get(ch.id)
             if conv is None:
-                conv = converters[ch.id] = _Ros1ToRos2(rec, ch)
+                conv = converters[ch.id] = Ros1ToRos2(rec, ch)
             schema = (conv.msgtype, "ros2msg", conv.schema)
             encoding, data = "cdr", bytes(conv.convert(data))
         yield _Raw(

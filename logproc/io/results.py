@@ -94,7 +94,7 @@ def _write_result(w: RecordingWriter, r: LocalizationResult) -> None:
     )
 
 
-class _Ros1ToRos2:
+class Ros1ToRos2:
     """ROS 1 messages -> ROS 2 cdr of the ROS 2 type (``Header.seq`` dropped, ``D`` -> ``d``, ...).
 
     rosbags' own bag converter does this (``rosbags.convert``); types unknown to ROS 2 keep their
@@ -156,7 +156,7 @@ def write_results(
         for name, record in (metadata or {}).items():
             w.write_metadata(name, dict(record))
         k = 0
-        converters: dict[int, _Ros1ToRos2] = {}
+        converters: dict[int, Ros1ToRos2] = {}
         if copy_input is not None:
             for msg in copy_input.raw_messages():
                 while k < len(ordered) and ordered[k].log_time_ns <= msg.log_time_ns:
@@ -172,7 +172,7 @@ def write_results(
                 if convert_ros1 and encoding == "ros1":
                     conv = converters.get(ch.id)
                     if conv is None:
-                        conv = converters[ch.id] = _Ros1ToRos2(copy_input, ch)
+                        conv = converters[ch.id] = Ros1ToRos2(copy_input, ch)
                     schema_name, schema_encoding, schema_data = conv.msgtype, "ros2msg", conv.schema
                     encoding, data = "cdr", bytes(conv.convert(data))
                 w.write_raw(

@@ -10,7 +10,6 @@ pipeline uses, so a live run and ``logproc view`` show the same entities.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -20,8 +19,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.errors import LogprocError, MapError, RecordingError, VizError
+from logproc.errors import LogprocError, MapError, RecordingError
 from logproc.geometry import FloatArray, Pose
+from logproc.io.pose_files import read_tum
+from logproc.io.recording import open_recording
+from logproc.io.results import read_results as read_result_messages
 from logproc.progress import Progress
 from logproc.records import Frame, ImuSample, LocalizationResult, PoseSample
 from logproc.viz.log import RerunLogger
@@ -116,23 +118,9 @@ def load_map(map_dir: str | Path) -> MapContent:
     return MapContent(points, colors, poses, stamps)
 
 
-def _io() -> Any:
-    try:
-        import logproc.io as io
-    except ImportError as err:  # pragma: no cover - io is part of logproc
-        raise VizError(f"the recording readers cannot be imported: {err}") from err
-    return io
-
-
 def read_results(path: str | Path) -> list[LocalizationResult]:
     """The ``/logproc/localization`` results of an output MCAP, by frame index."""
-    reader = getattr(_io(), "read_results", None)
-    if reader is None:
-        try:
-            reader = importlib.import_module("logproc.io.results").read_results
-        except (ImportError, AttributeError):
-            reader = None
-    results = list(reader(path)) if reader is not None else _adapter_read_results(Path(path))
+    results = read_result_messages(path)
     if not results:
         raise RecordingError(
             "no /logproc/localization messages",
@@ -142,99 +130,9 @@ def read_results(path: str | Path) -> list[LocalizationResult]:
     return sorted(results, key=lambda r: r.frame_index)
 
 
-# ADAPTER (viz): reads /logproc/localization from a ROS 2 MCAP with mcap-ros2's decoder until
-# logproc.io.read_results lands; delete it then (read_results above prefers logproc.io's).
-def _adapter_read_results(path: Path) -> list[LocalizationResult]:
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
-    from logproc.geometry import join_stamp
-    from logproc.records import LocalizationStatus
-
-    out: list[LocalizationResult] = []
-    try:
-        with path.open("rb") as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            for _, _, message, msg in reader.iter_decoded_messages(topics=["/logproc/localization"]):
-                pose = None
-                if msg.has_pose:
-                    p, q = msg.pose.position, msg.pose.orientation
-                    pose = Pose.from_quat_xyzw([q.x, q.y, q.z, q.w], [p.x, p.y, p.z])
-                status = LocalizationStatus.from_code(int(msg.status))
-                out.append(
-                    LocalizationResult(
-                        frame_index=int(msg.frame_index),
-                        stamp_ns=join_stamp(msg.header.stamp.sec, msg.header.stamp.nanosec),
-                        log_time_ns=int(message.log_time),
-                        status=status,
-                        num_inliers=int(msg.num_inliers),
-                        num_matches=int(msg.num_matches),
-                        stage=str(msg.stage),
-                        world_from_cam=pose if status is not LocalizationStatus.FAILED else None,
-                        camera_frame_id=str(msg.camera_frame_id),
-                    )
-                )
-    except (OSError, McapError, ValueError, KeyError, AttributeError) as err:
-        raise RecordingError(
-            f"cannot read the localization results: {err}",
-            path=path,
-            hint="give the output MCAP of `logproc localize` or `logproc run`",
-        ) from err
-    return out
-
-
 def read_ground_truth(path: str | Path) -> list[PoseSample]:
     """Ground-truth camera poses from a TUM file (world_from_cam)."""
-    pose_files = getattr(_io(), "pose_files", None)
-    if pose_files is None:
-        try:
-            pose_files = importlib.import_module("logproc.io.pose_files")
-        except ImportError:
-            return _adapter_read_tum(Path(path))
-    return _as_pose_samples(pose_files.read_tum(path))
-
-
-# ADAPTER (viz): TUM lines ``t tx ty tz qx qy qz qw`` (world_from_cam) until
-# logproc.io.pose_files lands; delete it then.
-def _adapter_read_tum(path: Path) -> list[PoseSample]:
-    from logproc.geometry import ns_from_sec
-
-    out: list[PoseSample] = []
-    try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as err:
-        raise RecordingError(f"cannot read the pose file: {err}", path=path) from err
-    for number, line in enumerate(lines, start=1):
-        fields = line.split()
-        if not fields or fields[0].startswith("#"):
-            continue
-        try:
-            if len(fields) != 8:
-                raise ValueError(f"{len(fields)} fields instead of 8")
-            values = [float(v) for v in fields[1:]]
-            stamp = ns_from_sec(fields[0])
-            pose = Pose.from_quat_xyzw(values[3:7], values[:3])
-        except (ValueError, LogprocError) as err:
-            raise RecordingError(
-                f"line {number} is not a TUM pose ({err})",
-                path=path,
-                hint="each line: timestamp_s tx ty tz qx qy qz qw",
-            ) from err
-        out.append(PoseSample(stamp, stamp, "map", "camera", pose))
-    return out
-
-
-def _as_pose_samples(track: Any) -> list[PoseSample]:
-    """``read_tum``'s result as PoseSamples: a list of them, or an object with ``samples``,
-    or with ``stamps_ns`` + ``poses``."""
-    if isinstance(track, list | tuple):
-        return list(track)
-    if hasattr(track, "samples"):
-        return list(track.samples)
-    stamps = list(track.stamps_ns)
-    poses = list(track.poses)
-    return [PoseSample(int(t), int(t), "map", "camera", p) for t, p in zip(stamps, poses, strict=True)]
+    return read_tum(path)
 
 
 def _batched(items: Iterable[ImuSample], size: int) -> Iterator[list[ImuSample]]:
@@ -305,10 +203,7 @@ def build_recording(
 
 
 def _open(path: str | Path) -> Any:
-    opener = getattr(_io(), "open_recording", None)
-    if opener is None:
-        raise VizError("this logproc has no recording reader (logproc.io.open_recording)", path=path)
-    return opener(path)
+    return open_recording(path)
 
 
 def _frames(path: str | Path, *, explicit: bool) -> Iterator[Frame]:

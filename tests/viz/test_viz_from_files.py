@@ -7,7 +7,6 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -93,12 +92,9 @@ def _fake_io(monkeypatch: pytest.MonkeyPatch, mission: Mission, results_file: Pa
         str(results_file): _Recording([], []),  # results only: no input channels copied
         str(mission_file): _Recording(mission.frames, mission.imu),
     }
-    fake = SimpleNamespace(
-        read_results=lambda path: list(reversed(mission.results)),
-        open_recording=lambda path: recordings[str(path)],
-        pose_files=SimpleNamespace(read_tum=lambda path: list(mission.gt)),
-    )
-    monkeypatch.setattr(from_files, "_io", lambda: fake)
+    monkeypatch.setattr(from_files, "read_result_messages", lambda path: list(reversed(mission.results)))
+    monkeypatch.setattr(from_files, "open_recording", lambda path: recordings[str(path)])
+    monkeypatch.setattr(from_files, "read_tum", lambda path: list(mission.gt))
 
 
 def test_build_recording_matches_frames_to_results_by_stamp(
@@ -211,16 +207,12 @@ def test_read_results_from_an_output_mcap(tmp_path: Path) -> None:
     mission = make_mission()
     out = tmp_path / "out.mcap"
     _write_output_mcap(out, mission)
-    results = from_files.read_results(out)  # logproc.io's reader when present
-    adapter = from_files._adapter_read_results(out)
+    results = from_files.read_results(out)
     assert [r.frame_index for r in results] == list(range(len(mission.results)))
-    assert len(adapter) == len(results)
-    for got, alt, want in zip(results, adapter, mission.results, strict=True):
-        assert (alt.status, alt.stamp_ns, alt.log_time_ns, alt.num_inliers) == (
-            got.status, got.stamp_ns, got.log_time_ns, got.num_inliers
-        )
-        if got.world_from_cam is not None and alt.world_from_cam is not None:
-            np.testing.assert_allclose(alt.world_from_cam.matrix, got.world_from_cam.matrix)
+    for got, want in zip(results, mission.results, strict=True):
+        if got.world_from_cam is not None and want.world_from_cam is not None:
+            np.testing.assert_allclose(got.world_from_cam.matrix, want.world_from_cam.matrix)
+        assert (got.world_from_cam is None) == (want.world_from_cam is None)
         assert (got.status, got.num_inliers, got.num_matches, got.stage) == (
             want.status, want.num_inliers, want.num_matches, want.stage
         )
@@ -245,8 +237,6 @@ def test_gt_file_errors_name_the_line(tmp_path: Path) -> None:
     with pytest.raises(LogprocError) as err:
         from_files.read_ground_truth(gt)
     assert "gt.tum" in err.value.one_line()
-    with pytest.raises(RecordingError, match="line 3"):
-        from_files._adapter_read_tum(gt)
     gt.write_text("1700000000.1 1 2 3 0 0 0 1\n")
     (sample,) = from_files.read_ground_truth(gt)
     assert sample.stamp_ns == 1_700_000_000_100_000_000
