@@ -159,12 +159,12 @@ def refine(
     report = RefineReport()
     refined: list[int] = []
     for _ in range(rounds):
+        failed = [f.index for f in frames if not states[f.index].localized]
+        if not failed:
+            break  # mission points only serve registration: none to register, none needed
         report.mission_points += triangulate_mission_points(
             frames, states, source, matcher, first_id=report.mission_points
         )
-        failed = [f.index for f in frames if not states[f.index].localized]
-        if not failed:
-            break
         failed.sort(key=lambda i: _distance_to_localized(i, states))
         new = 0
         for i in failed:
