@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
@@ -269,13 +270,17 @@ def build_map(
     observer: Observer | None = None,
     pose_tolerance_ns: int = 20_000_000,
     pose_max_gap_ns: int = 500_000_000,
+    sfm: bool = False,
 ) -> MapBuild:
-    """Build a map from a posed mapping recording (poses from a topic or a TUM file)."""
+    """Build a map from a posed mapping recording (poses from a topic or a TUM file), or with
+    ``sfm`` from the images alone (incremental SfM: scale and frame as SfM leaves them)."""
     options = options or RecordingOptions()
     recording, map_dir = Path(recording), Path(map_dir)
     timings = Timings()
     digest = content_digest(recording)
     fingerprint = recipe.fingerprint("features", "matching", "enhance", "map", "retrieval")
+    if sfm:
+        fingerprint += "-sfm"
     if (map_dir / "map.json").is_file() and not overwrite:
         info = read_map_json(map_dir)
         if info.get("input", {}).get("sha256") == digest and info.get("fingerprint") == fingerprint:
@@ -283,15 +288,17 @@ def build_map(
             return MapBuild(map_dir, stats, int(info.get("frames_skipped_no_pose", 0)), {}, True)
     map_dir.mkdir(parents=True, exist_ok=True)
 
-    with options.open(recording, with_poses=options.pose_file is None) as rec:
-        if options.pose_file is not None:
+    with options.open(recording, with_poses=options.pose_file is None and not sfm) as rec:
+        if sfm:
+            pose_samples: list[PoseSample] = []
+        elif options.pose_file is not None:
             from logproc.io.pose_files import read_tum
 
-            pose_samples: list[PoseSample] = read_tum(options.pose_file)
+            pose_samples = read_tum(options.pose_file)
         else:
             pose_samples = list(rec.poses())
         track = PoseTrack(pose_samples)
-        if not len(track):
+        if not len(track) and not sfm:
             raise MapError(
                 "the mapping recording has no poses",
                 path=recording,
@@ -311,7 +318,11 @@ def build_map(
         ) as progress:
             namer = FrameNamer()
             for frame in rec.frames():
-                pose = track.at(frame.stamp_ns, tolerance_ns=pose_tolerance_ns, max_gap_ns=pose_max_gap_ns)
+                pose: Pose | None = (
+                    Pose.identity()  # a placeholder until SfM gives the frame its pose
+                    if sfm
+                    else track.at(frame.stamp_ns, tolerance_ns=pose_tolerance_ns, max_gap_ns=pose_max_gap_ns)
+                )
                 if pose is None or frame.camera is None:
                     skipped += 1
                     continue
@@ -340,6 +351,11 @@ def build_map(
         )
 
     from logproc.stages import retrieve
+
+    sfm_info: dict[str, Any] = {}
+    if sfm:
+        frames, features, colors, sfm_info = _poses_by_sfm(frames, features, colors, recipe, map_dir, quiet, timings)
+        skipped += sfm_info["frames_not_registered"]
 
     with _Clock(timings, "retrieval"):
         params = {"num_clusters": recipe.retrieval.num_clusters} if recipe.retrieval.descriptor == "vlad" else {}
@@ -378,6 +394,7 @@ def build_map(
         "versions": versions(),
         "statistics": stats.to_json(),
         "frames_skipped_no_pose": skipped,
+        "poses": {"source": "sfm", **sfm_info} if sfm else {"source": "recording"},
         "enhancer": enhancer.describe() if enhancer is not None else {"method": "none"},
         "timings_s": dict(timings.seconds),
     }
@@ -385,6 +402,44 @@ def build_map(
     if observer is not None:
         observer.log_map(xyz, rgb, [f.world_from_cam for f in frames], [f.stamp_ns for f in frames])
     return MapBuild(map_dir, stats, skipped, dict(timings.seconds), False)
+
+
+def _poses_by_sfm(
+    frames: list[MapFrame],
+    features: list[Features],
+    colors: list[NDArray[np.uint8]],
+    recipe: Recipe,
+    map_dir: Path,
+    quiet: bool,
+    timings: Timings,
+) -> tuple[list[MapFrame], list[Features], list[NDArray[np.uint8]], dict[str, Any]]:
+    """The frames SfM registers, with their SfM poses; the others are dropped."""
+    from logproc.stages import retrieve
+    from logproc.stages.sfm import sequential_pairs, sfm_poses
+
+    params = {"num_clusters": recipe.retrieval.num_clusters} if recipe.retrieval.descriptor == "vlad" else {}
+    index = retrieve.build_retrieval(features, [f.name for f in frames], recipe.retrieval.descriptor, seed=recipe.seed, **params)
+    db = index.descriptors.astype(np.float64)
+    pairs = sequential_pairs(len(frames), recipe.map.neighbours, db @ db.T, recipe.map.covisible_pairs)
+    if not quiet:
+        print(f"map: SfM of {len(frames)} frames from {len(pairs)} pairs (pycolmap incremental mapper)", file=sys.stderr)
+    with _Clock(timings, "sfm"):
+        result = sfm_poses(
+            [f.name for f in frames], [f.camera for f in frames], features, pairs,
+            build_matcher(recipe, recipe.map.matcher), seed=recipe.seed, work_dir=map_dir,
+        )
+    keep = [i for i, p in enumerate(result.world_from_cam) if p is not None]
+    kept: list[MapFrame] = [
+        dataclasses.replace(frames[i], image_id=k + 1, world_from_cam=pose)
+        for k, (i, pose) in enumerate((i, p) for i, p in enumerate(result.world_from_cam) if p is not None)
+    ]
+    info = {
+        "frames_registered": len(keep),
+        "frames_not_registered": len(frames) - len(keep),
+        "models": result.num_models,
+        "scale_and_frame": "as SfM leaves them: arbitrary scale, world = an SfM camera frame",
+    }
+    return kept, [features[i] for i in keep], [colors[i] for i in keep], info
 
 
 def _drop_bad_points(rec: Any, max_error_px: float) -> None:

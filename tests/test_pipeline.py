@@ -110,3 +110,30 @@ def test_output_contract_with_rosbags_and_mcap(blank_mission: Path, localized: t
     localized_count = sum(r.world_from_cam is not None for r in loc.results)
     assert len(poses) == localized_count
     assert len(statuses) == len(loc.results) and "failed" in statuses
+
+
+def test_map_by_sfm_recovers_the_survey_path_up_to_similarity(
+    simulated: object, test_recipe: Recipe, tmp_path: Path
+) -> None:
+    from logproc.pipeline import build_map
+    from logproc.stages.mapping import MapFrame, read_map_json
+
+    map_dir = tmp_path / "sfm_map"
+    built = build_map(simulated.map_path, map_dir, test_recipe, quiet=True, sfm=True)  # type: ignore[attr-defined]
+    info = read_map_json(map_dir)
+    assert info["poses"]["source"] == "sfm"
+    frames = [MapFrame.from_json(f) for f in info["frames"]]
+    gt = {s.stamp_ns: s.parent_from_child.translation for s in simulated.map_gt}  # type: ignore[attr-defined]
+    assert len(frames) >= 0.8 * len(gt)
+    assert built.statistics.num_points > 100
+    est = np.array([f.world_from_cam.translation for f in frames])
+    ref = np.array([gt[f.stamp_ns] for f in frames])
+    # similarity alignment (Umeyama) of the SfM path onto the ground truth
+    mu_e, mu_r = est.mean(0), ref.mean(0)
+    u, d, vt = np.linalg.svd((ref - mu_r).T @ (est - mu_e) / len(est))
+    flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rot = u @ flip @ vt
+    scale = np.trace(np.diag(d) @ flip) / ((est - mu_e) ** 2).sum(1).mean()
+    aligned = (est - mu_e) @ rot.T * scale + mu_r
+    extent = np.linalg.norm(ref.max(0) - ref.min(0))
+    assert np.median(np.linalg.norm(aligned - ref, axis=1)) < 0.02 * extent

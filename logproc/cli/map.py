@@ -24,6 +24,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_recipe_option(parser)
     add_recording_options(parser, poses=True)
     add_viewer_arguments(parser, rerun_flag=True)
+    parser.add_argument(
+        "--sfm",
+        action="store_true",
+        help="no poses: build the map by incremental SfM from the images alone (pycolmap); "
+        "the map's scale and frame are then SfM's own, not metres in a world frame",
+    )
     parser.add_argument("--overwrite", action="store_true", help="redo everything, ignoring caches")
 
 
@@ -34,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         built = build_map(
             args.recording, args.output, recipe_from(args), recording_options(args),
-            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer, sfm=args.sfm,
         )
     finally:
         if observer is not None:
@@ -46,6 +52,9 @@ def run(args: argparse.Namespace) -> int:
         f"  frames {s.num_frames}, points {s.num_points}, mean track length {s.mean_track_length:.2f}, "
         f"mean reprojection error {s.mean_reprojection_error_px:.3f} px"
     )
+    if args.sfm:
+        print("  poses by SfM: scale and world frame are arbitrary (SfM's own), not metres")
     if built.frames_skipped_no_pose:
-        print(f"  skipped {built.frames_skipped_no_pose} frames without a pose", file=sys.stderr)
+        what = "not registered by SfM" if args.sfm else "without a pose"
+        print(f"  skipped {built.frames_skipped_no_pose} frames {what}", file=sys.stderr)
     return 0
