@@ -75,6 +75,9 @@ class GlobalMatchConfig:
     min_inlier_ratio: float = 0.0
     match_batch: int = 0  # retrieved frames matched per step (0: all at once)
     early_stop_inliers: int = 0  # stop matching once a pose has this many inliers (0: never)
+    #: PnP per group of retrieved frames that share map points, best group wins (hloc's
+    #: covisibility clustering): wrong retrievals on repetitive ground do not mix in
+    covisibility_clustering: bool = False
 
 
 @dataclass(frozen=True)

@@ -89,6 +89,54 @@ def match_map_frames(
     return corr, src
 
 
+def covisibility_clusters(map_indices: Sequence[int], the_map: Map, min_shared: int = 5) -> list[list[int]]:
+    """The map frames ``map_indices`` grouped into connected components of frames that share
+    at least ``min_shared`` map points (hloc's covisibility clustering)."""
+    points = {j: set(the_map.point_index[j][the_map.point_index[j] >= 0].tolist()) for j in map_indices}
+    parent = {j: j for j in map_indices}
+
+    def root(j: int) -> int:
+        while parent[j] != j:
+            parent[j] = parent[parent[j]]
+            j = parent[j]
+        return j
+
+    frames = list(dict.fromkeys(map_indices))
+    for a_pos, a in enumerate(frames):
+        for b in frames[a_pos + 1 :]:
+            if root(a) != root(b) and len(points[a] & points[b]) >= min_shared:
+                parent[root(a)] = root(b)
+    groups: dict[int, list[int]] = {}
+    for j in frames:
+        groups.setdefault(root(j), []).append(j)
+    return list(groups.values())
+
+
+def _estimate(
+    corr: Correspondences,
+    src: NDArray[np.int64],
+    frame: QueryFrame,
+    the_map: Map,
+    config: GlobalMatchConfig,
+    seed: int,
+) -> tuple[PoseEstimate | None, Correspondences, NDArray[np.int64]]:
+    """PnP on all links, or with covisibility clustering on each cluster's links (the cluster
+    with most inliers wins): on repetitive ground, wrong retrievals then cannot outvote or
+    dilute the right place."""
+    if not config.covisibility_clustering:
+        return estimate_pose(corr, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed), corr, src
+    best: tuple[PoseEstimate | None, Correspondences, NDArray[np.int64]] = (None, corr, src)
+    for cluster in covisibility_clusters(sorted({int(j) for j in src if j >= 0}), the_map):
+        keep = np.isin(src, cluster)
+        if keep.sum() < max(6, config.min_inliers // 2):
+            continue
+        c, s = corr.select(keep), src[keep]
+        estimate = estimate_pose(c, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
+        if estimate is not None and (best[0] is None or estimate.num_inliers > best[0].num_inliers):
+            best = (estimate, c, s)
+    return best
+
+
 def global_match(
     frame: QueryFrame,
     source: FeatureSource,
@@ -127,7 +175,7 @@ def global_match(
             last = start + batch >= len(retrieved)
             if not last and (config.early_stop_inliers <= 0 or len(corr) < config.early_stop_inliers):
                 continue  # not enough links yet to possibly stop early
-            estimate = estimate_pose(corr, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
+            estimate, used, used_src = _estimate(corr, src, frame, the_map, config, seed)
             if estimate is None:
                 continue
             confident = config.early_stop_inliers > 0 and estimate.num_inliers >= config.early_stop_inliers
@@ -136,7 +184,7 @@ def global_match(
             ratio = estimate.num_inliers / max(1, estimate.num_matches)
             if estimate.num_inliers >= config.min_inliers and ratio >= config.min_inlier_ratio:
                 return state_from_estimate(
-                    estimate, corr, src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
+                    estimate, used, used_src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
                 )
             if best is None or estimate.num_inliers > best.best_failed_inliers:
                 best = FrameState(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from logproc.geometry import rotation_error_deg, translation_error
@@ -70,3 +71,44 @@ def test_temporal_and_refine_recover_frames_knocked_out(global_phase: tuple) -> 
     assert report.mission_points > 0 and report.bundle_adjusted
     assert all(states[i].status is LocalizationStatus.REFINED for i in knocked if states[i].localized)
     assert _accurate(frames, states, gt, knocked) >= 0.8 * len(knocked)
+
+
+def test_covisibility_clusters_group_frames_that_share_points() -> None:
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from logproc.stages.global_match import covisibility_clusters
+
+    # frames 0-1-2 chained by shared points, 3 alone, 4 shares too few points with 3
+    point_index = [
+        np.array([0, 1, 2, 3, 4, 5, -1]),
+        np.array([3, 4, 5, 6, 7, 8, 9]),
+        np.array([6, 7, 8, 9, 10, -1, -1]),
+        np.array([20, 21, 22, 23, 24, 25]),
+        np.array([24, 25, 30, 31, 32, 33]),
+    ]
+    fake_map = SimpleNamespace(point_index=point_index)
+    clusters = covisibility_clusters([2, 0, 3, 1, 4], fake_map, min_shared=3)  # type: ignore[arg-type]
+    assert sorted(sorted(c) for c in clusters) == [[0, 1, 2], [3], [4]]
+
+
+def test_global_matching_with_covisibility_clustering_stays_accurate(global_phase: tuple) -> None:
+    import dataclasses as dc
+
+    from logproc.stages.global_match import global_match
+
+    loc, phase, source, gt = global_phase
+    config = dc.replace(loc.recipe.global_match, covisibility_clustering=True)
+    anchors = []
+    states = []
+    for q, state in zip(phase.frames, phase.states, strict=True):
+        if not state.localized:
+            states.append(state)
+            continue
+        scores = {0: (np.asarray(sorted(state.map_support)), np.ones(len(state.map_support), np.float32))}
+        states.append(global_match(q, source, scores, loc.the_map, loc.matcher, config))
+        anchors.append(q.index)
+    assert sum(states[i].status is LocalizationStatus.ANCHOR for i in anchors) >= 0.9 * len(anchors)
+    good = [i for i in anchors if states[i].status is LocalizationStatus.ANCHOR]
+    assert _accurate(phase.frames, states, gt, good) == len(good)
