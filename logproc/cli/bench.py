@@ -38,12 +38,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="delete each run's folder first (recomputes cached pipeline work)")
     parser.add_argument("--timeout-s", type=float, default=3600.0,
                         help="per-run time limit (default: %(default)s)")
+    parser.add_argument("--collect", action="store_true",
+                        help="build the table from the runs already in --work-dir (e.g. of a "
+                        "stopped bench), run nothing")
     parser.add_argument("--list", action="store_true",
                         help="list the configurations and cases, run nothing")
 
 
 def run(args: argparse.Namespace) -> int:
-    from logproc.eval.bench import expand_configurations, recipe_names, run_bench, write_results
+    from logproc.eval.bench import (
+        collect_bench,
+        expand_configurations,
+        recipe_names,
+        run_bench,
+        write_results,
+    )
     from logproc.eval.manifest import default_bench_dir, load_manifest
 
     bench_dir = args.bench_dir or default_bench_dir()
@@ -55,6 +64,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"skipped case {name}: {why}")
         return 0
     configs = expand_configurations(args.configs, args.recipes_dir)
+    if args.collect:
+        results = collect_bench(manifest, configs, cases=args.cases, recipes_dir=args.recipes_dir, work_dir=args.work_dir)
+        sys.stdout.write(results.table())
+        json_path, md_path = write_results(results, args.out)
+        if not args.quiet:
+            print(f"wrote {json_path} and {md_path}", file=sys.stderr)
+        return 0 if all(r.ok for r in results.runs) else 1
     results = run_bench(
         manifest,
         configs,

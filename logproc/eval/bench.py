@@ -17,7 +17,7 @@ import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -238,25 +238,59 @@ def run_one(
             doc = {}
     if timed_out:
         res.error = f"timed out after {timeout_s:g} s"
-    elif doc.get("ok"):
-        res.ok = True
-    else:
+    elif not doc.get("ok"):
         res.error = str(doc.get("error") or _last_line(log_path) or f"worker exit status {status}")
-    if res.ok:
-        res.n_gt = int(doc["n_gt"])
-        res.n_matched = int(doc["n_matched"])
-        res.within = [int(w) for w in doc["within"]]
-        res.translation_median_m = _nan_if_none(doc["translation_median_m"])
-        res.rotation_median_deg = _nan_if_none(doc["rotation_median_deg"])
-        res.timings_s = {k: float(v) for k, v in doc["timings_s"].items()}
-        res.translation_errors_m = [float(v) for v in doc["translation_errors_m"]]
-        res.rotation_errors_deg = [float(v) for v in doc["rotation_errors_deg"]]
-        res.report = str(doc.get("report", ""))
-        # The worker's own children (if the pipeline spawns any) count towards the peak.
-        child_peak = float(doc.get("children_maxrss_kib", 0)) / 1024.0
-        if child_peak > (res.peak_rss_mib if math.isfinite(res.peak_rss_mib) else 0.0):
-            res.peak_rss_mib = child_peak
+    else:
+        _fill_from_result(res, doc)
     return res
+
+
+def _fill_from_result(res: RunResult, doc: Mapping[str, Any]) -> None:
+    """A successful worker's ``result.json`` into ``res`` (peak: the larger of what the parent
+    measured and what the worker reports for itself and its children)."""
+    res.ok = True
+    res.n_gt = int(doc["n_gt"])
+    res.n_matched = int(doc["n_matched"])
+    res.within = [int(w) for w in doc["within"]]
+    res.translation_median_m = _nan_if_none(doc["translation_median_m"])
+    res.rotation_median_deg = _nan_if_none(doc["rotation_median_deg"])
+    res.timings_s = {k: float(v) for k, v in doc["timings_s"].items()}
+    res.translation_errors_m = [float(v) for v in doc["translation_errors_m"]]
+    res.rotation_errors_deg = [float(v) for v in doc["rotation_errors_deg"]]
+    res.report = str(doc.get("report", ""))
+    # The worker's own children (if the pipeline spawns any) count towards the peak.
+    reported = max(float(doc.get("children_maxrss_kib", 0)), float(doc.get("self_maxrss_kib", 0))) / 1024.0
+    if reported > (res.peak_rss_mib if math.isfinite(res.peak_rss_mib) else 0.0):
+        res.peak_rss_mib = reported
+
+
+def collect_bench(
+    manifest: Manifest,
+    configs: Sequence[str],
+    *,
+    cases: Sequence[str] | None = None,
+    recipes_dir: Path = DEFAULT_RECIPES_DIR,
+    work_dir: Path = DEFAULT_WORK_DIR,
+) -> BenchResults:
+    """The results of runs already in ``work_dir`` (e.g. of a bench that was stopped), running
+    nothing; a configuration x case without a finished run is a row with that error."""
+    chosen = [manifest.case(c) for c in cases] if cases else list(manifest.cases)
+    runs: list[RunResult] = []
+    for config in configs:
+        for case in chosen:
+            res = RunResult(config=config, case=case.name, ok=False)
+            path = Path(work_dir) / _safe(config) / case.name / "result.json"
+            try:
+                doc = json.loads(path.read_text())
+            except (OSError, ValueError):
+                doc = {}
+            if doc.get("ok"):
+                _fill_from_result(res, doc)
+            else:
+                res.error = str(doc.get("error") or "not run (no result.json)")
+            runs.append(res)
+    subset = Manifest(manifest.path, manifest.sha256, tuple(chosen), manifest.skipped)
+    return BenchResults(subset, list(configs), runs, Path(recipes_dir))
 
 
 def _nan_if_none(x: Any) -> float:

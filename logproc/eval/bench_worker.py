@@ -99,8 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as err:  # a crash of the configuration is a row with its error
         traceback.print_exc()
         doc, code = {"ok": False, "error": f"{type(err).__name__}: {err}"}, 1
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    doc["children_maxrss_kib"] = int(usage.ru_maxrss)
+    doc["children_maxrss_kib"] = int(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    # its own peak too, so a table can be rebuilt from the run folders (logproc bench --collect)
+    doc["self_maxrss_kib"] = int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     from logproc.eval.report import write_json
 
     write_json(result_path, doc)

@@ -163,3 +163,22 @@ def test_bench_cli_writes_table_and_json(tmp_path: Path, capsys: pytest.CaptureF
     assert (tmp_path / "work" / "gt" / "beta" / "plots" / "trajectory_topdown.png").is_file()
     assert main(["bench", "--bench-dir", str(tmp_path / "none")]) == 1
     assert "manifest not found" in capsys.readouterr().err
+
+
+def test_bench_collect_rebuilds_the_table_from_run_folders(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bench = _bench(tmp_path)
+    work = tmp_path / "work"
+    assert main(["bench", "--bench-dir", str(bench), "--configs", "gt", "--cases", "beta",
+                 "--work-dir", str(work), "--out", str(tmp_path / "a.json"), "--quiet"]) == 0
+    ran = capsys.readouterr().out
+    code = main(["bench", "--bench-dir", str(bench), "--configs", "gt", "--cases", "beta,alpha",
+                 "--work-dir", str(work), "--out", str(tmp_path / "b.json"), "--quiet", "--collect"])
+    assert code == 1  # alpha was never run
+    collected = json.loads((tmp_path / "b.json").read_text())
+    by_case = {r["case"]: r for r in collected["runs"]}
+    assert by_case["beta"]["ok"] and by_case["beta"]["within"] == [30, 30]
+    assert not by_case["alpha"]["ok"] and "not run" in by_case["alpha"]["error"]
+    assert by_case["beta"]["peak_rss_mib"] > 0  # the worker's own peak, from result.json
+    assert "| **gt** | all | 30 | 100.0 | 100.0 |" in ran
