@@ -286,6 +286,8 @@ def collect_bench(
                 doc = {}
             if doc.get("ok"):
                 _fill_from_result(res, doc)
+                if "self_maxrss_kib" not in doc:  # older workers: their own peak is unknown
+                    res.peak_rss_mib = math.nan
             else:
                 res.error = str(doc.get("error") or "not run (no result.json)")
             runs.append(res)
