@@ -129,7 +129,7 @@ def _estimate(
     for cluster in covisibility_clusters(sorted({int(j) for j in src if j >= 0}), the_map):
         keep = np.isin(src, cluster)
         if keep.sum() < max(6, config.min_inliers // 2):
-            continue
+            continue  # a cluster this small cannot give an anchor: spare the RANSAC
         c, s = corr.select(keep), src[keep]
         estimate = estimate_pose(c, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
         if estimate is not None and (best[0] is None or estimate.num_inliers > best[0].num_inliers):
