@@ -17,8 +17,6 @@ import contextlib
 import dataclasses
 import itertools
 import json
-import os
-import tempfile
 import time
 import traceback
 import warnings
@@ -27,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from logproc import files
 from logproc.errors import BatchError, LocalizationError, LogprocError
 from logproc.geometry import Camera
 from logproc.pipeline import (
@@ -448,15 +447,6 @@ def read_marker(out_dir: Path, fingerprint: str) -> MissionOutcome | None:
 def write_atomic(path: Path, text: str) -> None:
     """Write through a temporary file in the same folder and a rename (mode 0644)."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(text)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        files.write_atomic(path, text)
     except OSError as err:
         raise BatchError(f"cannot write: {err.strerror}", path=path) from err

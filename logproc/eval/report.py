@@ -8,14 +8,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from logproc import __version__
+from logproc import __version__, files
 from logproc.errors import EvalError
 from logproc.eval.metrics import EvalResult, PoseErrorMetric
 
@@ -143,17 +141,8 @@ def _metric_rows(metric: PoseErrorMetric) -> list[list[str]]:
 
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        files.write_atomic(path, data)
     except OSError as err:
         raise EvalError(f"cannot write the report: {err.strerror}", path=path) from err
 

@@ -14,12 +14,12 @@ projection_matrix: {rows: 3, cols: 4, data: [fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from logproc import files
 from logproc.errors import GeometryError, RecordingError
 from logproc.geometry import Camera
 from logproc.io.decode import camera_from_fields
@@ -111,6 +111,4 @@ def write_calibration(path: str | Path, camera: Camera, *, camera_name: str = "c
             "data": [camera.fx, 0.0, camera.cx, 0.0, 0.0, camera.fy, camera.cy, 0.0, 0, 0, 1.0, 0],
         },
     }
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
-    os.replace(tmp, path)
+    files.write_atomic(path, yaml.safe_dump(doc, sort_keys=False))

@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
+from logproc import files
 from logproc.errors import GeometryError, RecordingError, WriterError
 from logproc.geometry import Pose, ns_from_sec, sec_text_from_ns
 from logproc.records import PoseSample
@@ -63,13 +63,9 @@ def _num(value: float) -> str:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
     try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        files.write_atomic(path, text)
     except OSError as err:
-        tmp.unlink(missing_ok=True)
         raise WriterError(f"cannot write: {err.strerror}", path=path) from err
 
 

@@ -19,8 +19,6 @@ weights and the optimizer state for resume.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,6 +30,7 @@ import torch.nn.functional as F  # noqa: N812 - the usual torch alias
 from numpy.typing import NDArray
 from torch import nn
 
+from logproc import files
 from logproc.errors import EnhanceError
 
 __all__ = [
@@ -283,17 +282,10 @@ def save_checkpoint(path: str | Path, checkpoint: Checkpoint) -> Path:
         "versions": {str(k): str(v) for k, v in checkpoint.versions.items()},
     }
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".tmp-", dir=path.parent)
+        with files.atomic_output(path) as handle:
+            torch.save(payload, handle)
     except OSError as err:
         raise EnhanceError(f"cannot write the enhancer: {err.strerror}", path=path) from err
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(payload, handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

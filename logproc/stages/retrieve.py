@@ -11,8 +11,6 @@ A learned global descriptor plugs in through the :class:`GlobalDescriptor` Proto
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc import __version__
+from logproc import __version__, files
 from logproc.errors import FeatureError, MapError
 from logproc.stages.features import Features
 
@@ -360,16 +358,8 @@ def save_retrieval(
     }
     for key, value in descriptor.state().items():
         arrays[f"state.{key}"] = np.asarray(value)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with files.atomic_output(path) as fh:
+        np.savez(fh, **arrays)  # type: ignore[arg-type]
 
 
 def load_retrieval(path: str | Path) -> RetrievalIndex:

@@ -18,14 +18,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
 
-from logproc import __version__
+from logproc import __version__, files
 from logproc.errors import SynthError
 from logproc.geometry import NS_PER_S, Camera, Pose
 from logproc.progress import Progress
@@ -362,9 +361,7 @@ def software_versions() -> dict[str, str]:
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    files.write_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def _outputs(out_dir: Path, cfg: SynthConfig) -> dict[str, Path]:
