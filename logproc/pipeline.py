@@ -337,6 +337,10 @@ def build_map(
                     else:
                         feats = extractor.extract(image)
                         cache.put(name, feats)
+                if recipe.map.keep_images:
+                    from logproc.stages.plane import save_image
+
+                    save_image(map_dir / "images", name, image)
                 frames.append(
                     MapFrame(len(frames) + 1, name, frame.stamp_ns, frame.log_time_ns, pose, frame.camera)
                 )
@@ -634,6 +638,10 @@ def localize_frames(
             if loc.enhancer is not None:
                 with _Clock(timings, "enhance"):
                     image = loc.enhancer.enhance(image)
+            if recipe.plane.mode != "off":
+                from logproc.stages.plane import save_image
+
+                save_image(kept_images_dir(cache.path), name, image)
             with _Clock(timings, "features"):
                 todo = [v for v in loc.variants if variant_name(name, v) not in cache]
                 if todo:
@@ -659,6 +667,69 @@ def localize_frames(
     return GlobalPhase(queries, states, cache.path, dict(timings.seconds))
 
 
+def kept_images_dir(feature_file: Path) -> Path:
+    """Where localization keeps the mission's (enhanced) images for the plane stage."""
+    return feature_file.parent / "images"
+
+
+@dataclass(frozen=True)
+class PlaneInputs:
+    """What the plane stage needs beyond features: each frame's kept image and its "up"
+    direction in the camera's axes (None where unknown)."""
+
+    image_paths: list[Path]
+    imu: Any  # logproc.stages.plane.ImuAtFrames
+
+
+def plane_phase(
+    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], inputs: PlaneInputs, *, quiet: bool
+) -> dict[str, Any]:
+    """The plane stage on the frames still failed (in place); what it did, for the metadata."""
+    from logproc.stages import plane as plane_stage
+
+    config = loc.recipe.plane
+    the_map = loc.the_map
+    info: dict[str, Any] = {"mode": config.mode}
+    if all(s.localized for s in states):
+        return {**info, "ran": False, "why": "every frame localized"}
+    ground = plane_stage.fit_ground_plane(
+        the_map.points_xyz, the_map.centres_xyz, tolerance=config.tolerance,
+        min_fraction=config.min_plane_fraction, seed=loc.recipe.seed,
+    )
+    images_dir = the_map.directory / "images"
+    why = ""
+    if ground is None:
+        why = f"the map is not flat (fewer than {config.min_plane_fraction:.0%} of its points on one plane)"
+    elif not images_dir.is_dir():
+        why = "the map keeps no images: rebuild it with [map] keep_images = true"
+    if why:
+        if config.mode == "on":
+            raise LocalizationError(f"plane stage: {why}", path=the_map.directory)
+        return {**info, "ran": False, "why": why}
+    assert ground is not None
+    localizer = plane_stage.PlaneLocalizer(
+        ground,
+        [f.world_from_cam.inverse() for f in the_map.frames],
+        [f.camera for f in the_map.frames],
+        plane_stage.FrameImages(lambda j: plane_stage.load_image(images_dir / f"{the_map.frames[j].name}.jpg"), 16),
+        loc.extractor,
+        loc.matcher,
+        config,
+        seed=loc.recipe.seed,
+    )
+    images = plane_stage.FrameImages(lambda i: plane_stage.load_image(inputs.image_paths[i]))
+    with Progress("localize: plane", quiet=quiet, unit="tries") as progress:
+        counts = plane_stage.plane_localize(
+            frames, states, images, inputs.imu, localizer,
+            on_frame=lambda i, added: progress.advance(note=f"{sum(s.localized for s in states)} localized"),
+        )
+    return {
+        **info, "ran": True, **counts,
+        "plane": {"normal_xyz": ground.normal_xyz.tolist(), "origin_xyz": ground.origin_xyz.tolist(),
+                  "inlier_fraction": ground.inlier_fraction, "camera_height": ground.camera_height},
+    }
+
+
 def sequential_phase(
     loc: Localizer,
     frames: Sequence[QueryFrame],
@@ -666,13 +737,22 @@ def sequential_phase(
     source: WindowedFeatures,
     *,
     quiet: bool = False,
+    plane: PlaneInputs | None = None,
+    report: dict[str, Any] | None = None,
 ) -> dict[str, float]:
-    """Temporal matching and refinement over the whole mission (in place on ``states``)."""
+    """Plane stage (when inputs are given and the recipe asks), temporal matching and
+    refinement over the whole mission (in place on ``states``); ``report`` gets what the
+    plane stage did."""
     from logproc.stages.refine import refine
     from logproc.stages.temporal import temporal_match
 
     timings = Timings()
     recipe = loc.recipe
+    if recipe.plane.mode != "off" and plane is not None:
+        with _Clock(timings, "plane"):
+            done = plane_phase(loc, frames, states, plane, quiet=quiet)
+        if report is not None:
+            report["plane"] = done
     if recipe.temporal.enabled:
         with _Clock(timings, "temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
             temporal_match(
@@ -714,13 +794,17 @@ def finish_localization(
     map_dir: Path,
     timings: Timings,
     copy_input: Any = None,
+    stages: Mapping[str, Any] | None = None,
 ) -> Localization:
-    """Results per frame -> the output MCAP (temp file + rename), with config and timings."""
+    """Results per frame -> the output MCAP (temp file + rename), with config, timings and
+    what optional stages did (``stages``: JSON-able per stage name)."""
     from logproc.io import write_results
 
     results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
     counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
     metadata = _output_metadata(loc.recipe, mission, map_dir, timings, len(frames), counts)
+    if stages:
+        metadata["logproc.stages"] = {k: json.dumps(v, sort_keys=True) for k, v in stages.items()}
     with _Clock(timings, "write"):
         write_results(output, results, copy_input=copy_input, metadata=metadata)
     return Localization(output, results, dict(timings.seconds), counts)
@@ -760,13 +844,29 @@ def localize(
         source = WindowedFeatures([])
         for q in phase.frames:
             source.add(cache, q.name)
-        for stage, seconds in sequential_phase(loc, phase.frames, phase.states, source, quiet=quiet).items():
+        plane_inputs = None
+        if recipe.plane.mode != "off":
+            from logproc.stages.plane import ImuAtFrames, imu_at_frames
+
+            with _Clock(timings, "plane"):
+                imu_frames = (
+                    imu_at_frames([q.stamp_ns for q in phase.frames], rec.imu())
+                    if rec.detected().imu is not None else ImuAtFrames.none(len(phase.frames))
+                )
+            plane_inputs = PlaneInputs(
+                [kept_images_dir(cache.path) / f"{q.name}.jpg" for q in phase.frames], imu_frames
+            )
+        report: dict[str, Any] = {}
+        sequential = sequential_phase(
+            loc, phase.frames, phase.states, source, quiet=quiet, plane=plane_inputs, report=report
+        )
+        for stage, seconds in sequential.items():
             timings.add(stage, seconds)
         if observer is not None and rec.detected().imu:
             imu = list(rec.imu())
         result = finish_localization(
             loc, phase.frames, phase.states, output, mission=mission, map_dir=map_dir,
-            timings=timings, copy_input=rec if copy_input else None,
+            timings=timings, copy_input=rec if copy_input else None, stages=report,
         )
     if observer is not None:
         observer.log_trajectory(result.results)

@@ -1,7 +1,8 @@
 """Recipes: TOML configurations of the whole pipeline, validated, with named presets.
 
 A recipe file has one table per stage (``[features]``, ``[matching]``, ``[enhance]``,
-``[map]``, ``[retrieval]``, ``[global_match]``, ``[temporal]``, ``[refine]``, ``[run]``) plus top-level
+``[map]``, ``[retrieval]``, ``[global_match]``, ``[temporal]``, ``[refine]``, ``[plane]``,
+``[run]``) plus top-level
 ``name``, ``description`` and ``extends`` (the name of a preset or a path it overrides).
 Unknown keys are rejected with the list of valid ones; wrong types are rejected with the
 expected type. Named presets live in ``recipes/NAME.toml`` at the repository root.
@@ -17,7 +18,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from logproc.errors import RecipeError
 
@@ -59,6 +60,8 @@ class MapConfig:
     min_track_length: int = 2
     max_reprojection_error_px: float = 4.0
     min_triangulation_angle_deg: float = 1.5
+    #: keep the map frames' (enhanced) images in ``images/``: the plane stage renders them
+    keep_images: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,34 @@ class RefineConfig:
 
 
 @dataclass(frozen=True)
+class PlaneConfig:
+    """Ortho-rectified matching over flat ground (see :mod:`logproc.stages.plane`)."""
+
+    #: off | auto (when the map is flat and frames are left after global matching) | on
+    mode: Literal["off", "auto", "on"] = "off"
+    #: the map is flat when this share of its points lie within ``tolerance`` of one plane
+    min_plane_fraction: float = 0.35
+    tolerance: float = 0.03  # x median camera height above the plane
+    #: ortho resolution: metres per pixel = this x median map camera height / focal length
+    resolution: float = 3.0
+    max_ortho_px: int = 768  # longest side of an ortho view (the resolution coarsens beyond)
+    max_incidence_deg: float = 72.0  # ground seen more obliquely than this is not rendered
+    map_frames: int = 5  # map frames rendered and matched per pose guess
+    min_inliers: int = 50
+    ransac_max_error_px: float = 6.0
+    #: a tracked pose farther than this from its guess is a jump (aliasing), not a pose
+    max_jump_height: float = 0.5  # x camera height
+    max_jump_deg: float = 20.0
+    max_gap: int = 5  # failed frames a track coasts over (constant velocity)
+    #: where the search with no prior takes "up" from: the IMU's mean specific force (its
+    #: axes taken as the camera's optical axes), or nowhere (tracking from anchors only)
+    gravity: Literal["imu", "none"] = "imu"
+    search_frames: int = 24  # most frames searched with no prior per mission
+    search_stride: int = 4  # searched frames are at least this far apart
+    search_candidates: int = 3  # best similarity hypotheses refined per searched frame
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Inputs of ``logproc run`` (paths relative to the recipe file; empty: give them on the
     command line)."""
@@ -120,6 +151,7 @@ class Recipe:
     global_match: GlobalMatchConfig = field(default_factory=GlobalMatchConfig)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
+    plane: PlaneConfig = field(default_factory=PlaneConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     def to_dict(self) -> dict[str, Any]:
@@ -227,6 +259,13 @@ def _coerce(hint: Any, value: Any, source: str, key: str) -> Any:
             raise RecipeError(f"{key!r} must be a table", path=source)
         return _build(hint, dict(value), source, f"{key}.")
     origin = typing.get_origin(hint)
+    if origin is Literal:
+        allowed = typing.get_args(hint)
+        if value not in allowed:
+            raise RecipeError(
+                f"{key!r} must be one of {', '.join(map(repr, allowed))}, got {value!r}", path=source
+            )
+        return value
     if origin is tuple:
         (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
         if not isinstance(value, list | tuple):

@@ -54,3 +54,12 @@ def test_cycle_and_unknown_preset(tmp_path: Path) -> None:
         load_recipe(a)
     with pytest.raises(RecipeError, match="unknown recipe"):
         load_recipe("no-such-preset")
+
+
+def test_a_choice_outside_its_values_is_rejected(tmp_path: Path) -> None:
+    path = tmp_path / "r.toml"
+    path.write_text('extends = "default"\n[plane]\nmode = "sometimes"\n')
+    with pytest.raises(RecipeError, match="'plane.mode' must be one of 'off', 'auto', 'on'"):
+        load_recipe(path)
+    path.write_text('extends = "default"\n[plane]\nmode = "auto"\n')
+    assert load_recipe(path).plane.mode == "auto"
