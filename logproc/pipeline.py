@@ -681,6 +681,24 @@ class PlaneInputs:
     imu: Any  # logproc.stages.plane.ImuAtFrames
 
 
+def plane_inputs_for(
+    recipe: Recipe, frames: Sequence[QueryFrame], feature_files: Sequence[Path], rec: Recording
+) -> PlaneInputs | None:
+    """The plane stage's inputs (None when the recipe turns it off): each frame's image kept
+    beside its feature cache, and the IMU at each frame (one streaming pass over it)."""
+    if recipe.plane.mode == "off":
+        return None
+    from logproc.stages.plane import ImuAtFrames, imu_at_frames
+
+    imu = (
+        imu_at_frames([q.stamp_ns for q in frames], rec.imu())
+        if rec.detected().imu is not None
+        else ImuAtFrames.none(len(frames))
+    )
+    paths = [kept_images_dir(f) / f"{q.name}.jpg" for q, f in zip(frames, feature_files, strict=True)]
+    return PlaneInputs(paths, imu)
+
+
 def plane_phase(
     loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], inputs: PlaneInputs, *, quiet: bool
 ) -> dict[str, Any]:
@@ -844,18 +862,8 @@ def localize(
         source = WindowedFeatures([])
         for q in phase.frames:
             source.add(cache, q.name)
-        plane_inputs = None
-        if recipe.plane.mode != "off":
-            from logproc.stages.plane import ImuAtFrames, imu_at_frames
-
-            with _Clock(timings, "plane"):
-                imu_frames = (
-                    imu_at_frames([q.stamp_ns for q in phase.frames], rec.imu())
-                    if rec.detected().imu is not None else ImuAtFrames.none(len(phase.frames))
-                )
-            plane_inputs = PlaneInputs(
-                [kept_images_dir(cache.path) / f"{q.name}.jpg" for q in phase.frames], imu_frames
-            )
+        with _Clock(timings, "plane"):
+            plane_inputs = plane_inputs_for(recipe, phase.frames, [cache.path] * len(phase.frames), rec)
         report: dict[str, Any] = {}
         sequential = sequential_phase(
             loc, phase.frames, phase.states, source, quiet=quiet, plane=plane_inputs, report=report

@@ -59,7 +59,7 @@ def test_cycle_and_unknown_preset(tmp_path: Path) -> None:
 def test_a_choice_outside_its_values_is_rejected(tmp_path: Path) -> None:
     path = tmp_path / "r.toml"
     path.write_text('extends = "default"\n[plane]\nmode = "sometimes"\n')
-    with pytest.raises(RecipeError, match="'plane.mode' must be one of 'off', 'auto', 'on'"):
+    with pytest.raises(RecipeError, match=r"'plane\.mode' must be one of 'off', 'auto', 'on'"):
         load_recipe(path)
     path.write_text('extends = "default"\n[plane]\nmode = "auto"\n')
     assert load_recipe(path).plane.mode == "auto"

@@ -41,6 +41,7 @@ from logproc.pipeline import (
     localize_frames,
     merge_phases,
     open_map,
+    plane_inputs_for,
     sequential_phase,
 )
 from logproc.recipes import Recipe
@@ -318,11 +319,17 @@ def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> Mission
                 for stage, seconds in phase.timings_s.items():
                     timings.add(stage, seconds)
                 source = WindowedFeatures([(cache, q.name) for q in phase.frames])
-                for stage, seconds in sequential_phase(loc, phase.frames, phase.states, source, quiet=quiet).items():
+                plane = plane_inputs_for(job.recipe, phase.frames, [cache.path] * len(phase.frames), rec)
+                report: dict[str, Any] = {}
+                sequential = sequential_phase(
+                    loc, phase.frames, phase.states, source, quiet=quiet, plane=plane, report=report
+                )
+                for stage, seconds in sequential.items():
                     timings.add(stage, seconds)
                 result = finish_localization(
                     loc, phase.frames, phase.states, job.output, mission=job.mission,
                     map_dir=parts.map_dir, timings=timings, copy_input=rec if job.copy_input else None,
+                    stages=report,
                 )
             return complete(job, result, watch.spent(), chunks=0)
     except Exception as err:
@@ -384,13 +391,20 @@ def finish_mission(
             try:
                 if not frames:
                     raise LocalizationError("the mission recording has no camera frames", path=job.mission)
-                for stage, seconds in sequential_phase(loc, frames, states, source, quiet=True).items():
+                plane = None
+                if job.recipe.plane.mode != "off":
+                    feature_files = [c.phase.feature_file for c in done for _ in c.phase.frames]
+                    with job.options.open(job.mission) as rec_imu:
+                        plane = plane_inputs_for(job.recipe, frames, feature_files, rec_imu)
+                report: dict[str, Any] = {}
+                sequential = sequential_phase(loc, frames, states, source, quiet=True, plane=plane, report=report)
+                for stage, seconds in sequential.items():
                     timings.add(stage, seconds)
                 with contextlib.ExitStack() as stack:
                     rec = stack.enter_context(job.options.open(job.mission)) if job.copy_input else None
                     result = finish_localization(
                         loc, frames, states, job.output, mission=job.mission, map_dir=parts.map_dir,
-                        timings=timings, copy_input=rec,
+                        timings=timings, copy_input=rec, stages=report,
                     )
             finally:
                 source.close()

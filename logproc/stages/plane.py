@@ -25,6 +25,7 @@ cameras' side and is taken as "up". Ortho pixel (u, v) is the plane point
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -518,8 +519,10 @@ class _Stage:
         self.up_cam = imu.up
         self.localizer, self.on_frame = localizer, on_frame
         self.cfg, self.plane = localizer.config, localizer.plane
-        self.counts = {"tracked": 0, "searched": 0, "search_hits": 0, "attempts": 0}
-        self.attempted: set[tuple[int, int]] = set()
+        self.counts = {"tracked": 0, "searched": 0, "search_hits": 0, "search_pending": 0, "attempts": 0}
+        self.attempted: set[tuple[int, int]] = set()  # (frame, the localized frame it was tried from)
+        self.searched: set[int] = set()
+        self.pending: dict[int, PlaneEstimate] = {}  # search hits not confirmed (yet)
 
     def accept(self, i: int, est: PlaneEstimate, status: LocalizationStatus) -> None:
         self.states[i] = FrameState(
@@ -584,19 +587,61 @@ class _Stage:
     def search(self) -> bool:
         """Search with no prior on failed frames far from localized ones until one hits."""
         cfg = self.cfg
-        for i in _search_order(self.states, self.up_cam, cfg.search_stride):
+        for i in _search_order(self.states, self.up_cam, cfg.search_stride, self.searched):
             if self.counts["searched"] >= cfg.search_frames:
                 return False
             self.counts["searched"] += 1
+            self.searched.add(i)
             up = self.up_cam[i]
             assert up is not None
             for guess in self.localizer.search(self.images(i), self.frames[i].camera, up):
                 est = self.localizer.localize(self.images(i), self.frames[i].camera, self.with_gravity(guess, i), passes=3)
-                if est is not None:
-                    self.accept(i, est, LocalizationStatus.ANCHOR)
+                if est is not None and self.confirmed(i, est):
                     self.counts["search_hits"] += 1
                     return True
         return False
+
+    def confirmed(self, i: int, est: PlaneEstimate) -> bool:
+        """Whether a search hit stands: on repeating ground a hit one period off can gather
+        enough inliers, but it rarely has twice the threshold, a neighbour that tracks from
+        it, or another hit nearby in time that agrees with it."""
+        cfg = self.cfg
+        self.accept(i, est, LocalizationStatus.ANCHOR)
+        if est.num_inliers >= 2 * cfg.min_inliers:
+            return True
+        for k in (i + 1, i - 1):
+            if not 0 <= k < len(self.states) or self.states[k].localized:
+                continue
+            guess = self.predict([(i, est.cam_from_world)], k)
+            found = self.try_frame(k, guess)
+            if found is not None and not self.jumped(
+                found, guess, cfg.max_jump_height * self.plane.camera_height, cfg.max_jump_deg
+            ):
+                self.accept(k, found, LocalizationStatus.TEMPORAL)
+                self.counts["tracked"] += 1
+                return True
+        step = self._typical_step()
+        for j, other in list(self.pending.items()):
+            gap = abs(i - j)
+            if gap <= cfg.max_gap + 1 and not self.jumped(
+                other, est.cam_from_world, 2 * step * gap + 0.05 * self.plane.camera_height, cfg.max_jump_deg
+            ):
+                self.accept(j, self.pending.pop(j), LocalizationStatus.ANCHOR)
+                self.counts["search_hits"] += 1
+                return True
+        self.states[i] = FrameState(best_failed_inliers=est.num_inliers)
+        self.pending[i] = est
+        self.counts["search_pending"] += 1
+        return False
+
+    def _typical_step(self) -> float:
+        """Median distance between the centres of consecutive localized frames."""
+        centres = [
+            (i, s.cam_from_world.inverse().translation)
+            for i, s in enumerate(self.states) if s.localized and s.cam_from_world is not None
+        ]
+        steps = [np.linalg.norm(b - a) for (i, a), (j, b) in itertools.pairwise(centres) if j == i + 1]
+        return float(np.median(steps)) if steps else self.plane.camera_height
 
 
 def plane_localize(
@@ -620,18 +665,29 @@ def plane_localize(
     return stage.counts
 
 
-def _search_order(states: Sequence[FrameState], up_cam: Sequence[FloatArray | None], stride: int) -> list[int]:
-    """Failed frames with gravity, farthest from any localized frame first, ``stride`` apart."""
+def _search_order(
+    states: Sequence[FrameState], up_cam: Sequence[FloatArray | None], stride: int, skip: set[int]
+) -> list[int]:
+    """Failed frames with gravity (not in ``skip``), farthest from any localized frame first,
+    at least ``stride`` apart."""
     n = len(states)
-    localized = [i for i, s in enumerate(states) if s.localized]
-    candidates = [i for i in range(n) if not states[i].localized and i < len(up_cam) and up_cam[i] is not None]
-    def distance(i: int) -> int:
-        return min((abs(i - j) for j in localized), default=n)
-    candidates.sort(key=lambda i: (-distance(i), i))
+    localized = np.array([i for i, s in enumerate(states) if s.localized], dtype=np.int64)
+    candidates = np.array(
+        [i for i in range(n) if not states[i].localized and i not in skip and i < len(up_cam) and up_cam[i] is not None],
+        dtype=np.int64,
+    )
+    if not len(candidates):
+        return []
+    if len(localized):
+        pos = np.clip(np.searchsorted(localized, candidates), 1, len(localized)) - 1
+        nxt = np.clip(pos + 1, 0, len(localized) - 1)
+        distance = np.minimum(np.abs(candidates - localized[pos]), np.abs(candidates - localized[nxt]))
+    else:
+        distance = np.full(len(candidates), n)
     chosen: list[int] = []
-    for i in candidates:
-        if all(abs(i - j) >= stride for j in chosen):
-            chosen.append(i)
+    for i in candidates[np.lexsort((candidates, -distance))]:
+        if all(abs(int(i) - j) >= stride for j in chosen):
+            chosen.append(int(i))
     return chosen
 
 
