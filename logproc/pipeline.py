@@ -19,7 +19,7 @@ from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +61,9 @@ from logproc.stages.mapping import (
 from logproc.stages.matching import Matcher, MatcherConfig, make_matcher
 from logproc.stages.query import FrameState, QueryFrame, rotate_image, unrotate_keypoints
 from logproc.trajectory import PoseTrack
+
+if TYPE_CHECKING:
+    from logproc.stages.plane import ImuAtFrames
 
 
 class Observer(Protocol):
@@ -641,7 +644,8 @@ def localize_frames(
             if recipe.plane.mode != "off":
                 from logproc.stages.plane import save_image
 
-                save_image(kept_images_dir(cache.path), name, image)
+                with _Clock(timings, "plane"):
+                    save_image(kept_images_dir(cache.path), name, image)
             with _Clock(timings, "features"):
                 todo = [v for v in loc.variants if variant_name(name, v) not in cache]
                 if todo:
@@ -674,11 +678,11 @@ def kept_images_dir(feature_file: Path) -> Path:
 
 @dataclass(frozen=True)
 class PlaneInputs:
-    """What the plane stage needs beyond features: each frame's kept image and its "up"
-    direction in the camera's axes (None where unknown)."""
+    """What the plane stage needs beyond features: each frame's kept image and what the IMU
+    says at each frame (gravity, gyro attitude; None where there is no IMU)."""
 
     image_paths: list[Path]
-    imu: Any  # logproc.stages.plane.ImuAtFrames
+    imu: ImuAtFrames
 
 
 def plane_inputs_for(

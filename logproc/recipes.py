@@ -111,7 +111,7 @@ class PlaneConfig:
     #: ortho resolution: metres per pixel = this x median map camera height / focal length
     resolution: float = 3.0
     max_ortho_px: int = 768  # longest side of an ortho view (the resolution coarsens beyond)
-    max_incidence_deg: float = 72.0  # ground seen more obliquely than this is not rendered
+    max_incidence_deg: float = 78.0  # ground seen more obliquely than this is not rendered
     map_frames: int = 5  # map frames rendered and matched per pose guess
     min_inliers: int = 50
     ransac_max_error_px: float = 6.0

@@ -14,7 +14,9 @@ and each match lifts to a 2-D pixel of the query and a 3-D point on the plane fo
   (IMU): the query is rectified to a nadir view, SIFT (rotation and scale invariant) matched
   against ortho tiles of the map, and the best 2-D similarity gives yaw, height and position.
 * :func:`plane_localize` — the stage: seeds (anchors, search hits) tracked forward and
-  backward through the mission with constant-velocity guesses, search on what is left.
+  backward through the mission (constant velocity, rotation from the gyro, levelled by
+  gravity), search on what is left; a search hit must be confirmed before it seeds a track.
+* :func:`imu_at_frames` — gravity and gyro attitude at each frame, one pass over the IMU.
 
 Conventions: ``up_cam`` (3,) is the unit "up" vector in the camera's optical frame (the
 specific force an IMU measures at rest, normalised); the plane normal points to the map

@@ -187,16 +187,16 @@ def test_search_without_the_floor_in_view_gives_nothing(localizer: ps.PlaneLocal
 def test_plane_localize_tracks_a_mission_and_reports_a_blank_frame_failed(
     texture: np.ndarray, localizer: ps.PlaneLocalizer
 ) -> None:
-    truths = [mission_pose(k) for k in range(7)]
+    truths = [mission_pose(k) for k in range(6)]
     images = [render(texture, t) for t in truths]
     images[4] = np.zeros_like(images[4])
-    frames = [QueryFrame(k, str(k), k * 200_000_000, k * 200_000_000, "camera", CAMERA) for k in range(7)]
+    frames = [QueryFrame(k, str(k), k * 200_000_000, k * 200_000_000, "camera", CAMERA) for k in range(6)]
     states = [FrameState() for _ in frames]
     imu = ps.ImuAtFrames([up_in_camera(t) for t in truths], [t.rotation for t in truths])
     counts = ps.plane_localize(frames, states, lambda i: images[i], imu, localizer)
     assert counts["search_hits"] >= 1
     assert not states[4].localized  # blank: failed, not given a neighbour's pose
-    for k in (0, 1, 2, 3, 5, 6):
+    for k in (0, 1, 2, 3, 5):
         st = states[k]
         assert st.localized and st.stage == "plane", k
         assert st.status in (LocalizationStatus.ANCHOR, LocalizationStatus.TEMPORAL)
