@@ -15,7 +15,6 @@ import dataclasses
 import json
 import sys
 import time
-from collections import OrderedDict
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ from numpy.typing import NDArray
 from logproc.errors import LocalizationError, MapError
 from logproc.geometry import Pose
 from logproc.io.recording import ReadOptions, Recording
+from logproc.lru import LruLoader
 from logproc.progress import Progress
 from logproc.provenance import content_digest, versions
 from logproc.recipes import Recipe
@@ -200,8 +200,7 @@ class WindowedFeatures:
 
     def __init__(self, entries: Sequence[tuple[FeatureCache, str]], capacity: int = 256) -> None:
         self.entries = list(entries)
-        self.capacity = capacity
-        self._lru: OrderedDict[tuple[int, int], Features] = OrderedDict()
+        self._kept: LruLoader[tuple[int, int], Features] = LruLoader(self._load, capacity)
 
         self._owned: list[FeatureCache] = []
 
@@ -219,17 +218,12 @@ class WindowedFeatures:
         self._owned.clear()
 
     def features(self, index: int, variant: int) -> Features:
-        key = (index, variant)
-        hit = self._lru.get(key)
-        if hit is not None:
-            self._lru.move_to_end(key)
-            return hit
+        return self._kept((index, variant))
+
+    def _load(self, key: tuple[int, int]) -> Features:
+        index, variant = key
         cache, name = self.entries[index]
-        feats = cache.get(variant_name(name, variant))
-        self._lru[key] = feats
-        if len(self._lru) > self.capacity:
-            self._lru.popitem(last=False)
-        return feats
+        return cache.get(variant_name(name, variant))
 
 
 def variant_name(name: str, variant: int) -> str:
@@ -733,13 +727,15 @@ def plane_phase(
         ground,
         [f.world_from_cam.inverse() for f in the_map.frames],
         [f.camera for f in the_map.frames],
-        plane_stage.FrameImages(lambda j: plane_stage.load_image(images_dir / f"{the_map.frames[j].name}.jpg"), 16),
+        LruLoader[int, NDArray[np.uint8]](
+            lambda j: plane_stage.load_image(images_dir / f"{the_map.frames[j].name}.jpg"), 16
+        ),
         loc.extractor,
         loc.matcher,
         config,
         seed=loc.recipe.seed,
     )
-    images = plane_stage.FrameImages(lambda i: plane_stage.load_image(inputs.image_paths[i]))
+    images = LruLoader[int, NDArray[np.uint8]](lambda i: plane_stage.load_image(inputs.image_paths[i]), 8)
     with Progress("localize: plane", quiet=quiet, unit="tries") as progress:
         counts = plane_stage.plane_localize(
             frames, states, images, inputs.imu, localizer,

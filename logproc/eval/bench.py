@@ -274,12 +274,12 @@ def collect_bench(
 ) -> BenchResults:
     """The results of runs already in ``work_dir`` (e.g. of a bench that was stopped), running
     nothing; a configuration x case without a finished run is a row with that error."""
-    chosen = [manifest.case(c) for c in cases] if cases else list(manifest.cases)
+    subset = manifest.subset(cases)
     runs: list[RunResult] = []
     for config in configs:
-        for case in chosen:
+        for case in subset.cases:
             res = RunResult(config=config, case=case.name, ok=False)
-            path = Path(work_dir) / _safe(config) / case.name / "result.json"
+            path = run_dir(work_dir, config, case) / "result.json"
             try:
                 doc = json.loads(path.read_text())
             except (OSError, ValueError):
@@ -291,8 +291,12 @@ def collect_bench(
             else:
                 res.error = str(doc.get("error") or "not run (no result.json)")
             runs.append(res)
-    subset = Manifest(manifest.path, manifest.sha256, tuple(chosen), manifest.skipped)
     return BenchResults(subset, list(configs), runs, Path(recipes_dir))
+
+
+def run_dir(work_dir: Path, config: str, case: BenchCase) -> Path:
+    """The folder of one configuration x case run."""
+    return Path(work_dir) / _safe(config) / case.name
 
 
 def _nan_if_none(x: Any) -> float:
@@ -479,23 +483,22 @@ def run_bench(
     quiet: bool = False,
 ) -> BenchResults:
     """Every configuration on every (chosen) case, one child process each, in order."""
-    chosen = [manifest.case(c) for c in cases] if cases else list(manifest.cases)
-    if not chosen:
+    subset = manifest.subset(cases)
+    if not subset.cases:
         raise EvalError("the bench has no accuracy case", path=manifest.path)
     runs: list[RunResult] = []
-    with Progress("bench", total=len(configs) * len(chosen), quiet=quiet, unit="runs") as progress:
+    with Progress("bench", total=len(configs) * len(subset.cases), quiet=quiet, unit="runs") as progress:
         for config in configs:
-            for case in chosen:
-                run_dir = Path(work_dir) / _safe(config) / case.name
-                if overwrite and run_dir.exists():
-                    shutil.rmtree(run_dir)
-                res = run_one(config, case, recipes_dir=recipes_dir, work_dir=run_dir,
+            for case in subset.cases:
+                folder = run_dir(work_dir, config, case)
+                if overwrite and folder.exists():
+                    shutil.rmtree(folder)
+                res = run_one(config, case, recipes_dir=recipes_dir, work_dir=folder,
                               plots=plots, timeout_s=timeout_s, quiet=True)
                 runs.append(res)
                 note = (f"{config} x {case.name}: tight {_pct(res.recall(0))} %"
                         if res.ok else f"{config} x {case.name}: error: {res.error}")
                 progress.advance(note=note)
-    subset = Manifest(manifest.path, manifest.sha256, tuple(chosen), manifest.skipped)
     return BenchResults(subset, list(configs), runs, Path(recipes_dir))
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,11 @@ class Manifest:
                 return c
         known = ", ".join(c.name for c in self.cases)
         raise EvalError(f"no accuracy case {name!r}", path=self.path, hint=f"cases: {known}")
+
+    def subset(self, names: Sequence[str] | None) -> Manifest:
+        """Only the named cases, in that order (all when ``names`` is empty or None)."""
+        chosen = tuple(self.case(n) for n in names) if names else self.cases
+        return Manifest(self.path, self.sha256, chosen, self.skipped)
 
 
 def load_manifest(bench_dir: Path) -> Manifest:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from collections import OrderedDict
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +38,14 @@ from numpy.typing import NDArray
 
 from logproc.errors import LocalizationError
 from logproc.files import write_atomic
-from logproc.geometry import Camera, FloatArray, Pose, exp_so3, rotation_angle_deg
+from logproc.geometry import (
+    Camera,
+    FloatArray,
+    Pose,
+    exp_so3,
+    rotation_error_deg,
+    translation_error,
+)
 from logproc.recipes import PlaneConfig
 from logproc.records import ImuSample, LocalizationStatus
 from logproc.stages.features import Extractor, Features
@@ -272,13 +278,6 @@ def align_up(rotation_wc: FloatArray, up_cam: FloatArray, normal: FloatArray) ->
 # --- the localizer ------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class PlaneEstimate:
-    cam_from_world: Pose
-    num_inliers: int
-    num_matches: int
-
-
 class PlaneLocalizer:
     """Ortho matching against a flat map. ``map_images(i)`` gives map frame i's image (RGB,
     the same enhancement as the query's); ``map_poses`` (F,) cam_from_world of the map."""
@@ -305,23 +304,23 @@ class PlaneLocalizer:
 
     # -- refine a guess
 
-    def localize(self, image: Image, camera: Camera, guess: Pose, *, passes: int = 2) -> PlaneEstimate | None:
+    def localize(self, image: Image, camera: Camera, guess: Pose, *, passes: int = 2) -> PoseEstimate | None:
         """Refine ``guess`` (cam_from_world) by matching ortho views rendered with it, again
         from each new pose while it still moves; None when fewer than ``min_inliers`` agree."""
         cam = pinhole(camera)
         src = _undistorted(image, camera)
-        estimate: PlaneEstimate | None = None
+        estimate: PoseEstimate | None = None
         for _ in range(passes):
             found = self._localize_once(src, cam, guess)
             if found is None:
                 break
-            moved = np.linalg.norm(found.cam_from_world.inverse().translation - guess.inverse().translation)
+            moved = translation_error(found.world_from_cam, guess.inverse())
             estimate, guess = found, found.cam_from_world
             if moved < 0.02 * self.plane.camera_height:
                 break
         return estimate
 
-    def _localize_once(self, image: Image, camera: Camera, guess: Pose) -> PlaneEstimate | None:
+    def _localize_once(self, image: Image, camera: Camera, guess: Pose) -> PoseEstimate | None:
         cfg = self.config
         grid = grid_around(
             ground_footprint(self.plane, guess, camera, cfg.max_incidence_deg), self.resolution, cfg.max_ortho_px
@@ -354,10 +353,10 @@ class PlaneLocalizer:
                 )
             )
         corr = Correspondences.concat(parts)
-        est: PoseEstimate | None = estimate_pose(corr, camera, max_error_px=cfg.ransac_max_error_px, seed=self.seed)
+        est = estimate_pose(corr, camera, max_error_px=cfg.ransac_max_error_px, seed=self.seed)
         if est is None or est.num_inliers < cfg.min_inliers:
             return None
-        return PlaneEstimate(est.cam_from_world, est.num_inliers, est.num_matches)
+        return est
 
     def _map_frames_for(self, grid: OrthoGrid, mask: NDArray[np.bool_]) -> list[int]:
         """The map frames that see most of the query's valid ortho pixels (nearer first on ties)."""
@@ -467,24 +466,6 @@ def _sift(image: Image, mask: NDArray[np.bool_], max_features: int = 2000) -> tu
 # --- the stage ----------------------------------------------------------------------------
 
 
-class FrameImages:
-    """Mission images by frame index through ``load`` with a small LRU in front."""
-
-    def __init__(self, load: Callable[[int], Image], capacity: int = 8) -> None:
-        self._load, self._capacity = load, capacity
-        self._cache: OrderedDict[int, Image] = OrderedDict()
-
-    def __call__(self, index: int) -> Image:
-        if index in self._cache:
-            self._cache.move_to_end(index)
-            return self._cache[index]
-        image = self._load(index)
-        self._cache[index] = image
-        if len(self._cache) > self._capacity:
-            self._cache.popitem(last=False)
-        return image
-
-
 def _predict(frames: Sequence[QueryFrame], known: Sequence[tuple[int, Pose]], i: int) -> Pose:
     """Constant-velocity guess for frame i from the two nearest known (frame index,
     cam_from_world), nearest first; the rotation is the nearest one's (gravity corrects it)."""
@@ -518,15 +499,14 @@ class _Stage:
                  imu: ImuAtFrames, localizer: PlaneLocalizer,
                  on_frame: Callable[[int, int], None] | None) -> None:
         self.frames, self.states, self.images, self.imu = frames, states, images, imu
-        self.up_cam = imu.up
         self.localizer, self.on_frame = localizer, on_frame
         self.cfg, self.plane = localizer.config, localizer.plane
         self.counts = {"tracked": 0, "searched": 0, "search_hits": 0, "search_pending": 0, "attempts": 0}
         self.attempted: set[tuple[int, int]] = set()  # (frame, the localized frame it was tried from)
         self.searched: set[int] = set()
-        self.pending: dict[int, PlaneEstimate] = {}  # search hits not confirmed (yet)
+        self.pending: dict[int, PoseEstimate] = {}  # search hits not confirmed (yet)
 
-    def accept(self, i: int, est: PlaneEstimate, status: LocalizationStatus) -> None:
+    def accept(self, i: int, est: PoseEstimate, status: LocalizationStatus) -> None:
         self.states[i] = FrameState(
             status=status, stage="plane", cam_from_world=est.cam_from_world,
             num_inliers=est.num_inliers, num_matches=est.num_matches,
@@ -544,18 +524,20 @@ class _Stage:
         return self.with_gravity(guess, i)
 
     def with_gravity(self, guess: Pose, i: int) -> Pose:
-        up = self.up_cam[i] if i < len(self.up_cam) else None
+        up = self.imu.up[i] if i < len(self.imu.up) else None
         if up is None:
             return guess
         wc = guess.inverse()
         return Pose(align_up(wc.rotation, np.asarray(up), self.plane.normal_xyz), wc.translation).inverse()
 
-    def jumped(self, est: PlaneEstimate, guess: Pose, max_move: float, max_deg: float) -> bool:
-        dc = np.linalg.norm(est.cam_from_world.inverse().translation - guess.inverse().translation)
-        dr = rotation_angle_deg(est.cam_from_world.rotation @ guess.rotation.T)
-        return bool(dc > max_move or dr > max_deg)
+    def jumped(self, est: PoseEstimate, guess: Pose, max_move: float, max_deg: float) -> bool:
+        world_from_guess = guess.inverse()
+        return (
+            translation_error(est.world_from_cam, world_from_guess) > max_move
+            or rotation_error_deg(est.world_from_cam, world_from_guess) > max_deg
+        )
 
-    def try_frame(self, i: int, guess: Pose) -> PlaneEstimate | None:
+    def try_frame(self, i: int, guess: Pose) -> PoseEstimate | None:
         self.counts["attempts"] += 1
         est = self.localizer.localize(self.images(i), self.frames[i].camera, guess)
         if self.on_frame is not None:
@@ -589,12 +571,12 @@ class _Stage:
     def search(self) -> bool:
         """Search with no prior on failed frames far from localized ones until one hits."""
         cfg = self.cfg
-        for i in _search_order(self.states, self.up_cam, cfg.search_stride, self.searched):
+        for i in _search_order(self.states, self.imu.up, cfg.search_stride, self.searched):
             if self.counts["searched"] >= cfg.search_frames:
                 return False
             self.counts["searched"] += 1
             self.searched.add(i)
-            up = self.up_cam[i]
+            up = self.imu.up[i]
             assert up is not None
             for guess in self.localizer.search(self.images(i), self.frames[i].camera, up):
                 est = self.localizer.localize(self.images(i), self.frames[i].camera, self.with_gravity(guess, i), passes=3)
@@ -603,7 +585,7 @@ class _Stage:
                     return True
         return False
 
-    def confirmed(self, i: int, est: PlaneEstimate) -> bool:
+    def confirmed(self, i: int, est: PoseEstimate) -> bool:
         """Whether a search hit stands: on repeating ground a hit one period off can gather
         enough inliers, but it rarely has twice the threshold, a neighbour that tracks from
         it, or another hit nearby in time that agrees with it."""
