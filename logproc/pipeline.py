@@ -63,7 +63,7 @@ from logproc.stages.query import FrameState, QueryFrame, rotate_image, unrotate_
 from logproc.trajectory import PoseTrack
 
 if TYPE_CHECKING:
-    from logproc.stages.plane import ImuAtFrames
+    from logproc.stages.plane import GroundPlane, ImuAtFrames
 
 
 class Observer(Protocol):
@@ -536,6 +536,22 @@ def check_compatible(the_map: Map, recipe: Recipe) -> None:
             )
 
 
+def _ground_of(the_map: Map, recipe: Recipe) -> tuple[GroundPlane | None, str]:
+    """The map's ground plane for the plane stage, or None and why it cannot run."""
+    from logproc.stages.plane import fit_ground_plane
+
+    config = recipe.plane
+    ground = fit_ground_plane(
+        the_map.points_xyz, the_map.centres_xyz, tolerance=config.tolerance,
+        min_fraction=config.min_plane_fraction, seed=recipe.seed,
+    )
+    if ground is None:
+        return None, f"the map is not flat (fewer than {config.min_plane_fraction:.0%} of its points on one plane)"
+    if not (the_map.directory / "images").is_dir():
+        return None, "the map keeps no images: rebuild it with [map] keep_images = true"
+    return ground, ""
+
+
 @dataclass
 class Localizer:
     """What localization loads once: the map, its retrieval index, the networks.
@@ -550,6 +566,9 @@ class Localizer:
     matcher: Matcher
     enhancer: FrameEnhancer | None
     variants: list[int]
+    #: the map's ground plane when the plane stage can run on it, else None and why not
+    ground: GroundPlane | None = None
+    ground_missing_why: str = ""
 
     @staticmethod
     def load(map_dir: Path, recipe: Recipe, *, mission: Path, cache_dir: Path, quiet: bool) -> Localizer:
@@ -566,6 +585,7 @@ class Localizer:
     ) -> Localizer:
         # Map and mission must see the same enhancer: features are compared across them.
         map_model = the_map.info.get("enhancer", {}).get("model") if recipe.enhance.method == "learned" else None
+        ground, why = _ground_of(the_map, recipe) if recipe.plane.mode != "off" else (None, "plane stage off")
         return Localizer(
             recipe=recipe,
             the_map=the_map,
@@ -574,6 +594,8 @@ class Localizer:
             matcher=build_matcher(recipe),
             enhancer=build_enhancer(recipe, [mission], cache_dir, quiet=quiet, model=map_model),
             variants=sorted({v % 360 for v in recipe.features.query_rotations_deg} | {0}),
+            ground=ground,
+            ground_missing_why=why,
         )
 
     def feature_cache(self, path: Path, *, overwrite: bool) -> FeatureCache:
@@ -635,7 +657,7 @@ def localize_frames(
             if loc.enhancer is not None:
                 with _Clock(timings, "enhance"):
                     image = loc.enhancer.enhance(image)
-            if recipe.plane.mode != "off":
+            if loc.ground is not None:  # kept only where the plane stage can run
                 from logproc.stages.plane import save_image
 
                 with _Clock(timings, "plane"):
@@ -708,21 +730,12 @@ def plane_phase(
     info: dict[str, Any] = {"mode": config.mode}
     if all(s.localized for s in states):
         return {**info, "ran": False, "why": "every frame localized"}
-    ground = plane_stage.fit_ground_plane(
-        the_map.points_xyz, the_map.centres_xyz, tolerance=config.tolerance,
-        min_fraction=config.min_plane_fraction, seed=loc.recipe.seed,
-    )
-    images_dir = the_map.directory / "images"
-    why = ""
+    ground = loc.ground
     if ground is None:
-        why = f"the map is not flat (fewer than {config.min_plane_fraction:.0%} of its points on one plane)"
-    elif not images_dir.is_dir():
-        why = "the map keeps no images: rebuild it with [map] keep_images = true"
-    if why:
         if config.mode == "on":
-            raise LocalizationError(f"plane stage: {why}", path=the_map.directory)
-        return {**info, "ran": False, "why": why}
-    assert ground is not None
+            raise LocalizationError(f"plane stage: {loc.ground_missing_why}", path=the_map.directory)
+        return {**info, "ran": False, "why": loc.ground_missing_why}
+    images_dir = the_map.directory / "images"
     localizer = plane_stage.PlaneLocalizer(
         ground,
         [f.world_from_cam.inverse() for f in the_map.frames],
@@ -862,8 +875,10 @@ def localize(
         source = WindowedFeatures([])
         for q in phase.frames:
             source.add(cache, q.name)
-        with _Clock(timings, "plane"):
-            plane_inputs = plane_inputs_for(recipe, phase.frames, [cache.path] * len(phase.frames), rec)
+        plane_inputs = None
+        if recipe.plane.mode != "off":
+            with _Clock(timings, "plane"):
+                plane_inputs = plane_inputs_for(recipe, phase.frames, [cache.path] * len(phase.frames), rec)
         report: dict[str, Any] = {}
         sequential = sequential_phase(
             loc, phase.frames, phase.states, source, quiet=quiet, plane=plane_inputs, report=report
