@@ -11,6 +11,7 @@ resumes from them. Stages know nothing of the CLI or the viewer: an optional
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import sys
@@ -749,10 +750,20 @@ def plane_phase(
         seed=loc.recipe.seed,
     )
     images = LruLoader[int, NDArray[np.uint8]](lambda i: plane_stage.load_image(inputs.image_paths[i]), 8)
-    with Progress("localize: plane", quiet=quiet, unit="tries") as progress:
+    with contextlib.ExitStack() as stack:
+        progress = stack.enter_context(Progress("localize: plane", quiet=quiet, unit="tries"))
+        adjusting: list[Progress] = []  # started when the adjustment starts (its rate and ETA)
+
+        def on_adjust_frame(total: int) -> None:
+            if not adjusting:
+                progress.close()
+                adjusting.append(stack.enter_context(Progress("localize: plane adjustment", total, quiet=quiet)))
+            adjusting[0].advance()
+
         counts = plane_stage.plane_localize(
             frames, states, images, inputs.imu, localizer,
             on_frame=lambda i, added: progress.advance(note=f"{sum(s.localized for s in states)} localized"),
+            on_adjust_frame=on_adjust_frame,
         )
     return {
         **info, "ran": True, **counts,

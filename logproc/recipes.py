@@ -125,6 +125,14 @@ class PlaneConfig:
     search_frames: int = 24  # most frames searched with no prior per mission
     search_stride: int = 4  # searched frames are at least this far apart
     search_candidates: int = 3  # best similarity hypotheses refined per searched frame
+    #: adjust all poses jointly with matches between mission frames up to ``adjust_gap``
+    #: apart (ground points on the plane), adding failed frames those matches localize
+    #: (on pool_survey's tile grid, pairs 2 apart were aliased more often: 95.4 vs 92.3 % tight)
+    adjust: bool = True
+    adjust_gap: int = 1
+    #: the gyro's rotation between consecutive frames, as a prior of this standard deviation
+    #: in the adjustment (0: not used); pool_survey's IMU: 0.02 deg median error per 0.2 s
+    gyro_sigma_deg: float = 0.02
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,10 @@ and each match lifts to a 2-D pixel of the query and a 3-D point on the plane fo
   against ortho tiles of the map, and the best 2-D similarity gives yaw, height and position.
 * :func:`plane_localize` — the stage: seeds (anchors, search hits) tracked forward and
   backward through the mission (constant velocity, rotation from the gyro, levelled by
-  gravity), search on what is left; a search hit must be confirmed before it seeds a track.
+  gravity), search on what is left; a search hit must be confirmed before it seeds a track;
+  then every pose is adjusted jointly with matches between consecutive mission frames and the
+  gyro's rotations (:mod:`logproc.stages.plane_adjust`), which also adds failed frames that
+  those matches tie to a localized neighbour.
 * :func:`imu_at_frames` — gravity and gyro attitude at each frame, one pass over the IMU.
 
 Conventions: ``up_cam`` (3,) is the unit "up" vector in the camera's optical frame (the
@@ -50,6 +53,13 @@ from logproc.recipes import PlaneConfig
 from logproc.records import ImuSample, LocalizationStatus
 from logproc.stages.features import Extractor, Features
 from logproc.stages.matching import Matcher
+from logproc.stages.plane_adjust import (
+    MapLinks,
+    RelativeRotation,
+    adjust_on_plane,
+    match_neighbours,
+    pair_inliers,
+)
 from logproc.stages.pose_estimation import Correspondences, PoseEstimate, estimate_pose
 from logproc.stages.query import FrameState, QueryFrame
 
@@ -278,6 +288,28 @@ def align_up(rotation_wc: FloatArray, up_cam: FloatArray, normal: FloatArray) ->
 # --- the localizer ------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class PlaneFix:
+    """A pose found by ortho matching and the links it rests on: the inliers' pixels
+    ``points_xy`` (K, 2) in the undistorted camera and their ground points ``points_xyz`` (K, 3)."""
+
+    estimate: PoseEstimate
+    points_xy: FloatArray
+    points_xyz: FloatArray
+
+    @property
+    def cam_from_world(self) -> Pose:
+        return self.estimate.cam_from_world
+
+    @property
+    def world_from_cam(self) -> Pose:
+        return self.estimate.world_from_cam
+
+    @property
+    def num_inliers(self) -> int:
+        return self.estimate.num_inliers
+
+
 class PlaneLocalizer:
     """Ortho matching against a flat map. ``map_images(i)`` gives map frame i's image (RGB,
     the same enhancement as the query's); ``map_poses`` (F,) cam_from_world of the map."""
@@ -304,23 +336,23 @@ class PlaneLocalizer:
 
     # -- refine a guess
 
-    def localize(self, image: Image, camera: Camera, guess: Pose, *, passes: int = 2) -> PoseEstimate | None:
+    def localize(self, image: Image, camera: Camera, guess: Pose, *, passes: int = 2) -> PlaneFix | None:
         """Refine ``guess`` (cam_from_world) by matching ortho views rendered with it, again
         from each new pose while it still moves; None when fewer than ``min_inliers`` agree."""
         cam = pinhole(camera)
         src = _undistorted(image, camera)
-        estimate: PoseEstimate | None = None
+        estimate: PlaneFix | None = None
         for _ in range(passes):
             found = self._localize_once(src, cam, guess)
             if found is None:
                 break
-            moved = translation_error(found.world_from_cam, guess.inverse())
+            moved = translation_error(found.estimate.world_from_cam, guess.inverse())
             estimate, guess = found, found.cam_from_world
             if moved < 0.02 * self.plane.camera_height:
                 break
         return estimate
 
-    def _localize_once(self, image: Image, camera: Camera, guess: Pose) -> PoseEstimate | None:
+    def _localize_once(self, image: Image, camera: Camera, guess: Pose) -> PlaneFix | None:
         cfg = self.config
         grid = grid_around(
             ground_footprint(self.plane, guess, camera, cfg.max_incidence_deg), self.resolution, cfg.max_ortho_px
@@ -356,7 +388,7 @@ class PlaneLocalizer:
         est = estimate_pose(corr, camera, max_error_px=cfg.ransac_max_error_px, seed=self.seed)
         if est is None or est.num_inliers < cfg.min_inliers:
             return None
-        return est
+        return PlaneFix(est, corr.points_xy[est.inliers], corr.points_xyz[est.inliers])
 
     def _map_frames_for(self, grid: OrthoGrid, mask: NDArray[np.bool_]) -> list[int]:
         """The map frames that see most of the query's valid ortho pixels (nearer first on ties)."""
@@ -501,16 +533,21 @@ class _Stage:
         self.frames, self.states, self.images, self.imu = frames, states, images, imu
         self.localizer, self.on_frame = localizer, on_frame
         self.cfg, self.plane = localizer.config, localizer.plane
-        self.counts = {"tracked": 0, "searched": 0, "search_hits": 0, "search_pending": 0, "attempts": 0}
+        self.counts = {
+            "tracked": 0, "searched": 0, "search_hits": 0, "search_pending": 0, "attempts": 0,
+            "adjust_pairs": 0, "adjusted": 0, "adjust_added": 0,
+        }
         self.attempted: set[tuple[int, int]] = set()  # (frame, the localized frame it was tried from)
         self.searched: set[int] = set()
-        self.pending: dict[int, PoseEstimate] = {}  # search hits not confirmed (yet)
+        self.pending: dict[int, PlaneFix] = {}  # search hits not confirmed (yet)
+        self.links: dict[int, MapLinks] = {}  # map links of the frames localized here
 
-    def accept(self, i: int, est: PoseEstimate, status: LocalizationStatus) -> None:
+    def accept(self, i: int, est: PlaneFix, status: LocalizationStatus) -> None:
         self.states[i] = FrameState(
             status=status, stage="plane", cam_from_world=est.cam_from_world,
-            num_inliers=est.num_inliers, num_matches=est.num_matches,
+            num_inliers=est.num_inliers, num_matches=est.estimate.num_matches,
         )
+        self.links[i] = MapLinks(est.points_xy, est.points_xyz)
 
     def predict(self, known: Sequence[tuple[int, Pose]], i: int) -> Pose:
         """Constant velocity for the centre; the rotation turned by the gyro since the nearest
@@ -530,14 +567,14 @@ class _Stage:
         wc = guess.inverse()
         return Pose(align_up(wc.rotation, np.asarray(up), self.plane.normal_xyz), wc.translation).inverse()
 
-    def jumped(self, est: PoseEstimate, guess: Pose, max_move: float, max_deg: float) -> bool:
+    def jumped(self, est: PlaneFix, guess: Pose, max_move: float, max_deg: float) -> bool:
         world_from_guess = guess.inverse()
         return (
             translation_error(est.world_from_cam, world_from_guess) > max_move
             or rotation_error_deg(est.world_from_cam, world_from_guess) > max_deg
         )
 
-    def try_frame(self, i: int, guess: Pose) -> PoseEstimate | None:
+    def try_frame(self, i: int, guess: Pose) -> PlaneFix | None:
         self.counts["attempts"] += 1
         est = self.localizer.localize(self.images(i), self.frames[i].camera, guess)
         if self.on_frame is not None:
@@ -585,7 +622,7 @@ class _Stage:
                     return True
         return False
 
-    def confirmed(self, i: int, est: PoseEstimate) -> bool:
+    def confirmed(self, i: int, est: PlaneFix) -> bool:
         """Whether a search hit stands: on repeating ground a hit one period off can gather
         enough inliers, but it rarely has twice the threshold, a neighbour that tracks from
         it, or another hit nearby in time that agrees with it."""
@@ -614,9 +651,86 @@ class _Stage:
                 self.counts["search_hits"] += 1
                 return True
         self.states[i] = FrameState(best_failed_inliers=est.num_inliers)
+        self.links.pop(i, None)
         self.pending[i] = est
         self.counts["search_pending"] += 1
         return False
+
+    def adjust(self, on_frame: Callable[[int], None] | None = None) -> None:
+        """Adjust every localized pose jointly with the mission's own matches, and add the
+        failed frames near them that those matches localize (see :mod:`plane_adjust`).
+        ``on_frame(total)`` is called after each frame's features are matched."""
+        cfg, states = self.cfg, self.states
+        poses: dict[int, Pose] = {}
+        links: dict[int, MapLinks] = {}
+        for i, s in enumerate(states):
+            if s.localized and s.cam_from_world is not None:
+                poses[i] = s.cam_from_world
+                links[i] = self.links.get(i) or MapLinks(self.frames[i].camera.undistort_points(s.link_xy), s.link_xyz)
+        if not poses:
+            return
+        for i in range(len(states)):
+            if i in poses:
+                continue
+            for step in (1, -1):
+                known = _near_known(states, i, step, cfg.max_gap + 4)
+                if known and abs(i - known[0][0]) <= cfg.max_gap + 1:
+                    poses[i] = self.predict(known, i)
+                    break
+        cameras = {i: pinhole(self.frames[i].camera) for i in poses}
+        pairs = match_neighbours(
+            sorted(poses), lambda i: _undistorted(self.images(i), self.frames[i].camera), cameras,
+            self.localizer.extractor, self.localizer.matcher, gap=cfg.adjust_gap,
+            on_frame=None if on_frame is None else (lambda i: on_frame(len(poses))),
+        )
+        linked = {p.a for p in pairs} | {p.b for p in pairs} | {i for i in links if len(links[i].points_xy)}
+        order = sorted(linked)
+        attitude = self.imu.attitude
+        relative = [
+            RelativeRotation(a, b, att_b.T @ att_a)
+            for a, b in itertools.pairwise(order)
+            if b - a <= cfg.adjust_gap and a < len(attitude) and b < len(attitude)
+            and (att_a := attitude[a]) is not None and (att_b := attitude[b]) is not None
+        ] if cfg.gyro_sigma_deg > 0 else []
+        fits = adjust_on_plane(
+            self.plane.normal_xyz, self.plane.origin_xyz, {i: poses[i] for i in order}, cameras, links, pairs,
+            relative=relative, rotation_px_per_rad=1.0 / np.radians(cfg.gyro_sigma_deg) if relative else 0.0,
+            gap=cfg.adjust_gap, inlier_px=cfg.ransac_max_error_px,
+        )
+        self.counts["adjust_pairs"] = len(pairs)
+        accepted: dict[int, Pose] = {}
+        for i, fit in fits.items():
+            if states[i].localized and fit.num_inliers >= cfg.min_inliers:
+                accepted[i] = fit.cam_from_world
+        # a failed frame joins through a neighbour that stands: min_inliers of their matches
+        # agree with both poses (a chain of frames tied only to each other would drift)
+        support = pair_inliers(
+            self.plane.normal_xyz, self.plane.origin_xyz, {i: f.cam_from_world for i, f in fits.items()},
+            cameras, pairs, inlier_px=cfg.ransac_max_error_px,
+        )
+        added: dict[int, int] = {}
+        while True:
+            grown = False
+            for p, count in zip(pairs, support, strict=True):
+                for new, old in ((p.a, p.b), (p.b, p.a)):
+                    if new not in fits or new in accepted or states[new].localized or old not in accepted:
+                        continue
+                    if count >= cfg.min_inliers:
+                        accepted[new] = fits[new].cam_from_world
+                        added[new] = count
+                        grown = True
+            if not grown:
+                break
+        for i, pose in accepted.items():
+            if i in added:
+                states[i] = FrameState(
+                    status=LocalizationStatus.REFINED, stage="plane", cam_from_world=pose,
+                    num_inliers=fits[i].num_inliers, num_matches=fits[i].num_links,
+                )
+            else:
+                states[i].cam_from_world = pose
+        self.counts["adjusted"] += len(accepted) - len(added)
+        self.counts["adjust_added"] += len(added)
 
     def _typical_step(self) -> float:
         """Median distance between the centres of consecutive localized frames."""
@@ -636,9 +750,13 @@ def plane_localize(
     localizer: PlaneLocalizer,
     *,
     on_frame: Callable[[int, int], None] | None = None,
+    on_adjust_frame: Callable[[int], None] | None = None,
 ) -> dict[str, int]:
     """Localize the frames left failed (in place on ``states``): track outward from every
-    localized frame, search with no prior where tracks do not reach. Returns counts."""
+    localized frame, search with no prior where tracks do not reach; then adjust all poses
+    with the mission's own matches and the gyro (``[plane] adjust``). Returns counts.
+    ``on_frame(i, added)`` is called after each try, ``on_adjust_frame(total)`` after each of
+    the adjustment's ``total`` frames is matched."""
     stage = _Stage(frames, states, images, imu, localizer, on_frame)
     cfg = localizer.config
     while True:
@@ -646,6 +764,8 @@ def plane_localize(
             stage.counts["tracked"] += added
         if all(s.localized for s in states) or cfg.gravity == "none" or not stage.search():
             break
+    if cfg.adjust:
+        stage.adjust(on_adjust_frame)
     return stage.counts
 
 
