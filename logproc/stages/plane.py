@@ -702,8 +702,9 @@ class _Stage:
         for i, fit in fits.items():
             if states[i].localized and fit.num_inliers >= cfg.min_inliers:
                 accepted[i] = fit.cam_from_world
-        # a failed frame joins through a neighbour that stands: min_inliers of their matches
-        # agree with both poses (a chain of frames tied only to each other would drift)
+        # a failed frame joins when min_inliers of its matches with an accepted neighbour agree
+        # with both poses; frames it joins through are themselves accepted, so a chain grows
+        # only outward from frames the map localized
         support = pair_inliers(
             self.plane.normal_xyz, self.plane.origin_xyz, {i: f.cam_from_world for i, f in fits.items()},
             cameras, pairs, inlier_px=cfg.ransac_max_error_px,
