@@ -1,20 +1,23 @@
 """Joint adjustment of a mission's poses over flat ground.
 
 Each pose of the plane stage comes from one frame's links to the map; where the map sees the
-ground only obliquely those links are few and the poses a few centimetres off, and frames whose
-ground the map does not show usefully get none. Consecutive mission frames, though, see the same
-ground from nearly the same viewpoint and match densely and reliably. This step adds those
-matches: every match between mission frames a and b is a ground point seen twice, and since the
-ground is the plane its point needs no parameter: the ray of a's pixel meets the plane at a point
-that b must see at b's pixel (a plane-induced transfer, both ways). One robust least-squares
-problem over all poses then holds
+ground only obliquely those links are few, and they leave a rotation of the camera and a shift
+trading against each other, so poses end up centimetres off; frames whose ground the map does
+not show usefully get none. Consecutive mission frames, though, see the same ground from nearly
+the same viewpoint and match densely. Every match between mission frames a and b is a ground
+point seen twice, and since the ground is the plane its point needs no parameter: the ray of
+a's pixel meets the plane at a point that b must see at b's pixel (a plane-induced transfer,
+both ways). One robust least-squares problem over all poses then holds
 
 * map links (pixel, fixed world point), the links each localized frame was found with;
-* transfer residuals of the mission matches (frames up to ``gap`` apart, homography-verified);
+* transfer residuals of the mission matches (frames up to ``gap`` apart, homography-verified;
+  on repeating ground a pair can be a period off, which the Cauchy loss rejects when the map
+  links and the other pairs disagree with it);
+* optionally the gyro's rotation between consecutive frames, a quadratic prior;
 
-so the map fixes the gauge and the mission matches tie neighbouring poses to each other. A frame
-that was failed enters with a predicted pose and is accepted only when its mission matches agree
-with the solution (``min_inliers`` of them within ``inlier_px``).
+so the map fixes the gauge, the mission matches tie neighbouring poses to each other and the
+gyro separates rotation from shift. The caller decides which failed frames the solution adds
+(:meth:`logproc.stages.plane._Stage.adjust`, with :func:`pair_inliers`).
 
 Pixels are those of the undistorted (pinhole) camera throughout.
 """
