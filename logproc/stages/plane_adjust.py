@@ -213,11 +213,8 @@ def _adjust_block(
         alone, joint = _data_cost(problem, x, scale_px), _data_cost(with_gyro, x_gyro, scale_px)
         if joint <= _MAX_GYRO_COST_RATIO * alone:
             problem, x = with_gyro, x_gyro
-    err = np.linalg.norm(problem.residuals(x), axis=1)
-    nm = len(problem.m_frame)
-    ok_map = err[:nm] < inlier_px
-    half = len(problem.src) // 2
-    ok_pair = np.maximum(err[nm : nm + half], err[nm + half : nm + 2 * half]) < inlier_px  # both agree
+    ok_map, ok_pair = problem.agreeing(x, inlier_px)
+    half = len(ok_pair)
     count = len(order)
     map_count = np.bincount(problem.m_frame[ok_map], minlength=count)
     mission_count = np.bincount(problem.src[:half][ok_pair], minlength=count) + np.bincount(
@@ -238,7 +235,7 @@ _MAX_GYRO_COST_RATIO = 1.2
 def _data_cost(problem: _Problem, x: FloatArray, scale_px: float) -> float:
     """The robust cost of the links (map and mission) alone, at ``scale_px``."""
     res = problem.residuals(x)[problem.robust_rows]
-    return float(np.sum(np.log1p((np.linalg.norm(res, axis=1) / scale_px) ** 2)))
+    return _cost(res, np.ones(len(res), dtype=bool), scale_px)
 
 
 def _solve(problem: _Problem, colours: NDArray[np.int64], scale_px: float, iterations: int) -> FloatArray:
@@ -285,16 +282,16 @@ def pair_inliers(
 ) -> list[int]:
     """Per pair, how many of its matches both plane transfers (a -> b, b -> a) put within
     ``inlier_px`` under ``poses`` (cam_from_world); pairs with a frame not in ``poses``: 0."""
-    out = []
-    for p in pairs:
-        if p.a not in poses or p.b not in poses:
-            out.append(0)
-            continue
-        order = [p.a, p.b]
-        problem = _Problem(normal_xyz, origin_xyz, order, poses, cameras, {}, [p], [], 0.0)
-        err = np.linalg.norm(problem.residuals(np.zeros((2, 6))), axis=1)
-        half = len(err) // 2
-        out.append(int((np.maximum(err[:half], err[half:]) < inlier_px).sum()))
+    posed = [k for k, p in enumerate(pairs) if p.a in poses and p.b in poses]
+    out = [0] * len(pairs)
+    if not posed:
+        return out
+    order = sorted({i for k in posed for i in (pairs[k].a, pairs[k].b)})
+    problem = _Problem(normal_xyz, origin_xyz, order, poses, cameras, {}, [pairs[k] for k in posed], [], 0.0)
+    _, ok = problem.agreeing(np.zeros((len(order), 6)), inlier_px)
+    owner = np.repeat(np.arange(len(posed)), [len(pairs[k].xy_a) for k in posed])  # pair of each match
+    for k, count in zip(posed, np.bincount(owner[ok], minlength=len(posed)), strict=True):
+        out[k] = int(count)
     return out
 
 
@@ -369,6 +366,13 @@ class _Problem:
             out.append(v[:, :2])
             out.append(np.c_[v[:, 2], np.zeros(len(v))])
         return np.concatenate(out)
+
+    def agreeing(self, x: FloatArray, inlier_px: float) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Which map links (K,) and which mission matches (M,) agree with the poses at ``x``
+        within ``inlier_px``; a match agrees when both of its transfers do."""
+        err = np.linalg.norm(self.residuals(x), axis=1)
+        nm, half = len(self.m_frame), len(self.src) // 2
+        return err[:nm] < inlier_px, np.maximum(err[nm : nm + half], err[nm + half : nm + 2 * half]) < inlier_px
 
     def jacobians(self, x: FloatArray, colours: NDArray[np.int64], eps: float = 1e-6) -> tuple[FloatArray, FloatArray]:
         """Forward differences, one colour of frames at a time: (N, 2, 6) w.r.t. the first

@@ -34,10 +34,12 @@ def ground() -> np.ndarray:
     return np.c_[rng.uniform(-0.4, 0.6, 3000), rng.uniform(-0.4, 0.4, 3000), np.zeros(3000)]
 
 
-def links_of(k: int, ground: np.ndarray, count: int) -> MapLinks:
+def links_of(k: int, ground: np.ndarray, count: int, rng: np.random.Generator | None = None, noise_px: float = 0.0) -> MapLinks:
+    """Frame k's first ``count`` ground points in view, their pixels with Gaussian noise."""
     uv, ok = seen(truth(k), ground)
     pick = np.flatnonzero(ok)[:count]
-    return MapLinks(uv[pick], ground[pick])
+    noise = rng.normal(0, noise_px, (len(pick), 2)) if rng is not None else 0.0
+    return MapLinks(uv[pick] + noise, ground[pick])
 
 
 def pairs_of(frames: list[int], ground: np.ndarray, rng: np.random.Generator, noise_px: float) -> list[PairMatches]:
@@ -118,10 +120,7 @@ def test_the_gyro_prior_pins_rotations_that_few_noisy_links_leave_loose(ground: 
 
     rng = np.random.default_rng(5)
     frames = list(range(6))
-    links = {}
-    for k in frames:
-        exact = links_of(k, ground, 12)
-        links[k] = MapLinks(exact.points_xy + rng.normal(0, 1.5, exact.points_xy.shape), exact.points_xyz)
+    links = {k: links_of(k, ground, 12, rng, noise_px=1.5) for k in frames}
     start = {k: perturbed(k, rng) for k in frames}
     cams = {k: CAMERA for k in frames}
     gyro = [RelativeRotation(a, a + 1, truth(a + 1).rotation.T @ truth(a).rotation) for a in frames[:-1]]
@@ -140,10 +139,7 @@ def test_a_gyro_that_disagrees_throughout_is_not_used(ground: np.ndarray) -> Non
 
     rng = np.random.default_rng(6)
     frames = list(range(5))
-    links = {}
-    for k in frames:
-        exact = links_of(k, ground, 30)
-        links[k] = MapLinks(exact.points_xy + rng.normal(0, 1.0, exact.points_xy.shape), exact.points_xyz)
+    links = {k: links_of(k, ground, 30, rng, noise_px=1.0) for k in frames}
     start = {k: perturbed(k, rng) for k in frames}
     cams = {k: CAMERA for k in frames}
     still = [RelativeRotation(a, a + 1, np.eye(3)) for a in frames[:-1]]  # truth turns 1.15 deg a frame
