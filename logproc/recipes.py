@@ -78,6 +78,10 @@ class GlobalMatchConfig:
     min_inlier_ratio: float = 0.0
     match_batch: int = 0  # retrieved frames matched per step (0: all at once)
     early_stop_inliers: int = 0  # stop matching once a pose has this many inliers (0: never)
+    #: give up on a frame once its matched map frames gave fewer 2D-3D links than this per
+    #: frame on average (0: never): at that rate all retrieved frames together could not
+    #: give ``min_inliers`` links, let alone inliers (checked after each batch)
+    min_links_per_frame: float = 0.0
     #: PnP per group of retrieved frames that share map points, best group wins (hloc's
     #: covisibility clustering): wrong retrievals on repetitive ground do not mix in
     covisibility_clustering: bool = False

@@ -153,7 +153,8 @@ def global_match(
     frame's rotation variant ``v``. Variants are tried best retrieval score first, until one
     reaches ``config.min_inliers``; the best attempt is kept. Retrieved frames are matched
     ``config.match_batch`` at a time (0: all at once); matching stops early once the pose has
-    ``config.early_stop_inliers`` inliers (0: never). A frame that does not reach the
+    ``config.early_stop_inliers`` inliers (0: never), and a variant is given up once its links
+    per matched frame fall below ``config.min_links_per_frame``. A frame that does not reach the
     threshold is FAILED (its best inlier count is kept for diagnostics, its pose is not).
     """
     order = sorted(variant_scores, key=lambda v: -float(np.max(variant_scores[v][1], initial=-np.inf)))
@@ -173,6 +174,12 @@ def global_match(
             keep = corr.unique_index()
             corr, src = corr.select(keep), src[keep]
             last = start + batch >= len(retrieved)
+            matched = min(start + batch, len(retrieved))
+            hopeless = len(corr) < config.min_links_per_frame * matched
+            if hopeless and not last:
+                if best is None:
+                    best = FrameState(stage="global_match", num_matches=len(corr), variant=variant)
+                break  # this variant gives too few links to ever make an anchor
             if not last and (config.early_stop_inliers <= 0 or len(corr) < config.early_stop_inliers):
                 continue  # not enough links yet to possibly stop early
             estimate, used, used_src = _estimate(corr, src, frame, the_map, config, seed)

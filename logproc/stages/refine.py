@@ -12,19 +12,19 @@ Mission points get negative ids in the links (``-1 - k`` for point k), map point
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.geometry import FloatArray, Pose
+from logproc.geometry import Pose
 from logproc.recipes import GlobalMatchConfig, RefineConfig, TemporalConfig
 from logproc.records import LocalizationStatus
 from logproc.stages.global_match import state_from_estimate
 from logproc.stages.mapping import Map
 from logproc.stages.matching import Matcher
+from logproc.stages.motion import distance_to_localized, jumps_away
 from logproc.stages.query import FeatureSource, FrameState, QueryFrame
 from logproc.stages.temporal import localize_from_neighbours, window_anchors
 from logproc.stages.triangulation import (
@@ -43,16 +43,24 @@ class RefineReport:
     bundle_adjusted: bool = False
 
 
-def _pose_pairs(states: Sequence[FrameState], gap: int) -> list[tuple[int, int]]:
+def _pose_pairs(states: Sequence[FrameState], gap: int, touching: Collection[int] | None = None) -> list[tuple[int, int]]:
+    """Localized pairs up to ``gap`` apart (same variant), only those with a frame in
+    ``touching`` when given."""
     loc = [i for i, s in enumerate(states) if s.localized]
     pairs = []
     for k, i in enumerate(loc):
         for j in loc[k + 1 :]:
             if j - i > gap:
                 break
-            if states[i].variant == states[j].variant:
+            if states[i].variant != states[j].variant:
+                continue
+            if touching is None or i in touching or j in touching:
                 pairs.append((i, j))
     return pairs
+
+
+#: raw matches of a mission pair (i, j, variant): (M, 2) keypoint indices
+PairMatchCache = dict[tuple[int, int, int], NDArray[np.int64]]
 
 
 def triangulate_mission_points(
@@ -66,10 +74,16 @@ def triangulate_mission_points(
     max_reprojection_error_px: float = 3.0,
     min_triangulation_angle_deg: float = 1.0,
     first_id: int = 0,
+    touching: Collection[int] | None = None,
+    cache: PairMatchCache | None = None,
 ) -> int:
     """Triangulate points seen by localized mission frames up to ``gap`` apart and add them to
-    those frames' links (keypoints already linked keep their link). Returns the point count."""
-    pairs = _pose_pairs(states, gap)
+    those frames' links (keypoints already linked keep their link). Returns the point count.
+
+    ``touching``: only points seen by one of these frames (the ones failed frames borrow
+    links from); ``cache`` keeps the pairs' matches between calls (a frame's features and
+    the poses of frames already localized do not change between refinement rounds)."""
+    pairs = _pose_pairs(states, gap, touching)
     if not pairs:
         return 0
     involved = sorted({i for p in pairs for i in p})
@@ -82,10 +96,13 @@ def triangulate_mission_points(
     for i, j in pairs:
         by_first.setdefault(i, []).append(j)
     pair_list: list[tuple[int, int]] = []
+    known: PairMatchCache = {} if cache is None else cache
     for i, partners in by_first.items():
-        results = matcher.match_many(feats[i], [feats[j] for j in partners])
-        for j, m in zip(partners, results, strict=True):
-            idx = m.indices
+        todo = [j for j in partners if (i, j, states[i].variant) not in known]
+        for j, m in zip(todo, matcher.match_many(feats[i], [feats[j] for j in todo]) if todo else [], strict=True):
+            known[i, j, states[i].variant] = m.indices.astype(np.int64)
+        for j in partners:
+            idx = known[i, j, states[i].variant]
             if len(idx):
                 F = fundamental_from_poses(cams[local[i]], poses[local[i]], cams[local[j]], poses[local[j]])
                 xy_i = frames[i].camera.undistort_points(feats[i].keypoints[idx[:, 0]].astype(np.float64))
@@ -115,30 +132,6 @@ def triangulate_mission_points(
     return len(tri.points_xyz)
 
 
-def expected_position(index: int, states: Sequence[FrameState]) -> tuple[FloatArray, float] | None:
-    """Camera centre predicted from the nearest localized frames on both sides (or one side,
-    extrapolated), and the typical step length per frame around it."""
-    loc = [i for i, s in enumerate(states) if s.localized and s.cam_from_world is not None]
-    if len(loc) < 2:
-        return None
-    centres = {i: states[i].cam_from_world.inverse().translation for i in loc}  # type: ignore[union-attr]
-    before = [i for i in loc if i < index]
-    after = [i for i in loc if i > index]
-    steps = [np.linalg.norm(centres[b] - centres[a]) / (b - a) for a, b in itertools.pairwise(loc)]
-    step = float(np.median(steps)) if steps else 0.0
-    if before and after:
-        a, b = before[-1], after[0]
-        alpha = (index - a) / (b - a)
-        return (1 - alpha) * centres[a] + alpha * centres[b], step
-    side = before[-2:] if len(before) >= 2 else after[:2]
-    if len(side) < 2:
-        return None
-    a, b = side
-    velocity = (centres[b] - centres[a]) / (b - a)
-    ref = b if before else a
-    return centres[ref] + velocity * (index - ref), step
-
-
 def refine(
     frames: Sequence[QueryFrame],
     states: list[FrameState],
@@ -158,14 +151,18 @@ def refine(
 
     report = RefineReport()
     refined: list[int] = []
+    pair_matches: PairMatchCache = {}
     for _ in range(rounds):
         failed = [f.index for f in frames if not states[f.index].localized]
         if not failed:
             break  # mission points only serve registration: none to register, none needed
+        # Failed frames borrow links only from their window's anchors: points elsewhere
+        # would cost matching and serve nothing.
+        lenders = {a for i in failed for a in window_anchors(i, states, temporal.window, temporal.max_anchors)}
         report.mission_points += triangulate_mission_points(
-            frames, states, source, matcher, first_id=report.mission_points
+            frames, states, source, matcher, first_id=report.mission_points, touching=lenders, cache=pair_matches
         )
-        failed.sort(key=lambda i: _distance_to_localized(i, states))
+        failed.sort(key=lambda i: distance_to_localized(i, states))
         new = 0
         for i in failed:
             anchors = window_anchors(i, states, temporal.window, temporal.max_anchors)
@@ -180,14 +177,10 @@ def refine(
                     states[i].best_failed_inliers = max(states[i].best_failed_inliers, estimate.num_inliers)
                 states[i].stage = "refine"
                 continue
-            predicted = expected_position(i, states)
-            if predicted is not None:
-                centre, step = predicted
-                jump = float(np.linalg.norm(estimate.world_from_cam.translation - centre))
-                if step > 0 and jump > max_jump_steps * step * max(1, _distance_to_localized(i, states)):
-                    report.rejected_jumps += 1
-                    states[i].stage = "refine"
-                    continue
+            if jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps):
+                report.rejected_jumps += 1
+                states[i].stage = "refine"
+                continue
             states[i] = state_from_estimate(
                 estimate, corr, src, status=LocalizationStatus.REFINED, stage="refine", variant=variant
             )
@@ -199,14 +192,6 @@ def refine(
     if config.bundle_adjust and refined:
         report.bundle_adjusted = bundle_adjust_refined(frames, states, refined)
     return report
-
-
-def _distance_to_localized(index: int, states: Sequence[FrameState]) -> int:
-    best = len(states)
-    for k, s in enumerate(states):
-        if s.localized:
-            best = min(best, abs(k - index))
-    return best
 
 
 def bundle_adjust_refined(

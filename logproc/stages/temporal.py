@@ -5,7 +5,8 @@ A frame is matched with its nearest anchors in the window; each match that lands
 anchor keypoint linked to a 3-D point gives the frame a correspondence. The map frames that
 gave the window's anchors their inliers are matched too ("the map frames matched so far").
 Frames reaching ``s`` inliers become anchors themselves; passes repeat until nothing changes
-or the iteration limit. A frame is retried only when its set of window anchors changed.
+or the iteration limit. A frame is retried only when its set of window anchors changed. A
+pose is kept only where the neighbours' motion puts it (:func:`logproc.stages.motion.jumps_away`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from logproc.records import LocalizationStatus
 from logproc.stages.global_match import match_map_frames, state_from_estimate
 from logproc.stages.mapping import Map
 from logproc.stages.matching import Matcher, Matches
+from logproc.stages.motion import jumps_away
 from logproc.stages.pose_estimation import Correspondences, estimate_pose
 from logproc.stages.query import FeatureSource, FrameState, QueryFrame
 
@@ -94,10 +96,15 @@ def temporal_match(
     global_config: GlobalMatchConfig,
     *,
     map_frames: int = 3,
+    max_jump_steps: float = 4.0,
     seed: int = 0,
     on_pass: Callable[[int, int, int], None] | None = None,
 ) -> int:
     """Run the passes in place on ``states``; returns how many frames were newly localized.
+
+    A frame becomes an anchor under the anchors' rules (``s`` inliers, the inlier-ratio guard)
+    and only where its neighbours' motion puts it (within ``max_jump_steps`` typical steps):
+    borrowed links on repetitive ground can give a consistent registration a period off.
 
     ``on_pass(pass_index, newly_localized, still_failed)`` reports progress."""
     tried: dict[int, tuple[int, ...]] = {}
@@ -120,7 +127,12 @@ def temporal_match(
             estimate = estimate_pose(corr, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
             if estimate is None:
                 continue
-            if estimate.num_inliers >= global_config.min_inliers:
+            ratio = estimate.num_inliers / max(1, estimate.num_matches)
+            if (
+                estimate.num_inliers >= global_config.min_inliers
+                and ratio >= global_config.min_inlier_ratio
+                and not jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps)
+            ):
                 states[i] = state_from_estimate(
                     estimate, corr, src, status=LocalizationStatus.TEMPORAL, stage="temporal", variant=variant
                 )

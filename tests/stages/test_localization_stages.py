@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from logproc.geometry import rotation_error_deg, translation_error
+from logproc.geometry import Pose, rotation_error_deg, translation_error
 from logproc.records import LocalizationStatus
 from logproc.stages.query import FrameState
 
@@ -63,6 +63,18 @@ def test_temporal_and_refine_recover_frames_knocked_out(global_phase: tuple) -> 
     assert all(states[i].status is LocalizationStatus.TEMPORAL for i in knocked if states[i].localized)
     assert _accurate(frames, states, gt, knocked) >= 0.8 * len(knocked)
 
+    # A pose away from where the neighbours' motion puts it is not taken (aliasing on
+    # repetitive ground gives such consistent but shifted registrations): move every other
+    # frame 2 m sideways, so the knocked frames' true poses look like jumps.
+    shift = Pose(np.eye(3), np.array([2.0, 0.0, 0.0]))
+    moved = [
+        FrameState(stage="global_match") if i in knocked
+        else dataclasses.replace(s, cam_from_world=s.cam_from_world @ shift.inverse()) if s.localized and s.cam_from_world
+        else dataclasses.replace(s)
+        for i, s in enumerate(phase.states)
+    ]
+    assert temporal_match(frames, moved, source, loc.the_map, loc.matcher, loc.recipe.temporal, loc.recipe.global_match) == 0
+
     # Refinement with a strict temporal step out of the way: knock the same frames out again.
     strict = dataclasses.replace(loc.recipe.global_match, min_inliers=10_000)
     states = [FrameState(stage="temporal") if i in knocked else s for i, s in enumerate(states)]
@@ -112,3 +124,59 @@ def test_global_matching_with_covisibility_clustering_stays_accurate(global_phas
     assert sum(states[i].status is LocalizationStatus.ANCHOR for i in anchors) >= 0.9 * len(anchors)
     good = [i for i in anchors if states[i].status is LocalizationStatus.ANCHOR]
     assert _accurate(phase.frames, states, gt, good) == len(good)
+
+
+class _Counting:
+    """A matcher that counts the pairs it is asked to match."""
+
+    def __init__(self, matcher: object) -> None:
+        self.matcher, self.pairs = matcher, 0
+
+    def match_many(self, query: object, others: list) -> list:
+        self.pairs += len(others)
+        return self.matcher.match_many(query, others)  # type: ignore[attr-defined, no-any-return]
+
+
+def test_global_matching_gives_up_on_frames_with_too_few_links(global_phase: tuple) -> None:
+    from logproc.stages.global_match import global_match
+
+    loc, phase, source, _ = global_phase
+    q, state = next((q, s) for q, s in zip(phase.frames, phase.states, strict=True) if s.localized)
+    support = sorted(state.map_support, key=lambda j: -state.map_support[j])
+    others = [j for j in range(len(loc.the_map.frames)) if j not in state.map_support]
+    retrieved = np.asarray((support + others)[:4])
+    scores = {0: (retrieved, np.ones(len(retrieved), np.float32))}
+    hurried = dataclasses.replace(loc.recipe.global_match, match_batch=2, early_stop_inliers=0)
+    counting = _Counting(loc.matcher)
+    assert global_match(q, source, scores, loc.the_map, counting, hurried).localized  # type: ignore[arg-type]
+    assert counting.pairs == 4
+    hopeless = dataclasses.replace(hurried, min_links_per_frame=10_000.0)
+    counting = _Counting(loc.matcher)
+    given_up = global_match(q, source, scores, loc.the_map, counting, hopeless)  # type: ignore[arg-type]
+    assert not given_up.localized and given_up.num_matches > 0
+    assert counting.pairs == 2  # the first batch only
+
+
+def test_mission_points_only_where_lent_and_matched_once(global_phase: tuple) -> None:
+    """Refinement triangulates only around the frames that lend links, and a second round
+    reuses the first round's matches."""
+    from logproc.stages.refine import triangulate_mission_points
+
+    loc, phase, source, _ = global_phase
+    Counting = lambda: _Counting(loc.matcher)  # noqa: E731
+
+    def fresh() -> list[FrameState]:
+        return [dataclasses.replace(s) for s in phase.states]
+
+    everywhere, counting = Counting(), Counting()
+    all_points = triangulate_mission_points(phase.frames, fresh(), source, everywhere)  # type: ignore[arg-type]
+    lender = next(i for i, s in enumerate(phase.states) if s.localized)
+    cache: dict = {}
+    states = fresh()
+    some = triangulate_mission_points(phase.frames, states, source, counting, touching={lender}, cache=cache)  # type: ignore[arg-type]
+    assert 0 < some < all_points
+    assert 0 < counting.pairs <= 6 < everywhere.pairs  # pairs up to 3 apart on either side
+    assert len(states[lender].link_keypoint) > len(phase.states[lender].link_keypoint)
+    before = counting.pairs
+    again = triangulate_mission_points(phase.frames, fresh(), source, counting, touching={lender}, cache=cache)  # type: ignore[arg-type]
+    assert again == some and counting.pairs == before
