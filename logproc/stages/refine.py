@@ -177,7 +177,7 @@ def refine(
                     states[i].best_failed_inliers = max(states[i].best_failed_inliers, estimate.num_inliers)
                 states[i].stage = "refine"
                 continue
-            if jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps):
+            if jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, temporal.window):
                 report.rejected_jumps += 1
                 states[i].stage = "refine"
                 continue

@@ -131,7 +131,7 @@ def temporal_match(
             if (
                 estimate.num_inliers >= global_config.min_inliers
                 and ratio >= global_config.min_inlier_ratio
-                and not jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps)
+                and not jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, config.window)
             ):
                 states[i] = state_from_estimate(
                     estimate, corr, src, status=LocalizationStatus.TEMPORAL, stage="temporal", variant=variant
