@@ -39,3 +39,11 @@ def test_jumps_away_allows_steps_and_rejects_a_shifted_pose() -> None:
     # Farther from any localized frame, more slack: frame 5 is 2 frames beyond frame 3.
     assert not jumps_away(5, states + _states([None, None]), np.array([0.5, 0.6, 0.0]), 4.0)
     assert not jumps_away(1, _states([[0, 0, 0], None]), np.array([9.0, 9.0, 9.0]), 4.0)  # no prediction
+
+
+def test_checks_look_only_within_reach() -> None:
+    far = _states([[0, 0, 0], [0.1, 0, 0]] + [None] * 10 + [[1.2, 0, 0], [1.3, 0, 0]])
+    assert expected_position(7, far, reach=4) is None  # nothing localized within 4 frames
+    centre, _ = expected_position(7, far, reach=20)  # type: ignore[misc]
+    np.testing.assert_allclose(centre, [0.7, 0, 0], atol=1e-12)
+    assert distance_to_localized(7, far) == 5
