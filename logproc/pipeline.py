@@ -786,7 +786,7 @@ def sequential_phase(
     refinement over the whole mission (in place on ``states``); ``report`` gets what the
     plane stage did."""
     from logproc.stages.refine import refine
-    from logproc.stages.temporal import temporal_match
+    from logproc.stages.temporal import reinforce_anchors, temporal_match
 
     timings = Timings()
     recipe = loc.recipe
@@ -802,6 +802,13 @@ def sequential_phase(
                 map_frames=recipe.temporal.map_frames, seed=recipe.seed,
                 on_pass=lambda it, new, left: progress.advance(note=f"+{new}, {left} left"),
             )
+            if recipe.temporal.reinforce_below > 0:
+                reinforced = reinforce_anchors(
+                    frames, states, source, loc.the_map, loc.matcher, recipe.temporal, recipe.global_match,
+                    seed=recipe.seed,
+                )
+                if report is not None:
+                    report["temporal"] = {"reinforced_anchors": reinforced}
     if recipe.refine.enabled:
         with _Clock(timings, "refine"):
             refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,

@@ -94,6 +94,9 @@ class TemporalConfig:
     iterations: int = 10
     max_anchors: int = 6  # nearest anchors in the window matched per frame
     map_frames: int = 3  # map frames that support the window's anchors, matched too
+    #: anchors with fewer inliers than this are re-estimated with the links of their
+    #: window's anchors added to their own, kept when more links agree (0: off)
+    reinforce_below: int = 0
 
 
 @dataclass(frozen=True)

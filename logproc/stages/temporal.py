@@ -146,3 +146,57 @@ def temporal_match(
         if new == 0:
             break
     return total_new
+
+
+def reinforce_anchors(
+    frames: Sequence[QueryFrame],
+    states: list[FrameState],
+    source: FeatureSource,
+    the_map: Map,
+    matcher: Matcher,
+    config: TemporalConfig,
+    global_config: GlobalMatchConfig,
+    *,
+    max_jump_steps: float = 4.0,
+    seed: int = 0,
+) -> int:
+    """Re-estimate, in place, each anchor with fewer than ``config.reinforce_below`` inliers
+    from its own links plus those it borrows through its window's anchors (as a temporal
+    frame would): a weak anchor, e.g. at the end of a murky pass, often sees map points that
+    its own retrieved frames did not match. The new pose replaces the old one only when more
+    links agree with it, under the anchors' guards. Returns how many anchors changed."""
+    changed = 0
+    for frame in frames:
+        i = frame.index
+        state = states[i]
+        if state.status is not LocalizationStatus.ANCHOR or state.num_inliers >= config.reinforce_below:
+            continue
+        anchors = [a for a in window_anchors(i, states, config.window, config.max_anchors)]
+        if not anchors:
+            continue
+        corr, src, variant, _ = localize_from_neighbours(
+            frame, anchors, states, source, the_map, matcher, map_frames=config.map_frames
+        )
+        if variant != state.variant:
+            continue
+        own = Correspondences(state.link_keypoint, state.link_xy, state.link_xyz, state.link_point)
+        both = Correspondences.concat([own, corr])
+        both_src = np.concatenate([np.full(len(own), -1, np.int64), src])
+        keep = both.unique_index()
+        both, both_src = both.select(keep), both_src[keep]
+        estimate = estimate_pose(both, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
+        if estimate is None or estimate.num_inliers <= state.num_inliers:
+            continue
+        ratio = estimate.num_inliers / max(1, estimate.num_matches)
+        if ratio < global_config.min_inlier_ratio:
+            continue
+        if jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, config.window):
+            continue
+        support = dict(state.map_support)
+        states[i] = state_from_estimate(
+            estimate, both, both_src, status=LocalizationStatus.ANCHOR, stage=state.stage, variant=variant
+        )
+        for j, n in support.items():  # the map frames it was found with still support it
+            states[i].map_support[j] = max(states[i].map_support.get(j, 0), n)
+        changed += 1
+    return changed
