@@ -180,3 +180,32 @@ def test_mission_points_only_where_lent_and_matched_once(global_phase: tuple) ->
     before = counting.pairs
     again = triangulate_mission_points(phase.frames, fresh(), source, counting, touching={lender}, cache=cache)  # type: ignore[arg-type]
     assert again == some and counting.pairs == before
+
+
+def test_weak_anchor_is_reinforced_by_its_window(global_phase: tuple) -> None:
+    """An anchor left with few links and a pose 8 cm off gets the links its neighbours lend
+    and comes back; strong anchors are left alone."""
+    from logproc.stages.temporal import reinforce_anchors
+
+    loc, phase, source, gt = global_phase
+    frames = phase.frames
+    weak = next(i for i in range(2, len(frames) - 2) if phase.states[i].localized and phase.states[i - 1].localized)
+    states = [dataclasses.replace(s) for s in phase.states]
+    s = states[weak]
+    off = Pose(np.eye(3), np.array([0.08, 0.0, 0.0]))
+    keep = slice(0, 12)
+    states[weak] = dataclasses.replace(
+        s,
+        cam_from_world=s.cam_from_world @ off.inverse(),  # type: ignore[operator]
+        num_inliers=12,
+        link_keypoint=s.link_keypoint[keep], link_point=s.link_point[keep],
+        link_xyz=s.link_xyz[keep], link_xy=s.link_xy[keep],
+    )
+    assert _accurate(frames, states, gt, [weak]) == 0
+    config = dataclasses.replace(loc.recipe.temporal, reinforce_below=13)
+    changed = reinforce_anchors(frames, states, source, loc.the_map, loc.matcher, config, loc.recipe.global_match)
+    assert changed == 1  # only the weak one is below 13 inliers
+    assert states[weak].status is LocalizationStatus.ANCHOR and states[weak].num_inliers > 12
+    assert _accurate(frames, states, gt, [weak]) == 1
+    untouched = [i for i in range(len(frames)) if i != weak]
+    assert all(states[i].cam_from_world is phase.states[i].cam_from_world for i in untouched)
