@@ -784,7 +784,7 @@ def sequential_phase(
 ) -> dict[str, float]:
     """Plane stage (when inputs are given and the recipe asks), temporal matching and
     refinement over the whole mission (in place on ``states``); ``report`` gets what the
-    plane stage did."""
+    plane stage and the anchor reinforcement did."""
     from logproc.stages.refine import refine
     from logproc.stages.temporal import reinforce_anchors, temporal_match
 

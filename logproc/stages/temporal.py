@@ -171,7 +171,7 @@ def reinforce_anchors(
         state = states[i]
         if state.status is not LocalizationStatus.ANCHOR or state.num_inliers >= config.reinforce_below:
             continue
-        anchors = [a for a in window_anchors(i, states, config.window, config.max_anchors)]
+        anchors = window_anchors(i, states, config.window, config.max_anchors)
         if not anchors:
             continue
         corr, src, variant, _ = localize_from_neighbours(
