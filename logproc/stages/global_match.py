@@ -137,6 +137,12 @@ def _estimate(
     return best
 
 
+def passes_ratio_guard(estimate: PoseEstimate, config: GlobalMatchConfig) -> bool:
+    """The anchors' aliasing guard: the pose explains at least ``min_inlier_ratio`` of its
+    2D-3D matches (a pose a tile period off on repetitive ground explains few)."""
+    return estimate.num_inliers / max(1, estimate.num_matches) >= config.min_inlier_ratio
+
+
 def global_match(
     frame: QueryFrame,
     source: FeatureSource,
@@ -188,8 +194,7 @@ def global_match(
             confident = config.early_stop_inliers > 0 and estimate.num_inliers >= config.early_stop_inliers
             if not (last or confident):
                 continue
-            ratio = estimate.num_inliers / max(1, estimate.num_matches)
-            if estimate.num_inliers >= config.min_inliers and ratio >= config.min_inlier_ratio:
+            if estimate.num_inliers >= config.min_inliers and passes_ratio_guard(estimate, config):
                 return state_from_estimate(
                     estimate, used, used_src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
                 )

@@ -18,7 +18,7 @@ import numpy as np
 
 from logproc.recipes import GlobalMatchConfig, TemporalConfig
 from logproc.records import LocalizationStatus
-from logproc.stages.global_match import match_map_frames, state_from_estimate
+from logproc.stages.global_match import match_map_frames, passes_ratio_guard, state_from_estimate
 from logproc.stages.mapping import Map
 from logproc.stages.matching import Matcher, Matches
 from logproc.stages.motion import jumps_away
@@ -127,10 +127,9 @@ def temporal_match(
             estimate = estimate_pose(corr, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
             if estimate is None:
                 continue
-            ratio = estimate.num_inliers / max(1, estimate.num_matches)
             if (
                 estimate.num_inliers >= global_config.min_inliers
-                and ratio >= global_config.min_inlier_ratio
+                and passes_ratio_guard(estimate, global_config)
                 and not jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, config.window)
             ):
                 states[i] = state_from_estimate(
@@ -187,8 +186,7 @@ def reinforce_anchors(
         estimate = estimate_pose(both, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
         if estimate is None or estimate.num_inliers <= state.num_inliers:
             continue
-        ratio = estimate.num_inliers / max(1, estimate.num_matches)
-        if ratio < global_config.min_inlier_ratio:
+        if not passes_ratio_guard(estimate, global_config):
             continue
         if jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, config.window):
             continue
