@@ -6,7 +6,7 @@ XFeat, ``logproc.stages.matching`` LighterGlue, the same for every method):
 - real pairs: neighbouring frames (i, i + gap) of a recording; inliers of a fundamental-matrix
   RANSAC (OpenCV USAC_MAGSAC, 1.5 px);
 - homography pairs: two seeded views of a frame related by a known homography, without black
-  borders (:func:`random_view_pair`); inliers of a homography RANSAC (3 px) and ``correct`` =
+  borders (``logproc.stages.enhance_validation.random_view_pair``); inliers of a homography RANSAC (3 px) and ``correct`` =
   matches within 3 px of the true homography.
 
 Both images of a pair go through the same enhancer.
@@ -17,13 +17,21 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from logproc.stages.enhance_validation import (
+    InferenceFrontEnd,
+    fundamental_inliers,
+    homography_correct,
+    homography_inliers,
+    make_inference_front_end,
+    random_view_pair,
+)
 
 Image = NDArray[np.uint8]
 DEFAULT_BENCH = Path(__file__).resolve().parents[2] / "shared" / "bench"
@@ -61,64 +69,8 @@ def load_posed_frames(
     return [f.rgb() for f in frames], poses, frames[0].camera
 
 
-def random_view_pair(
-    image: Image, rng: np.random.Generator, size: float = 0.8, shift: float = 0.08
-) -> tuple[Image, Image, NDArray[np.float64]]:
-    """Two views of one frame related by a known homography, without black borders.
-
-    ``view0`` is the central ``size`` crop; ``view1`` (same size) samples the frame through the
-    crop's corners each moved by up to ``shift`` of the frame size, which stay inside the frame
-    (a border would be a textureless region no real pair has, and edges detectors latch on).
-    Returns view0, view1 and ``H_1_from_0``.
-    """
-    h, w = image.shape[:2]
-    cw, ch = int(w * size), int(h * size)
-    x0, y0 = (w - cw) // 2, (h - ch) // 2
-    rect = np.array([[0, 0], [cw - 1, 0], [cw - 1, ch - 1], [0, ch - 1]], np.float64)
-    quad = rect + [x0, y0] + rng.uniform(-shift, shift, (4, 2)) * [w, h]
-    quad = np.clip(quad, 0, [w - 1, h - 1])
-    view0 = np.ascontiguousarray(image[y0 : y0 + ch, x0 : x0 + cw])
-    src_from_1 = cv2.getPerspectiveTransform(rect.astype(np.float32), quad.astype(np.float32))
-    view1 = cv2.warpPerspective(
-        image, src_from_1, (cw, ch), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    )
-    src_from_0 = np.array([[1, 0, x0], [0, 1, y0], [0, 0, 1]], np.float64)
-    h_1_from_0 = np.linalg.inv(src_from_1) @ src_from_0
-    return view0, np.asarray(view1, np.uint8), h_1_from_0 / h_1_from_0[2, 2]
-
-
-@dataclass
-class FrontEnd:
-    extractor: Any
-    matcher: Any
-
-    def matched(self, a: Image, b: Image) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        from logproc.stages.matching import matched_keypoints
-
-        fa, fb = self.extractor.extract(a), self.extractor.extract(b)
-        return matched_keypoints(fa, fb, self.matcher.match(fa, fb))
-
-
-def make_front_end(max_keypoints: int = 1024) -> FrontEnd:
-    from logproc.stages.features import ExtractorConfig, make_extractor
-    from logproc.stages.matching import MatcherConfig, make_matcher
-
-    extractor = make_extractor(ExtractorConfig("xfeat", max_keypoints=max_keypoints))
-    return FrontEnd(extractor, make_matcher(MatcherConfig(), "xfeat"))
-
-
-def fundamental_inliers(p0: NDArray[np.float32], p1: NDArray[np.float32]) -> int:
-    if len(p0) < 8:
-        return 0
-    _, mask = cv2.findFundamentalMat(p0, p1, cv2.USAC_MAGSAC, 1.5, 0.999, 10000)
-    return 0 if mask is None else int(mask.sum())
-
-
-def homography_inliers(p0: NDArray[np.float32], p1: NDArray[np.float32]) -> int:
-    if len(p0) < 4:
-        return 0
-    _, mask = cv2.findHomography(p0, p1, cv2.USAC_MAGSAC, 3.0)
-    return 0 if mask is None else int(mask.sum())
+def make_front_end(max_keypoints: int = 1024) -> InferenceFrontEnd:
+    return make_inference_front_end("xfeat", max_keypoints)
 
 
 def epipolar_correct(
@@ -153,7 +105,7 @@ def epipolar_correct(
 def evaluate(
     frames: Sequence[Image],
     enhance: Callable[[Image], Image],
-    front: FrontEnd,
+    front: InferenceFrontEnd,
     *,
     poses: Sequence[Any] | None = None,
     camera: Any = None,
@@ -183,11 +135,7 @@ def evaluate(
         p0, p1 = front.matched(enhance(view0), enhance(view1))
         h_matches.append(len(p0))
         h_inl.append(homography_inliers(p0, p1))
-        if len(p0):
-            proj = cv2.perspectiveTransform(p0[None].astype(np.float64), homography)[0]
-            h_correct.append(int((np.linalg.norm(proj - p1, axis=1) < 3.0).sum()))
-        else:
-            h_correct.append(0)
+        h_correct.append(homography_correct(p0, p1, homography))
     out = {
         "real_pairs": float(len(real_inl)),
         "real_matches": float(np.mean(real_matches)) if real_matches else 0.0,

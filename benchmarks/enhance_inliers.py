@@ -69,7 +69,9 @@ def main() -> int:
     ap.add_argument("--bench-dir")
     ap.add_argument("--cases", default="temple_murky,subvo_murky,pool_survey,sim1,sim2")
     ap.add_argument("--work-dir", type=Path, default=Path("/tmp/logproc-enhance-bench"))
-    ap.add_argument("--threads", type=int, default=1, help="torch threads (1: fastest on a busy CPU)")
+    ap.add_argument(
+        "--threads", type=int, default=1, help="torch threads (1: fastest on a busy CPU)"
+    )
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--pairs", type=int, default=24, help="pairs per kind and case (at most)")
     ap.add_argument("--max-keypoints", type=int, default=1024, help="inference keypoints")

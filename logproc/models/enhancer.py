@@ -13,7 +13,8 @@ writing the residual pixels directly (see :class:`EnhancerConfig` for why not by
 A checkpoint (``torch.save`` of plain types and tensors, loadable with ``weights_only=True``)
 records the model configuration, the training configuration, the training data's identity
 (recording paths, content hashes, frame count), the seed, versions, epoch/step, the model
-weights and the optimizer state for resume.
+weights and the optimizer state for resume, and the validation of every epoch with the
+weights of the best one (``best_epoch``; 0 is the identity), which inference uses.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ __all__ = [
 
 #: Written into every checkpoint; a file without it is not an enhancer checkpoint.
 CHECKPOINT_FORMAT = "logproc-enhancer"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: validation, best_epoch, best_state_dict
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,12 @@ def versions() -> dict[str, str]:
 
 @dataclass
 class Checkpoint:
-    """The content of an enhancer file. ``epoch`` counts finished epochs."""
+    """The content of an enhancer file. ``epoch`` counts finished epochs.
+
+    ``state_dict`` is the last epoch's weights (training resumes from them); ``best_state_dict``
+    those of ``best_epoch``, the epoch that scored best on the validation pairs (``validation``:
+    one dict per scored epoch, epoch 0 the identity), or None when that is the last epoch.
+    """
 
     model_config: EnhancerConfig
     state_dict: dict[str, torch.Tensor]
@@ -255,11 +261,20 @@ class Checkpoint:
     optimizer_state: dict[str, Any] | None = None
     loss_history: list[float] = field(default_factory=list)
     versions: dict[str, str] = field(default_factory=versions)
+    validation: list[dict[str, float]] = field(default_factory=list)
+    best_epoch: int | None = None  # None: no validation ran; the last weights are used
+    best_state_dict: dict[str, torch.Tensor] | None = None
+
+    @property
+    def inference_epoch(self) -> int:
+        """The epoch whose weights :meth:`model` returns."""
+        return self.epoch if self.best_epoch is None else self.best_epoch
 
     def model(self, device: torch.device | str = "cpu") -> ResidualEnhancer:
-        """The network with these weights, in eval mode, frozen."""
+        """The network inference uses (the best validated weights), in eval mode, frozen."""
         net = ResidualEnhancer(self.model_config)
-        net.load_state_dict(self.state_dict)
+        best = self.best_state_dict
+        net.load_state_dict(best if best is not None else self.state_dict)
         net.requires_grad_(False)
         return net.to(device).eval()
 
@@ -280,6 +295,11 @@ def save_checkpoint(path: str | Path, checkpoint: Checkpoint) -> Path:
         "optimizer_state": checkpoint.optimizer_state,
         "loss_history": [float(x) for x in checkpoint.loss_history],
         "versions": {str(k): str(v) for k, v in checkpoint.versions.items()},
+        "validation": [{str(k): float(v) for k, v in row.items()} for row in checkpoint.validation],
+        "best_epoch": checkpoint.best_epoch,
+        "best_state_dict": None
+        if checkpoint.best_state_dict is None
+        else {k: v.detach().cpu() for k, v in checkpoint.best_state_dict.items()},
     }
     try:
         with files.atomic_output(path) as handle:
@@ -321,6 +341,13 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
             optimizer_state=payload.get("optimizer_state"),
             loss_history=[float(x) for x in payload.get("loss_history", [])],
             versions={str(k): str(v) for k, v in payload.get("versions", {}).items()},
+            validation=[
+                {str(k): float(v) for k, v in row.items()} for row in payload.get("validation", [])
+            ],
+            best_epoch=None if payload.get("best_epoch") is None else int(payload["best_epoch"]),
+            best_state_dict=None
+            if payload.get("best_state_dict") is None
+            else dict(payload["best_state_dict"]),
         )
     except (KeyError, TypeError, ValueError) as err:
         raise EnhanceError(f"incomplete enhancer checkpoint ({err})", path=path, hint=hint) from err

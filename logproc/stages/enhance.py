@@ -50,6 +50,13 @@ from logproc.models.enhancer import (
 )
 from logproc.progress import Progress
 from logproc.records import Frame
+from logproc.stages.enhance_validation import (
+    InferenceFrontEnd,
+    ValidationScore,
+    make_inference_front_end,
+    score_enhancer,
+    validation_set,
+)
 
 __all__ = [
     "ENHANCERS",
@@ -287,6 +294,11 @@ class TrainConfig:
     min_keypoints: int = 16  # a pair with fewer keypoints in either view is skipped
     # weight of -log(detection score) of the true matches' keypoints (0: the paper's loss)
     detection_weight: float = 0.0
+    # real and view pairs of the training frames scored after every epoch with the inference
+    # front end at validation_keypoints (logproc.stages.enhance_validation); inference uses
+    # the best epoch, the identity included. 0: no validation, the last epoch is used.
+    validation_pairs: int = 12
+    validation_keypoints: int = 1024
     model: EnhancerConfig = field(default_factory=EnhancerConfig)
     device: str = "auto"
 
@@ -300,6 +312,11 @@ class TrainConfig:
             )
         if self.size < 64:
             raise EnhanceError(f"size must be at least 64 px, got {self.size}")
+        if self.validation_pairs < 0 or self.validation_keypoints < 1:
+            raise EnhanceError(
+                "validation_pairs >= 0 and validation_keypoints >= 1 are required",
+                hint=f"got {self.validation_pairs} and {self.validation_keypoints}",
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -484,6 +501,7 @@ def train_enhancer_on_images(
     model.to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     start_epoch, step, history = 0, 0, []
+    selection = _EpochSelection(images, data, config, device)
 
     if resume and out_path.exists():
         checkpoint = load_checkpoint(out_path)
@@ -492,6 +510,7 @@ def train_enhancer_on_images(
         if checkpoint.optimizer_state is not None:
             optimizer.load_state_dict(checkpoint.optimizer_state)
         start_epoch, step, history = checkpoint.epoch, checkpoint.step, checkpoint.loss_history
+        selection.restore(checkpoint)
         if start_epoch >= config.epochs:
             return out_path  # done already
 
@@ -515,8 +534,14 @@ def train_enhancer_on_images(
                 optimizer_state=optimizer.state_dict(),
                 loss_history=history,
                 versions=versions(),
+                validation=selection.scored,
+                best_epoch=selection.best_epoch,
+                best_state_dict=selection.best_weights(epoch),
             ),
         )
+
+    if start_epoch == 0:
+        selection.score(model, 0)  # the identity: what the raw images give
 
     total_steps = (config.epochs - start_epoch) * steps_per_epoch
     with Progress("enhancer: train", total=total_steps, quiet=quiet, unit="steps") as progress:
@@ -534,12 +559,69 @@ def train_enhancer_on_images(
                 if stats is not None:
                     losses.append(stats["loss"])
                 mean = float(np.mean(losses)) if losses else float("nan")
-                progress.advance(note=f"epoch {epoch + 1}/{config.epochs}, loss {mean:.4f}")
+                progress.advance(
+                    note=f"epoch {epoch + 1}/{config.epochs}, loss {mean:.4f}{selection.note()}"
+                )
             history.append(float(np.mean(losses)) if losses else float("nan"))
+            selection.score(model, epoch + 1)
             save(epoch + 1)
     if not out_path.exists():  # zero epochs asked: still write the (identity) model
         save(start_epoch)
     return out_path
+
+
+class _EpochSelection:
+    """Scores each epoch's model on the validation pairs; keeps the best epoch's weights."""
+
+    def __init__(
+        self, images: Sequence[Image], data: DataIdentity, config: TrainConfig, device: torch.device
+    ) -> None:
+        self.config, self.device = config, device
+        lengths = [r.frames for r in data.recordings]
+        self.pairs = validation_set(images, lengths, config.validation_pairs, config.seed)
+        self.scored: list[dict[str, float]] = []
+        self.best_epoch: int | None = None
+        self._best: dict[str, torch.Tensor] | None = None
+        self._front_end: InferenceFrontEnd | None = None
+
+    def restore(self, checkpoint: Checkpoint) -> None:
+        self.scored = [dict(row) for row in checkpoint.validation]
+        self.best_epoch = checkpoint.best_epoch
+        best = checkpoint.best_state_dict
+        self._best = dict(best if best is not None else checkpoint.state_dict)
+
+    def score(self, model: ResidualEnhancer, epoch: int) -> None:
+        """Score ``model`` as epoch ``epoch`` (0: the identity, the reference of the others)."""
+        if not len(self.pairs):
+            return
+        if self._front_end is None:
+            self._front_end = make_inference_front_end(
+                self.config.extractor, self.config.validation_keypoints, str(self.device)
+            )
+        score = score_enhancer(
+            lambda image: enhance_array(model, image, self.device), self.pairs, self._front_end
+        )
+        reference = (
+            ValidationScore(self.scored[0]["real_inliers"], self.scored[0]["view_correct"])
+            if self.scored
+            else score
+        )
+        relative = score.relative_to(reference)
+        self.scored.append({"epoch": float(epoch), **score.to_dict(), "relative": relative})
+        best = max(self.scored, key=lambda row: row["relative"])  # the earliest of equals
+        if int(best["epoch"]) == epoch:
+            self.best_epoch = epoch
+            self._best = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    def best_weights(self, epoch: int) -> dict[str, torch.Tensor] | None:
+        """The best epoch's weights to store beside epoch ``epoch``'s; None when the same."""
+        return None if self.best_epoch in (None, epoch) else self._best
+
+    def note(self) -> str:
+        if self.best_epoch is None or not self.scored:
+            return ""
+        last = self.scored[-1]
+        return f", validation {last['relative']:.3f} (best: epoch {self.best_epoch})"
 
 
 def training_step(
@@ -579,7 +661,12 @@ def pair_loss(
     if config.view_noise > 0:
         noise = rng.normal(0.0, config.view_noise, size=tuple(x.shape)).astype(np.float32)
         x = (x + torch.from_numpy(noise).to(device)).clamp(0.0, 1.0)
-    y = model(x)
+    raw = model(x)
+    # the detector sees what inference writes: enhance_array clamps to [0, 1]. Unclamped, the
+    # instance norm of XFeat undid any offset, and a model trained so pushed whole regions
+    # below 0 (pool_survey: the repeating tiles, to hide them from the matcher), black once
+    # written as uint8.
+    y = raw.clamp(0.0, 1.0)
     f0, f1 = front_end(y)
     if min(len(f0), len(f1)) < config.min_keypoints:
         return None, {}
@@ -593,7 +680,8 @@ def pair_loss(
         unmatched_threshold_px=config.unmatched_threshold_px,
     )
     nll, stats = assignment_nll(front_end.log_assignment(f0, f1), matches0, matches1)
-    change = ((y - x) ** 2).mean()
+    # on the unclamped output, so a pixel pushed out of range is still pulled back
+    change = ((raw - x) ** 2).mean()
     loss = nll + config.lambda_change * change
     if config.detection_weight > 0:
         scores = torch.cat([f0.scores[matches0 >= 0], f1.scores[matches1 >= 0]])

@@ -13,7 +13,16 @@ from numpy.typing import NDArray
 
 from logproc.errors import EnhanceError
 from logproc.models.differentiable import FrontEndConfig, make_front_end
-from logproc.models.enhancer import EnhancerConfig, ResidualEnhancer, load_checkpoint
+from logproc.models.enhancer import (
+    Checkpoint,
+    DataIdentity,
+    EnhancerConfig,
+    RecordingIdentity,
+    ResidualEnhancer,
+    enhance_array,
+    load_checkpoint,
+    save_checkpoint,
+)
 from logproc.records import Frame
 from logproc.stages.enhance import (
     ENHANCERS,
@@ -22,6 +31,7 @@ from logproc.stages.enhance import (
     GrayWorldEnhancer,
     LearnedEnhancer,
     TrainConfig,
+    _EpochSelection,
     enhance_frames,
     make_enhancer,
     pair_loss,
@@ -64,6 +74,8 @@ def _small_config(**changes: object) -> TrainConfig:
         max_keypoints=128,
         model=EnhancerConfig(channels=16, downscale=4),
         device="cpu",
+        validation_pairs=0,
+        validation_keypoints=256,
     )
     return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
 
@@ -220,7 +232,13 @@ def test_detection_term_is_optional_and_carries_gradients(front_end: torch.nn.Mo
     with torch.no_grad():
         model.tail.weight.normal_(0, 0.01)
     plain, stats = pair_loss(
-        model, front_end, image, 128, np.random.default_rng(1), _small_config(view_noise=0.0), device
+        model,
+        front_end,
+        image,
+        128,
+        np.random.default_rng(1),
+        _small_config(view_noise=0.0),
+        device,
     )
     assert plain is not None and "detection" not in stats
     config = _small_config(view_noise=0.0, detection_weight=0.5)
@@ -229,3 +247,94 @@ def test_detection_term_is_optional_and_carries_gradients(front_end: torch.nn.Mo
     assert loss.item() == pytest.approx(plain.item() + 0.5 * stats["detection"], rel=1e-5)
     loss.backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.parameters())
+
+
+def test_the_detector_sees_the_clamped_image_inference_writes(front_end: torch.nn.Module) -> None:
+    image = _murky(224, 288)
+    model = ResidualEnhancer(EnhancerConfig(channels=16, downscale=4))
+    with torch.no_grad():  # an offset of -0.5 everywhere: most pixels leave [0, 1]
+        model.tail.bias[9:12] = -0.5 / model.config.residual_scale
+    seen: list[torch.Tensor] = []
+
+    def recording_front_end(images: torch.Tensor) -> object:
+        seen.append(images.detach())
+        return front_end(images)
+
+    recording_front_end.log_assignment = front_end.log_assignment  # type: ignore[attr-defined]
+    config = _small_config(view_noise=0.0)
+    pair_loss(
+        model,
+        recording_front_end,
+        image,
+        128,
+        np.random.default_rng(0),
+        config,
+        torch.device("cpu"),
+    )
+    with torch.no_grad():
+        unclamped = model(torch.from_numpy(image).permute(2, 0, 1)[None].float() / 255.0)
+    assert float(unclamped.min()) < -0.3  # the model does push pixels out of range
+    assert len(seen) == 1 and float(seen[0].min()) >= 0.0 and float(seen[0].max()) <= 1.0
+    assert int(enhance_array(model, image).min()) == 0  # and inference writes them black
+
+
+def test_validation_keeps_the_identity_when_training_made_it_worse(tmp_path: Path) -> None:
+    images = [_murky(160, 224, seed=s) for s in range(3)]
+    config = _small_config(validation_pairs=2)
+    data = DataIdentity(
+        (RecordingIdentity("a", "0" * 64, 2), RecordingIdentity("b", "1" * 64, 1)), 3
+    )
+    selection = _EpochSelection(images, data, config, torch.device("cpu"))
+    # one real pair: frames 0-1 of "a" ("a"-"b" spans two recordings), and two view pairs
+    assert len(selection.pairs.real_pairs) == 1 and len(selection.pairs.view_pairs) == 2
+    model = ResidualEnhancer(config.model)
+    identity = {k: v.clone() for k, v in model.state_dict().items()}
+    selection.score(model, 0)
+    with torch.no_grad():  # "training" that blackens the images
+        model.tail.bias[9:12] = -1.0 / model.config.residual_scale
+    selection.score(model, 1)
+    first, second = selection.scored
+    assert first["relative"] == 1.0 and first["real_inliers"] > 0 and first["view_correct"] > 0
+    assert second["relative"] < 0.5
+    assert selection.best_epoch == 0
+    best = selection.best_weights(1)
+    assert best is not None and all(torch.equal(best[k], identity[k]) for k in identity)
+
+    save_checkpoint(
+        tmp_path / "e.pt",
+        Checkpoint(
+            model_config=config.model,
+            state_dict=model.state_dict(),
+            epoch=1,
+            validation=selection.scored,
+            best_epoch=selection.best_epoch,
+            best_state_dict=best,
+        ),
+    )
+    learned = LearnedEnhancer(tmp_path / "e.pt", device="cpu")
+    assert learned.checkpoint.inference_epoch == 0
+    assert np.array_equal(learned.enhance(images[0]), images[0])  # the identity, not black
+
+
+def test_training_validates_every_epoch_and_resume_keeps_the_record(
+    tmp_path: Path, front_end: torch.nn.Module
+) -> None:
+    images = [_murky(160, 224, seed=s) for s in range(3)]
+    two = _small_config(epochs=2, validation_pairs=2)
+    straight = load_checkpoint(
+        train_enhancer_on_images(images, two, tmp_path / "s.pt", quiet=True, front_end=front_end)
+    )
+    assert [row["epoch"] for row in straight.validation] == [0.0, 1.0, 2.0]
+    assert straight.validation[0]["relative"] == 1.0
+    best = max(straight.validation, key=lambda row: row["relative"])
+    assert straight.best_epoch == int(best["epoch"])
+    assert (straight.best_state_dict is None) == (straight.best_epoch == 2)
+
+    resumed = tmp_path / "r.pt"
+    train_enhancer_on_images(
+        images, dataclasses.replace(two, epochs=1), resumed, quiet=True, front_end=front_end
+    )
+    again = load_checkpoint(
+        train_enhancer_on_images(images, two, resumed, quiet=True, front_end=front_end)
+    )
+    assert again.validation == straight.validation and again.best_epoch == straight.best_epoch
