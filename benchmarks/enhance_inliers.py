@@ -78,6 +78,7 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
+    from logproc.models.enhancer import load_checkpoint
     from logproc.stages.enhance import (
         ClaheEnhancer,
         GrayWorldEnhancer,
@@ -113,7 +114,10 @@ def main() -> int:
             key: max(scores[m][key] for m in ("raw", "clahe"))
             for key in ("real_inliers", "real_correct", "homography_inliers", "homography_correct")
         }
+        checkpoint = load_checkpoint(model)
         results[case] = {
+            "best_epoch": checkpoint.best_epoch,
+            "validation": checkpoint.validation,
             "train_recordings": [str(p) for p in train],
             "eval_recording": str(evaluation),
             "frames": len(frames),
@@ -123,7 +127,10 @@ def main() -> int:
                 key: learned[key] > best_other[key] for key in best_other
             },
         }
-        print(f"\n{case} ({len(frames)} frames; trained in {train_s:.0f} s)")
+        print(
+            f"\n{case} ({len(frames)} frames; trained in {train_s:.0f} s; "
+            f"inference uses epoch {checkpoint.inference_epoch})"
+        )
         print(
             "| method | real matches | real inliers | real GT-correct | H matches | H inliers | H correct |"
         )

@@ -11,6 +11,10 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from logproc.models.enhancer import Checkpoint
 
 HELP = "train the self-supervised image enhancer on recordings (or show an enhancer file)"
 
@@ -52,6 +56,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="frames drawn per epoch (default 160; 0: every frame)",
     )
     train.add_argument("--max-keypoints", type=int, default=256, help="keypoints per view")
+    train.add_argument(
+        "--validation-pairs",
+        type=int,
+        default=12,
+        help="real and view pairs scored after every epoch; the best epoch (the identity "
+        "included) is the one used (default 12; 0: no validation, the last epoch is used)",
+    )
     train.add_argument("--extractor", choices=("xfeat", "aliked"), default="xfeat")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument(
@@ -111,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
         steps_per_epoch=args.steps_per_epoch if args.steps_per_epoch > 0 else None,
         extractor=args.extractor,
         max_keypoints=args.max_keypoints,
+        validation_pairs=args.validation_pairs,
         model=dataclasses.replace(EnhancerConfig(), downscale=args.downscale),
         device=args.device,
     )
@@ -122,10 +134,20 @@ def run(args: argparse.Namespace) -> int:
         last = checkpoint.loss_history[-1] if checkpoint.loss_history else float("nan")
         print(
             f"enhancer -> {out} (epoch {checkpoint.epoch}/{config.epochs}, "
-            f"{checkpoint.data.frame_count} frames, last epoch loss {last:.4f})",
+            f"{checkpoint.data.frame_count} frames, last epoch loss {last:.4f}; "
+            f"{_inference_note(checkpoint)})",
             file=sys.stderr,
         )
     return 0
+
+
+def _inference_note(checkpoint: Checkpoint) -> str:
+    if checkpoint.best_epoch is None:
+        return "not validated: the last epoch is used"
+    if checkpoint.best_epoch == 0:
+        return "no epoch matched better than the raw images: the identity is used"
+    best = next(r for r in checkpoint.validation if int(r["epoch"]) == checkpoint.best_epoch)
+    return f"epoch {checkpoint.best_epoch} is used, validation {best['relative']:.3f} x raw"
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -137,6 +159,16 @@ def _info(args: argparse.Namespace) -> int:
     print(f"  trained: epoch {ck.epoch}, step {ck.step}, seed {ck.seed}")
     if ck.loss_history:
         print("  loss per epoch: " + ", ".join(f"{x:.4f}" for x in ck.loss_history))
+    if ck.validation:
+        print(
+            "  validation per epoch (x raw; real inliers, view matches): "
+            + ", ".join(
+                f"{int(r['epoch'])}: {r['relative']:.3f} ({r['real_inliers']:.0f}, "
+                f"{r['view_correct']:.0f})"
+                for r in ck.validation
+            )
+        )
+    print(f"  inference: {_inference_note(ck)}")
     print(f"  data: {ck.data.frame_count} frames")
     for rec in ck.data.recordings:
         print(f"    {rec.path}: {rec.frames} frames, sha256 {rec.sha256[:16]}")

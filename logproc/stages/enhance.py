@@ -10,7 +10,11 @@ homography, enhance the frame crop and its warp, detect + match both with the fr
 detector and matcher (gradients flow to the image through
 :mod:`logproc.models.differentiable`), take the true matches and unmatched keypoints from the
 homography, and minimise the matcher's assignment NLL (matches + dustbins) plus
-``lambda_change`` times the mean squared change from the input; Adam.
+``lambda_change`` times the mean squared change from the input; Adam. The detector sees the
+enhanced image clamped to [0, 1], as inference writes it. After every epoch the model is
+scored on real and view pairs of the training frames with the inference front end
+(:mod:`logproc.stages.enhance_validation`); inference uses the best epoch, and the identity
+(epoch 0) when no epoch matched better than the raw images.
 
 CPU budget choices (see ``benchmarks/enhance_train_speed.py``; ~500 frames at <= 480 px must
 train in <= 10 min on a 2-core CPU): the network's residual branch runs pixel-unshuffled by

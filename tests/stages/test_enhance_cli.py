@@ -58,12 +58,15 @@ def test_train_info_and_enhance_end_to_end(
     assert ck.epoch == 1 and ck.data.frame_count == 4
     assert ck.data.recordings[0].path == str(rec) and len(ck.data.recordings[0].sha256) == 64
     assert ck.train_config["crop"] == 128 and ck.train_config["max_keypoints"] == 64
+    assert [int(row["epoch"]) for row in ck.validation] == [0, 1]  # the identity, then epoch 1
+    assert ck.best_epoch in (0, 1)
     assert main(argv) == 0  # finished: resumes to nothing
 
     capsys.readouterr()
     assert main(["enhancer", "info", str(model)]) == 0
     shown = capsys.readouterr().out
     assert "epoch 1" in shown and "4 frames" in shown
+    assert "validation per epoch" in shown and "inference: " in shown
 
     out = tmp_path / "enhanced.mcap"
     assert main(["enhance", str(rec), "-o", str(out), "--model", str(model), "-q"]) == 0
