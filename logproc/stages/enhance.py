@@ -184,6 +184,7 @@ class LearnedEnhancer:
             "method": self.name,
             "model": str(self.model_path),
             "epoch": str(self.checkpoint.epoch),
+            "inference_epoch": str(self.checkpoint.inference_epoch),  # 0: the identity
             "trained_on": ",".join(r.sha256[:12] for r in self.checkpoint.data.recordings),
         }
 

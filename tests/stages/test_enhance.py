@@ -215,6 +215,7 @@ def test_train_writes_a_checkpoint_and_resume_continues_exactly(
     out = learned.enhance(images[0])
     assert out.shape == images[0].shape and out.dtype == np.uint8
     assert learned.describe()["epoch"] == "2"
+    assert learned.describe()["inference_epoch"] == "2"  # not validated: the last epoch
 
 
 def test_training_rejects_tiny_frames(tmp_path: Path) -> None:
