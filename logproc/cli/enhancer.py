@@ -59,9 +59,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     train.add_argument(
         "--validation-pairs",
         type=int,
-        default=12,
+        default=0,
         help="real and view pairs scored after every epoch; the best epoch (the identity "
-        "included) is the one used (default 12; 0: no validation, the last epoch is used)",
+        "included) is the one used (e.g. 12; default 0: no validation, the last epoch is used)",
+    )
+    train.add_argument(
+        "--clamp",
+        action="store_true",
+        help="the detector sees the enhanced image clamped to [0, 1], as inference writes it",
     )
     train.add_argument("--extractor", choices=("xfeat", "aliked"), default="xfeat")
     train.add_argument("--seed", type=int, default=0)
@@ -123,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         extractor=args.extractor,
         max_keypoints=args.max_keypoints,
         validation_pairs=args.validation_pairs,
+        clamp=args.clamp,
         model=dataclasses.replace(EnhancerConfig(), downscale=args.downscale),
         device=args.device,
     )

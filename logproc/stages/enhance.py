@@ -10,11 +10,12 @@ homography, enhance the frame crop and its warp, detect + match both with the fr
 detector and matcher (gradients flow to the image through
 :mod:`logproc.models.differentiable`), take the true matches and unmatched keypoints from the
 homography, and minimise the matcher's assignment NLL (matches + dustbins) plus
-``lambda_change`` times the mean squared change from the input; Adam. The detector sees the
-enhanced image clamped to [0, 1], as inference writes it. After every epoch the model is
-scored on real and view pairs of the training frames with the inference front end
-(:mod:`logproc.stages.enhance_validation`); inference uses the best epoch, and the identity
-(epoch 0) when no epoch matched better than the raw images.
+``lambda_change`` times the mean squared change from the input; Adam. Options (off by
+default, see :class:`TrainConfig`): ``clamp`` shows the detector the enhanced image clamped to
+[0, 1], as inference writes it; ``validation_pairs`` scores the model after every epoch on real
+and view pairs of the training frames with the inference front end
+(:mod:`logproc.stages.enhance_validation`), and inference then uses the best epoch, or the
+identity (epoch 0) when no epoch matched better than the raw images.
 
 CPU budget choices (see ``benchmarks/enhance_train_speed.py``; ~500 frames at <= 480 px must
 train in <= 10 min on a 2-core CPU): the network's residual branch runs pixel-unshuffled by
@@ -299,10 +300,15 @@ class TrainConfig:
     min_keypoints: int = 16  # a pair with fewer keypoints in either view is skipped
     # weight of -log(detection score) of the true matches' keypoints (0: the paper's loss)
     detection_weight: float = 0.0
+    # the detector sees the enhanced image clamped to [0, 1], as inference writes it. Off by
+    # default: unclamped, XFeat's instance norm undoes any offset and training can push regions
+    # below 0 (black once written), but pool_survey's `full` run was measured so (100 % tight);
+    # clamped and validated it was 93.8 % (benchmarks/results/localize_full_validated.md).
+    clamp: bool = False
     # real and view pairs of the training frames scored after every epoch with the inference
     # front end at validation_keypoints (logproc.stages.enhance_validation); inference uses
-    # the best epoch, the identity included. 0: no validation, the last epoch is used.
-    validation_pairs: int = 12
+    # the best epoch, the identity included. 0 (default): no validation, the last epoch is used.
+    validation_pairs: int = 0
     validation_keypoints: int = 1024
     model: EnhancerConfig = field(default_factory=EnhancerConfig)
     device: str = "auto"
@@ -667,11 +673,10 @@ def pair_loss(
         noise = rng.normal(0.0, config.view_noise, size=tuple(x.shape)).astype(np.float32)
         x = (x + torch.from_numpy(noise).to(device)).clamp(0.0, 1.0)
     raw = model(x)
-    # the detector sees what inference writes: enhance_array clamps to [0, 1]. Unclamped, the
-    # instance norm of XFeat undid any offset, and a model trained so pushed whole regions
-    # below 0 (pool_survey: the repeating tiles, to hide them from the matcher), black once
-    # written as uint8.
-    y = raw.clamp(0.0, 1.0)
+    # with `clamp` the detector sees what inference writes: enhance_array clamps to [0, 1].
+    # Unclamped, the instance norm of XFeat undoes any offset, and a model trained so on
+    # pool_survey (lr 3e-4) pushed the repeating tiles below 0, black once written as uint8.
+    y = raw.clamp(0.0, 1.0) if config.clamp else raw
     f0, f1 = front_end(y)
     if min(len(f0), len(f1)) < config.min_keypoints:
         return None, {}

@@ -262,7 +262,7 @@ def test_the_detector_sees_the_clamped_image_inference_writes(front_end: torch.n
         return front_end(images)
 
     recording_front_end.log_assignment = front_end.log_assignment  # type: ignore[attr-defined]
-    config = _small_config(view_noise=0.0)
+    config = _small_config(view_noise=0.0, clamp=True)
     pair_loss(
         model,
         recording_front_end,
