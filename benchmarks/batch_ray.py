@@ -60,21 +60,10 @@ bundle_adjust = false
 """
 
 
-def _campaign(
-    path: Path,
-    recipe: Path,
-    map_dir: Path,
-    out: Path,
-    missions: list[tuple[str, Path]],
-    chunk_frames: int = 0,
-) -> Path:
-    lines = [
-        f'recipe = "{recipe}"',
-        f'out_dir = "{out}"',
-        f"chunk_frames = {chunk_frames}",
-        "[map]",
-        f'directory = "{map_dir}"',
-    ]
+def _campaign(path: Path, recipe: Path, map_dir: Path, out: Path, missions: list[tuple[str, Path]],
+              chunk_frames: int = 0) -> Path:
+    lines = [f'recipe = "{recipe}"', f'out_dir = "{out}"', f"chunk_frames = {chunk_frames}",
+             "[map]", f'directory = "{map_dir}"']
     for name, rec in missions:
         lines += ["[[missions]]", f'name = "{name}"', f'recording = "{rec}"']
     path.write_text("\n".join(lines) + "\n")
@@ -91,20 +80,12 @@ def _poses(output: Path) -> list[tuple[int, str, Any]]:
 def _same(a: Path, b: Path) -> bool:
     pa, pb = _poses(a), _poses(b)
     return len(pa) == len(pb) and all(
-        x[:2] == y[:2]
-        and (
-            (x[2] is None and y[2] is None)
-            or (
-                x[2] is not None and y[2] is not None and np.allclose(x[2], y[2], rtol=0, atol=1e-9)
-            )
-        )
+        x[:2] == y[:2] and ((x[2] is None and y[2] is None) or (x[2] is not None and y[2] is not None and np.allclose(x[2], y[2], rtol=0, atol=1e-9)))
         for x, y in zip(pa, pb, strict=True)
     )
 
 
-def _run(
-    label: str, campaign: Path, executor: str, reference: Path | None, **kwargs: Any
-) -> dict[str, Any]:
+def _run(label: str, campaign: Path, executor: str, reference: Path | None, **kwargs: Any) -> dict[str, Any]:
     load = os.getloadavg()[0]
     start = time.perf_counter()
     result = run_campaign(load_campaign(campaign), executor, overwrite=True, quiet=True, **kwargs)
@@ -112,10 +93,7 @@ def _run(
     failed = [o.name for o in result.outcomes if o.status != "done"]
     same = None
     if reference is not None:
-        same = all(
-            _same(result.out_dir / o.name / "localized.mcap", reference / o.name / "localized.mcap")
-            for o in result.outcomes
-        )
+        same = all(_same(result.out_dir / o.name / "localized.mcap", reference / o.name / "localized.mcap") for o in result.outcomes)
     row = {
         "run": label,
         "executor": executor,
@@ -130,11 +108,8 @@ def _run(
         "same_poses_as_local": same,
         "load_avg_1min_at_start": round(load, 2),
     }
-    print(
-        f"{label:>24}: {row['wall_s']:6.1f} s wall, {row['worker_s']:6.1f} worker s, {row['worker_cpu_s']:6.1f} worker CPU s, "
-        f"{row['frames']} frames, same poses as local: {same}, load {row['load_avg_1min_at_start']}",
-        flush=True,
-    )
+    print(f"{label:>24}: {row['wall_s']:6.1f} s wall, {row['worker_s']:6.1f} worker s, {row['worker_cpu_s']:6.1f} worker CPU s, "
+          f"{row['frames']} frames, same poses as local: {same}, load {row['load_avg_1min_at_start']}", flush=True)
     return row
 
 
@@ -151,17 +126,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--missions", type=int, default=4)
     parser.add_argument("--frames", type=int, default=12, help="frames per mission")
     parser.add_argument("--cpus", type=int, default=2, help="CPUs of the parallel Ray instance")
-    parser.add_argument(
-        "--long-frames", type=int, default=24, help="frames of the long mission (0: skip)"
-    )
+    parser.add_argument("--long-frames", type=int, default=24, help="frames of the long mission (0: skip)")
     parser.add_argument("--chunk-frames", type=int, default=8)
     parser.add_argument("--repeat", type=int, default=1, help="repeat each run; the fastest counts")
-    parser.add_argument(
-        "--work-dir", type=Path, help="where simulations and outputs go (default: a temp dir)"
-    )
-    parser.add_argument(
-        "--out", type=Path, default=Path(__file__).parent / "results" / "batch_ray.json"
-    )
+    parser.add_argument("--work-dir", type=Path, help="where simulations and outputs go (default: a temp dir)")
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "batch_ray.json")
     args = parser.parse_args(argv)
     import ray
 
@@ -172,18 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         recipe.write_text(RECIPE)
         strengths = np.linspace(0.3, 0.7, args.missions)
         sims = [
-            simulate(
-                SynthConfig(
-                    env="underwater",
-                    frames=args.frames,
-                    width=320,
-                    height=240,
-                    seed=3,
-                    strength=float(s),
-                    map_strength=0.5,
-                ),
-                work / f"sim{i}",
-            )
+            simulate(SynthConfig(env="underwater", frames=args.frames, width=320, height=240, seed=3,
+                                 strength=float(s), map_strength=0.5), work / f"sim{i}")
             for i, s in enumerate(strengths)
         ]
         map_dir = work / "map"
@@ -192,20 +151,12 @@ def main(argv: list[str] | None = None) -> int:
         missions = [(f"m{i}", s.mission_path) for i, s in enumerate(sims)]
         n = len(missions)
         # Warm-up (untimed): the driver's first mission pays imports and weight loading.
-        _run(
-            "warm-up (untimed)",
-            _campaign(work / "warm.toml", recipe, map_dir, work / "out-warm", missions[:1]),
-            "local",
-            None,
-        )
+        _run("warm-up (untimed)", _campaign(work / "warm.toml", recipe, map_dir, work / "out-warm", missions[:1]),
+             "local", None)
         local = _campaign(work / "local.toml", recipe, map_dir, work / "out-local", missions)
         ray1 = _campaign(work / "ray1.toml", recipe, map_dir, work / "out-ray1", missions)
         rayn = _campaign(work / "rayn.toml", recipe, map_dir, work / "out-rayn", missions)
-        runs: dict[str, list[dict[str, Any]]] = {
-            "local": [],
-            "ray-1cpu": [],
-            f"ray-{args.cpus}cpu": [],
-        }
+        runs: dict[str, list[dict[str, Any]]] = {"local": [], "ray-1cpu": [], f"ray-{args.cpus}cpu": []}
         inits: dict[str, list[float]] = {"1cpu": [], f"{args.cpus}cpu": []}
         for r in range(args.repeat):
             tag = f" #{r + 1}" if args.repeat > 1 else ""
@@ -214,54 +165,24 @@ def main(argv: list[str] | None = None) -> int:
             runs["ray-1cpu"].append(_run("ray-1cpu" + tag, ray1, "ray", work / "out-local"))
             ray.shutdown()
             inits[f"{args.cpus}cpu"].append(_ray_init(args.cpus))
-            runs[f"ray-{args.cpus}cpu"].append(
-                _run(f"ray-{args.cpus}cpu" + tag, rayn, "ray", work / "out-local")
-            )
+            runs[f"ray-{args.cpus}cpu"].append(_run(f"ray-{args.cpus}cpu" + tag, rayn, "ray", work / "out-local"))
             ray.shutdown()
         # the fastest of the repeats: the least disturbed by the other jobs on this machine
         rows = [min(rs, key=lambda row: row["wall_s"]) for rs in runs.values()]
         long_rows: list[dict[str, Any]] = []
         if args.long_frames:
-            long_sim = simulate(
-                SynthConfig(
-                    env="underwater",
-                    frames=args.long_frames,
-                    width=320,
-                    height=240,
-                    seed=3,
-                    strength=0.5,
-                    map_strength=0.5,
-                ),
-                work / "sim-long",
-            )
+            long_sim = simulate(SynthConfig(env="underwater", frames=args.long_frames, width=320, height=240, seed=3,
+                                            strength=0.5, map_strength=0.5), work / "sim-long")
             long_map = work / "map-long"
             with torch_threads(1):
                 build_map(long_sim.map_path, long_map, load_recipe(recipe), quiet=True)
             one = [("long", long_sim.mission_path)]
-            long_rows.append(
-                _run(
-                    "long whole (local)",
-                    _campaign(work / "long.toml", recipe, long_map, work / "out-long", one),
-                    "local",
-                    None,
-                )
-            )
+            long_rows.append(_run("long whole (local)", _campaign(work / "long.toml", recipe, long_map, work / "out-long", one),
+                                  "local", None))
             _ray_init(args.cpus)
-            long_rows.append(
-                _run(
-                    f"long chunked (ray-{args.cpus}cpu)",
-                    _campaign(
-                        work / "long-chunked.toml",
-                        recipe,
-                        long_map,
-                        work / "out-long-chunked",
-                        one,
-                        args.chunk_frames,
-                    ),
-                    "ray",
-                    work / "out-long",
-                )
-            )
+            long_rows.append(_run(f"long chunked (ray-{args.cpus}cpu)", _campaign(
+                work / "long-chunked.toml", recipe, long_map, work / "out-long-chunked", one, args.chunk_frames),
+                "ray", work / "out-long"))
             ray.shutdown()
     local_row, ray1_row, rayn_row = rows
     # Ray's overhead per mission, three ways: (a) the 1-CPU Ray run against the local run (both
@@ -275,23 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     cpu_in_tasks = (ray1_row["worker_cpu_s"] - local_row["worker_cpu_s"]) / n
     doc: dict[str, Any] = {
         "benchmark": "batch_ray",
-        "command": "python benchmarks/batch_ray.py "
-        + " ".join(sys.argv[1:] if argv is None else argv),
-        "machine": {
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "shared_with_other_jobs": True,
-        },
+        "command": "python benchmarks/batch_ray.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "shared_with_other_jobs": True},
         "versions": {**versions(), "ray": ray.__version__},
-        "config": {
-            "missions": n,
-            "frames_per_mission": args.frames,
-            "cpus": args.cpus,
-            "repeat": args.repeat,
-            "long_frames": args.long_frames,
-            "chunk_frames": args.chunk_frames,
-            "recipe": RECIPE,
-        },
+        "config": {"missions": n, "frames_per_mission": args.frames, "cpus": args.cpus, "repeat": args.repeat,
+                   "long_frames": args.long_frames, "chunk_frames": args.chunk_frames, "recipe": RECIPE},
         "ray_init_s": {k: round(min(v), 2) for k, v in inits.items()},
         "runs": rows,
         "all_runs": runs,
@@ -306,16 +215,12 @@ def main(argv: list[str] | None = None) -> int:
     if long_rows:
         doc["long_mission_speedup"] = round(long_rows[0]["wall_s"] / long_rows[1]["wall_s"], 2)
     print(f"Ray start-up: {doc['ray_init_s']} s, not in the walls above")
-    print(
-        f"Ray overhead per mission: {overhead_vs_local:.2f} s ((ray-1cpu - local) / {n}), "
-        f"{overhead_outside:.2f} s (ray-1cpu wall outside its tasks / {n}), "
-        f"{cpu_in_tasks:+.2f} CPU s in its tasks vs local; "
-        f"speed-up with {args.cpus} CPUs: {doc['ray_speedup']:.2f}x"
-    )
+    print(f"Ray overhead per mission: {overhead_vs_local:.2f} s ((ray-1cpu - local) / {n}), "
+          f"{overhead_outside:.2f} s (ray-1cpu wall outside its tasks / {n}), "
+          f"{cpu_in_tasks:+.2f} CPU s in its tasks vs local; "
+          f"speed-up with {args.cpus} CPUs: {doc['ray_speedup']:.2f}x")
     if long_rows:
-        print(
-            f"long mission ({args.long_frames} frames, chunks of {args.chunk_frames}): {doc['long_mission_speedup']:.2f}x"
-        )
+        print(f"long mission ({args.long_frames} frames, chunks of {args.chunk_frames}): {doc['long_mission_speedup']:.2f}x")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"saved {args.out}")

@@ -27,25 +27,17 @@ def child_peak(cmd: list[str]) -> tuple[float, float]:
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
     if status != 0:
-        raise SystemExit(
-            f"failed: {' '.join(cmd)}: {proc.stderr.read().decode()[-2000:] if proc.stderr else ''}"
-        )
+        raise SystemExit(f"failed: {' '.join(cmd)}: {proc.stderr.read().decode()[-2000:] if proc.stderr else ''}")
     return usage.ru_maxrss / 1024.0, time.perf_counter() - start
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--frames", type=int, default=40, help="frames of the short mission (and of the survey)"
-    )
-    parser.add_argument(
-        "--factor", type=int, default=4, help="the long mission has factor x frames"
-    )
+    parser.add_argument("--frames", type=int, default=40, help="frames of the short mission (and of the survey)")
+    parser.add_argument("--factor", type=int, default=4, help="the long mission has factor x frames")
     parser.add_argument("--size", default="320x240")
     parser.add_argument("--recipe", default="default")
-    parser.add_argument(
-        "--work-dir", type=Path, default=Path("benchmarks/results/tmp/localize_memory")
-    )
+    parser.add_argument("--work-dir", type=Path, default=Path("benchmarks/results/tmp/localize_memory"))
     args = parser.parse_args()
     from logproc.synth.mission import SynthConfig, simulate
 
@@ -56,66 +48,26 @@ def main() -> int:
     map_dir = work / "map"
     for n in (args.frames, args.frames * args.factor):
         # Same site and survey (seeded); the mission flies the same loop for longer.
-        sim = simulate(
-            SynthConfig(env="underwater", frames=n, width=width, height=height, seed=11),
-            work / f"sim{n}",
-        )
+        sim = simulate(SynthConfig(env="underwater", frames=n, width=width, height=height, seed=11), work / f"sim{n}")
         if n == args.frames:
-            subprocess.run(
-                [*exe, "map", str(sim.map_path), "-o", str(map_dir), "--recipe", args.recipe, "-q"],
-                check=True,
-            )
+            subprocess.run([*exe, "map", str(sim.map_path), "-o", str(map_dir), "--recipe", args.recipe, "-q"], check=True)
         out = work / f"out{n}.mcap"
-        peak, wall = child_peak(
-            [
-                *exe,
-                "localize",
-                str(sim.mission_path),
-                "--map",
-                str(map_dir),
-                "-o",
-                str(out),
-                "--recipe",
-                args.recipe,
-                "-q",
-                "--overwrite",
-            ]
-        )
+        peak, wall = child_peak([*exe, "localize", str(sim.mission_path), "--map", str(map_dir), "-o", str(out),
+                                 "--recipe", args.recipe, "-q", "--overwrite"])
         from logproc.io import open_recording
 
         with open_recording(out) as rec:
             meta = rec.metadata().get("logproc.timings", {})
-        per_frame = {
-            k[: -len("_s_per_frame")]: float(v)
-            for k, v in meta.items()
-            if k.endswith("_s_per_frame")
-        }
-        rows.append(
-            {
-                "mission_frames": n,
-                "peak_rss_mib": round(peak, 1),
-                "wall_s": round(wall, 1),
-                "seconds_per_frame": per_frame,
-            }
-        )
-        print(
-            f"mission {n:5d} frames: peak RSS {peak:7.1f} MiB, wall {wall:6.1f} s, "
-            f"s/frame {sum(per_frame.values()):.3f} ({', '.join(f'{k} {v:.3f}' for k, v in per_frame.items())})"
-        )
+        per_frame = {k[: -len("_s_per_frame")]: float(v) for k, v in meta.items() if k.endswith("_s_per_frame")}
+        rows.append({"mission_frames": n, "peak_rss_mib": round(peak, 1), "wall_s": round(wall, 1),
+                     "seconds_per_frame": per_frame})
+        print(f"mission {n:5d} frames: peak RSS {peak:7.1f} MiB, wall {wall:6.1f} s, "
+              f"s/frame {sum(per_frame.values()):.3f} ({', '.join(f'{k} {v:.3f}' for k, v in per_frame.items())})")
     ratio = rows[1]["peak_rss_mib"] / rows[0]["peak_rss_mib"]
     print(f"peak RSS ratio long/short: {ratio:.3f} for {args.factor}x the frames")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(
-        json.dumps(
-            {
-                "rows": rows,
-                "peak_ratio": ratio,
-                "args": {k: str(v) for k, v in vars(args).items()},
-                "load_average_at_end": os.getloadavg(),
-            },
-            indent=1,
-        )
-    )
+    RESULTS.write_text(json.dumps({"rows": rows, "peak_ratio": ratio, "args": {k: str(v) for k, v in vars(args).items()},
+                                   "load_average_at_end": os.getloadavg()}, indent=1))
     return 0
 
 

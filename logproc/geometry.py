@@ -220,9 +220,7 @@ class Pose:
         return Pose(rot_t, -rot_t @ self.translation)
 
     def __matmul__(self, other: Pose) -> Pose:
-        return Pose(
-            self.rotation @ other.rotation, self.rotation @ other.translation + self.translation
-        )
+        return Pose(self.rotation @ other.rotation, self.rotation @ other.translation + self.translation)
 
     def transform(self, points: FloatArray) -> FloatArray:
         """Apply to points (N, 3) -> (N, 3)."""
@@ -355,9 +353,7 @@ class Camera:
             model=model, width=self.width, height=self.height, params=params, camera_id=camera_id
         )
 
-    def project(
-        self, cam_from_world: Pose, points_world: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
+    def project(self, cam_from_world: Pose, points_world: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Project world points (N, 3) -> pixels (N, 2) and depths (N,), ignoring distortion."""
         pts = cam_from_world.transform(points_world)
         z = pts[:, 2]

@@ -182,9 +182,7 @@ def build_enhancer(
     from logproc.stages import enhance
 
     train = enhance.TrainConfig(
-        epochs=recipe.enhance.train_epochs,
-        max_frames=recipe.enhance.train_max_frames,
-        seed=recipe.seed,
+        epochs=recipe.enhance.train_epochs, max_frames=recipe.enhance.train_max_frames, seed=recipe.seed
     )
     enhancer: FrameEnhancer = enhance.prepare_enhancer(
         recipe.enhance.method,
@@ -313,20 +311,15 @@ def build_map(
         skipped = 0
         mode = "w" if overwrite else "a"
         cache_path = map_dir / "features.h5"
-        with (
-            FeatureCache(
-                cache_path, config_fingerprint(ext_config), mode=mode, config=ext_config.to_dict()
-            ) as cache,
-            Progress("map: features", quiet=quiet) as progress,
-        ):
+        with FeatureCache(cache_path, config_fingerprint(ext_config), mode=mode, config=ext_config.to_dict()) as cache, Progress(
+            "map: features", quiet=quiet
+        ) as progress:
             namer = FrameNamer()
             for frame in rec.frames():
                 pose: Pose | None = (
                     Pose.identity()  # a placeholder until SfM gives the frame its pose
                     if sfm
-                    else track.at(
-                        frame.stamp_ns, tolerance_ns=pose_tolerance_ns, max_gap_ns=pose_max_gap_ns
-                    )
+                    else track.at(frame.stamp_ns, tolerance_ns=pose_tolerance_ns, max_gap_ns=pose_max_gap_ns)
                 )
                 if pose is None or frame.camera is None:
                     skipped += 1
@@ -347,9 +340,7 @@ def build_map(
 
                     save_image(map_dir / "images", name, image)
                 frames.append(
-                    MapFrame(
-                        len(frames) + 1, name, frame.stamp_ns, frame.log_time_ns, pose, frame.camera
-                    )
+                    MapFrame(len(frames) + 1, name, frame.stamp_ns, frame.log_time_ns, pose, frame.camera)
                 )
                 features.append(feats)
                 colors.append(sample_colors(image, feats.keypoints))
@@ -365,36 +356,22 @@ def build_map(
 
     sfm_info: dict[str, Any] = {}
     if sfm:
-        frames, features, colors, sfm_info = _poses_by_sfm(
-            frames, features, colors, recipe, map_dir, quiet, timings
-        )
+        frames, features, colors, sfm_info = _poses_by_sfm(frames, features, colors, recipe, map_dir, quiet, timings)
         skipped += sfm_info["frames_not_registered"]
 
     with _Clock(timings, "retrieval"):
-        params = (
-            {"num_clusters": recipe.retrieval.num_clusters}
-            if recipe.retrieval.descriptor == "vlad"
-            else {}
-        )
+        params = {"num_clusters": recipe.retrieval.num_clusters} if recipe.retrieval.descriptor == "vlad" else {}
         index = retrieve.build_retrieval(
-            features,
-            [f.name for f in frames],
-            recipe.retrieval.descriptor,
-            seed=recipe.seed,
-            **params,
+            features, [f.name for f in frames], recipe.retrieval.descriptor, seed=recipe.seed, **params
         )
-        retrieve.save_retrieval(
-            map_dir / "retrieval.npz", index.descriptor, index.descriptors, index.names
-        )
+        retrieve.save_retrieval(map_dir / "retrieval.npz", index.descriptor, index.descriptors, index.names)
         db = index.descriptors.astype(np.float64)
 
     pairs = temporal_pairs(len(frames), recipe.map.neighbours)
     pairs |= covisible_pairs(frames, db @ db.T, recipe.map.covisible_pairs, pairs)
     pair_list = sorted(pairs)
     matcher = build_matcher(recipe, recipe.map.matcher)
-    matches = _match_pairs(
-        frames, features, pair_list, matcher, recipe, map_dir, fingerprint, quiet, timings
-    )
+    matches = _match_pairs(frames, features, pair_list, matcher, recipe, map_dir, fingerprint, quiet, timings)
 
     with _Clock(timings, "triangulation"):
         tri = triangulate_map(
@@ -442,39 +419,21 @@ def _poses_by_sfm(
     from logproc.stages import retrieve
     from logproc.stages.sfm import sequential_pairs, sfm_poses
 
-    params = (
-        {"num_clusters": recipe.retrieval.num_clusters}
-        if recipe.retrieval.descriptor == "vlad"
-        else {}
-    )
-    index = retrieve.build_retrieval(
-        features, [f.name for f in frames], recipe.retrieval.descriptor, seed=recipe.seed, **params
-    )
+    params = {"num_clusters": recipe.retrieval.num_clusters} if recipe.retrieval.descriptor == "vlad" else {}
+    index = retrieve.build_retrieval(features, [f.name for f in frames], recipe.retrieval.descriptor, seed=recipe.seed, **params)
     db = index.descriptors.astype(np.float64)
-    pairs = sequential_pairs(
-        len(frames), recipe.map.neighbours, db @ db.T, recipe.map.covisible_pairs
-    )
+    pairs = sequential_pairs(len(frames), recipe.map.neighbours, db @ db.T, recipe.map.covisible_pairs)
     if not quiet:
-        print(
-            f"map: SfM of {len(frames)} frames from {len(pairs)} pairs (pycolmap incremental mapper)",
-            file=sys.stderr,
-        )
+        print(f"map: SfM of {len(frames)} frames from {len(pairs)} pairs (pycolmap incremental mapper)", file=sys.stderr)
     with _Clock(timings, "sfm"):
         result = sfm_poses(
-            [f.name for f in frames],
-            [f.camera for f in frames],
-            features,
-            pairs,
-            build_matcher(recipe, recipe.map.matcher),
-            seed=recipe.seed,
-            work_dir=map_dir,
+            [f.name for f in frames], [f.camera for f in frames], features, pairs,
+            build_matcher(recipe, recipe.map.matcher), seed=recipe.seed, work_dir=map_dir,
         )
     keep = [i for i, p in enumerate(result.world_from_cam) if p is not None]
     kept: list[MapFrame] = [
         dataclasses.replace(frames[i], image_id=k + 1, world_from_cam=pose)
-        for k, (i, pose) in enumerate(
-            (i, p) for i, p in enumerate(result.world_from_cam) if p is not None
-        )
+        for k, (i, pose) in enumerate((i, p) for i, p in enumerate(result.world_from_cam) if p is not None)
     ]
     info = {
         "frames_registered": len(keep),
@@ -512,10 +471,7 @@ def _match_pairs(
     cache_path = map_dir / "cache" / f"matches-{fingerprint}.h5"
     cache_path.parent.mkdir(parents=True, exist_ok=True)
     result: dict[tuple[int, int], NDArray[np.int64]] = {}
-    with (
-        h5py.File(cache_path, "a") as cache,
-        Progress("map: matching", total=len(pairs), unit="pairs", quiet=quiet) as progress,
-    ):
+    with h5py.File(cache_path, "a") as cache, Progress("map: matching", total=len(pairs), unit="pairs", quiet=quiet) as progress:
         for i, partners in by_first.items():
             todo = []
             for j in partners:
@@ -529,11 +485,7 @@ def _match_pairs(
                     found = matcher.match_many(features[i], [features[j] for j in todo])
                 for j, m in zip(todo, found, strict=True):
                     verified = verify_with_poses(
-                        m.indices.astype(np.int64),
-                        features[i],
-                        features[j],
-                        frames[i],
-                        frames[j],
+                        m.indices.astype(np.int64), features[i], features[j], frames[i], frames[j],
                         recipe.map.max_epipolar_error_px,
                     )
                     cache.create_dataset(f"{frames[i].name}/{frames[j].name}", data=verified)
@@ -572,10 +524,7 @@ def open_map(map_dir: Path) -> Map:
 
 
 def check_compatible(the_map: Map, recipe: Recipe) -> None:
-    for section, keys in (
-        ("features", ("extractor", "max_keypoints", "resize_max")),
-        ("enhance", ("method",)),
-    ):
+    for section, keys in (("features", ("extractor", "max_keypoints", "resize_max")), ("enhance", ("method",))):
         built = the_map.config.get(section, {})
         wanted = recipe.to_dict()[section]
         for key in keys:
@@ -594,17 +543,11 @@ def _ground_of(the_map: Map, recipe: Recipe) -> tuple[GroundPlane | None, str]:
 
     config = recipe.plane
     ground = fit_ground_plane(
-        the_map.points_xyz,
-        the_map.centres_xyz,
-        tolerance=config.tolerance,
-        min_fraction=config.min_plane_fraction,
-        seed=recipe.seed,
+        the_map.points_xyz, the_map.centres_xyz, tolerance=config.tolerance,
+        min_fraction=config.min_plane_fraction, seed=recipe.seed,
     )
     if ground is None:
-        return (
-            None,
-            f"the map is not flat (fewer than {config.min_plane_fraction:.0%} of its points on one plane)",
-        )
+        return None, f"the map is not flat (fewer than {config.min_plane_fraction:.0%} of its points on one plane)"
     if not (the_map.directory / "images").is_dir():
         return None, "the map keeps no images: rebuild it with [map] keep_images = true"
     return ground, ""
@@ -629,31 +572,21 @@ class Localizer:
     ground_missing_why: str = ""
 
     @staticmethod
-    def load(
-        map_dir: Path, recipe: Recipe, *, mission: Path, cache_dir: Path, quiet: bool
-    ) -> Localizer:
+    def load(map_dir: Path, recipe: Recipe, *, mission: Path, cache_dir: Path, quiet: bool) -> Localizer:
         from logproc.stages import retrieve
 
         the_map = open_map(map_dir)
         check_compatible(the_map, recipe)
         index = retrieve.load_retrieval(Path(map_dir) / "retrieval.npz")
-        return Localizer.from_parts(
-            recipe, the_map, index, mission=mission, cache_dir=cache_dir, quiet=quiet
-        )
+        return Localizer.from_parts(recipe, the_map, index, mission=mission, cache_dir=cache_dir, quiet=quiet)
 
     @staticmethod
     def from_parts(
         recipe: Recipe, the_map: Map, index: Any, *, mission: Path, cache_dir: Path, quiet: bool
     ) -> Localizer:
         # Map and mission must see the same enhancer: features are compared across them.
-        map_model = (
-            the_map.info.get("enhancer", {}).get("model")
-            if recipe.enhance.method == "learned"
-            else None
-        )
-        ground, why = (
-            _ground_of(the_map, recipe) if recipe.plane.mode != "off" else (None, "plane stage off")
-        )
+        map_model = the_map.info.get("enhancer", {}).get("model") if recipe.enhance.method == "learned" else None
+        ground, why = _ground_of(the_map, recipe) if recipe.plane.mode != "off" else (None, "plane stage off")
         return Localizer(
             recipe=recipe,
             the_map=the_map,
@@ -669,10 +602,7 @@ class Localizer:
     def feature_cache(self, path: Path, *, overwrite: bool) -> FeatureCache:
         config = extractor_config(self.recipe)
         return FeatureCache(
-            path,
-            config_fingerprint(config),
-            mode="w" if overwrite else "a",
-            config=config.to_dict(),
+            path, config_fingerprint(config), mode="w" if overwrite else "a", config=config.to_dict()
         )
 
 
@@ -721,9 +651,7 @@ def localize_frames(
                     hint="give --camera-info-topic or --calibration FILE.yaml",
                 )
             name = namer(frame.stamp_ns)
-            query = QueryFrame(
-                len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera
-            )
+            query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
             queries.append(query)
             source.add(cache, name)
             image = frame.rgb()
@@ -743,20 +671,10 @@ def localize_frames(
             with _Clock(timings, "retrieval"):
                 scores = {}
                 for v in loc.variants:
-                    idx, sim = loc.index.query(
-                        [source.features(query.index, v)], recipe.retrieval.top_k
-                    )
+                    idx, sim = loc.index.query([source.features(query.index, v)], recipe.retrieval.top_k)
                     scores[v] = (idx[0], sim[0])
             with _Clock(timings, "global_match"):
-                state = global_match(
-                    query,
-                    source,
-                    scores,
-                    loc.the_map,
-                    loc.matcher,
-                    recipe.global_match,
-                    seed=recipe.seed,
-                )
+                state = global_match(query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed)
             states.append(state)
             if observer is not None:
                 observer.log_frame(
@@ -798,19 +716,12 @@ def plane_inputs_for(
         if rec.detected().imu is not None
         else ImuAtFrames.none(len(frames))
     )
-    paths = [
-        kept_images_dir(f) / f"{q.name}.jpg" for q, f in zip(frames, feature_files, strict=True)
-    ]
+    paths = [kept_images_dir(f) / f"{q.name}.jpg" for q, f in zip(frames, feature_files, strict=True)]
     return PlaneInputs(paths, imu)
 
 
 def plane_phase(
-    loc: Localizer,
-    frames: Sequence[QueryFrame],
-    states: list[FrameState],
-    inputs: PlaneInputs,
-    *,
-    quiet: bool,
+    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], inputs: PlaneInputs, *, quiet: bool
 ) -> dict[str, Any]:
     """The plane stage on the frames still failed (in place); what it did, for the metadata."""
     from logproc.stages import plane as plane_stage
@@ -823,9 +734,7 @@ def plane_phase(
     ground = loc.ground
     if ground is None:
         if config.mode == "on":
-            raise LocalizationError(
-                f"plane stage: {loc.ground_missing_why}", path=the_map.directory
-            )
+            raise LocalizationError(f"plane stage: {loc.ground_missing_why}", path=the_map.directory)
         return {**info, "ran": False, "why": loc.ground_missing_why}
     images_dir = the_map.directory / "images"
     localizer = plane_stage.PlaneLocalizer(
@@ -840,9 +749,7 @@ def plane_phase(
         config,
         seed=loc.recipe.seed,
     )
-    images = LruLoader[int, NDArray[np.uint8]](
-        lambda i: plane_stage.load_image(inputs.image_paths[i]), 8
-    )
+    images = LruLoader[int, NDArray[np.uint8]](lambda i: plane_stage.load_image(inputs.image_paths[i]), 8)
     with contextlib.ExitStack() as stack:
         progress = stack.enter_context(Progress("localize: plane", quiet=quiet, unit="tries"))
         adjusting: list[Progress] = []  # started when the adjustment starts (its rate and ETA)
@@ -850,32 +757,18 @@ def plane_phase(
         def on_adjust_frame(total: int) -> None:
             if not adjusting:
                 progress.close()
-                adjusting.append(
-                    stack.enter_context(Progress("localize: plane adjustment", total, quiet=quiet))
-                )
+                adjusting.append(stack.enter_context(Progress("localize: plane adjustment", total, quiet=quiet)))
             adjusting[0].advance()
 
         counts = plane_stage.plane_localize(
-            frames,
-            states,
-            images,
-            inputs.imu,
-            localizer,
-            on_frame=lambda i, added: progress.advance(
-                note=f"{sum(s.localized for s in states)} localized"
-            ),
+            frames, states, images, inputs.imu, localizer,
+            on_frame=lambda i, added: progress.advance(note=f"{sum(s.localized for s in states)} localized"),
             on_adjust_frame=on_adjust_frame,
         )
     return {
-        **info,
-        "ran": True,
-        **counts,
-        "plane": {
-            "normal_xyz": ground.normal_xyz.tolist(),
-            "origin_xyz": ground.origin_xyz.tolist(),
-            "inlier_fraction": ground.inlier_fraction,
-            "camera_height": ground.camera_height,
-        },
+        **info, "ran": True, **counts,
+        "plane": {"normal_xyz": ground.normal_xyz.tolist(), "origin_xyz": ground.origin_xyz.tolist(),
+                  "inlier_fraction": ground.inlier_fraction, "camera_height": ground.camera_height},
     }
 
 
@@ -903,54 +796,27 @@ def sequential_phase(
         if report is not None:
             report["plane"] = done
     if recipe.temporal.enabled:
-        with (
-            _Clock(timings, "temporal"),
-            Progress("localize: temporal", quiet=quiet, unit="passes") as progress,
-        ):
+        with _Clock(timings, "temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
             temporal_match(
-                frames,
-                states,
-                source,
-                loc.the_map,
-                loc.matcher,
-                recipe.temporal,
-                recipe.global_match,
-                map_frames=recipe.temporal.map_frames,
-                seed=recipe.seed,
+                frames, states, source, loc.the_map, loc.matcher, recipe.temporal, recipe.global_match,
+                map_frames=recipe.temporal.map_frames, seed=recipe.seed,
                 on_pass=lambda it, new, left: progress.advance(note=f"+{new}, {left} left"),
             )
             if recipe.temporal.reinforce_below > 0:
                 reinforced = reinforce_anchors(
-                    frames,
-                    states,
-                    source,
-                    loc.the_map,
-                    loc.matcher,
-                    recipe.temporal,
-                    recipe.global_match,
+                    frames, states, source, loc.the_map, loc.matcher, recipe.temporal, recipe.global_match,
                     seed=recipe.seed,
                 )
                 if report is not None:
                     report["temporal"] = {"reinforced_anchors": reinforced}
     if recipe.refine.enabled:
         with _Clock(timings, "refine"):
-            refine(
-                frames,
-                states,
-                source,
-                loc.the_map,
-                loc.matcher,
-                recipe.refine,
-                recipe.temporal,
-                recipe.global_match,
-                seed=recipe.seed,
-            )
+            refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
+                   recipe.global_match, seed=recipe.seed)
     return dict(timings.seconds)
 
 
-def merge_phases(
-    phases: Sequence[GlobalPhase],
-) -> tuple[list[QueryFrame], list[FrameState], WindowedFeatures]:
+def merge_phases(phases: Sequence[GlobalPhase]) -> tuple[list[QueryFrame], list[FrameState], WindowedFeatures]:
     """Concatenate per-chunk results (in time order) into one mission, renumbering frames.
     The source opens the chunks' feature caches read-only: close it when done."""
     frames: list[QueryFrame] = []
@@ -959,9 +825,7 @@ def merge_phases(
     source = WindowedFeatures([])
     for phase in phases:
         if phase.feature_file not in caches:
-            caches[phase.feature_file] = source.own(
-                FeatureCache(phase.feature_file, None, mode="r")
-            )
+            caches[phase.feature_file] = source.own(FeatureCache(phase.feature_file, None, mode="r"))
         for q, st in zip(phase.frames, phase.states, strict=True):
             frames.append(dataclasses.replace(q, index=len(frames)))
             states.append(st)
@@ -986,9 +850,7 @@ def finish_localization(
     from logproc.io import write_results
 
     results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
-    counts = {
-        status.value: sum(r.status is status for r in results) for status in LocalizationStatus
-    }
+    counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
     metadata = _output_metadata(loc.recipe, mission, map_dir, timings, len(frames), counts)
     if stages:
         metadata["logproc.stages"] = {k: json.dumps(v, sort_keys=True) for k, v in stages.items()}
@@ -1013,29 +875,17 @@ def localize(
     """Localize every frame of a mission recording against a map; write the output MCAP."""
     options = options or RecordingOptions()
     mission, map_dir, output = Path(mission), Path(map_dir), Path(output)
-    cache_dir = (
-        Path(cache_dir) if cache_dir is not None else output.with_name(output.name + ".cache")
-    )
+    cache_dir = Path(cache_dir) if cache_dir is not None else output.with_name(output.name + ".cache")
     cache_dir.mkdir(parents=True, exist_ok=True)
     timings = Timings()
     with _Clock(timings, "load_map"):
         loc = Localizer.load(map_dir, recipe, mission=mission, cache_dir=cache_dir, quiet=quiet)
     if observer is not None:
         m = loc.the_map
-        observer.log_map(
-            m.points_xyz,
-            m.points_rgb,
-            [f.world_from_cam for f in m.frames],
-            [f.stamp_ns for f in m.frames],
-        )
+        observer.log_map(m.points_xyz, m.points_rgb, [f.world_from_cam for f in m.frames], [f.stamp_ns for f in m.frames])
     imu: list[ImuSample] = []
-    with (
-        options.open(mission) as rec,
-        loc.feature_cache(cache_dir / feature_cache_name(recipe), overwrite=overwrite) as cache,
-    ):
-        phase = localize_frames(
-            loc, rec.frames(), cache, mission=mission, quiet=quiet, observer=observer
-        )
+    with options.open(mission) as rec, loc.feature_cache(cache_dir / feature_cache_name(recipe), overwrite=overwrite) as cache:
+        phase = localize_frames(loc, rec.frames(), cache, mission=mission, quiet=quiet, observer=observer)
         if not phase.frames:
             raise LocalizationError("the mission recording has no camera frames", path=mission)
         for stage, seconds in phase.timings_s.items():
@@ -1046,9 +896,7 @@ def localize(
         plane_inputs = None
         if recipe.plane.mode != "off":
             with _Clock(timings, "plane"):
-                plane_inputs = plane_inputs_for(
-                    recipe, phase.frames, [cache.path] * len(phase.frames), rec
-                )
+                plane_inputs = plane_inputs_for(recipe, phase.frames, [cache.path] * len(phase.frames), rec)
         report: dict[str, Any] = {}
         sequential = sequential_phase(
             loc, phase.frames, phase.states, source, quiet=quiet, plane=plane_inputs, report=report
@@ -1058,15 +906,8 @@ def localize(
         if observer is not None and rec.detected().imu:
             imu = list(rec.imu())
         result = finish_localization(
-            loc,
-            phase.frames,
-            phase.states,
-            output,
-            mission=mission,
-            map_dir=map_dir,
-            timings=timings,
-            copy_input=rec if copy_input else None,
-            stages=report,
+            loc, phase.frames, phase.states, output, mission=mission, map_dir=map_dir,
+            timings=timings, copy_input=rec if copy_input else None, stages=report,
         )
     if observer is not None:
         observer.log_trajectory(result.results)
@@ -1077,12 +918,7 @@ def localize(
 
 
 def _output_metadata(
-    recipe: Recipe,
-    mission: Path,
-    map_dir: Path,
-    timings: Timings,
-    frames: int,
-    counts: Mapping[str, int],
+    recipe: Recipe, mission: Path, map_dir: Path, timings: Timings, frames: int, counts: Mapping[str, int]
 ) -> dict[str, dict[str, str]]:
     return {
         "logproc.config": {"recipe": json.dumps(recipe.to_dict(), sort_keys=True)},
@@ -1134,17 +970,12 @@ def run_case(
     the_recipe = load_recipe(recipe) if isinstance(recipe, str) else recipe
     work_dir = Path(work_dir)
     root = Path(map_root) if map_root is not None else work_dir
-    map_dir = (
-        root
-        / f"map-{the_recipe.fingerprint('features', 'matching', 'enhance', 'map', 'retrieval')}"
-    )
+    map_dir = root / f"map-{the_recipe.fingerprint('features', 'matching', 'enhance', 'map', 'retrieval')}"
     start = time.perf_counter()
     built = build_map(Path(map_recording), map_dir, the_recipe, overwrite=overwrite, quiet=quiet)
     map_seconds = time.perf_counter() - start
     output = work_dir / f"{the_recipe.name}.mcap"
-    loc = localize(
-        Path(query_recording), map_dir, output, the_recipe, overwrite=overwrite, quiet=quiet
-    )
+    loc = localize(Path(query_recording), map_dir, output, the_recipe, overwrite=overwrite, quiet=quiet)
     timings = {f"map_{k}": v for k, v in built.timings_s.items()}
     timings["map_total"] = map_seconds
     timings.update(loc.timings_s)

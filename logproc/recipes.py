@@ -278,8 +278,7 @@ def _coerce(hint: Any, value: Any, source: str, key: str) -> Any:
         allowed = typing.get_args(hint)
         if value not in allowed:
             raise RecipeError(
-                f"{key!r} must be one of {', '.join(map(repr, allowed))}, got {value!r}",
-                path=source,
+                f"{key!r} must be one of {', '.join(map(repr, allowed))}, got {value!r}", path=source
             )
         return value
     if origin is tuple:

@@ -30,9 +30,7 @@ class PoseTrack:
     def __len__(self) -> int:
         return len(self.stamps_ns)
 
-    def at(
-        self, stamp_ns: int, *, tolerance_ns: int = 1_000_000, max_gap_ns: int = 200_000_000
-    ) -> Pose | None:
+    def at(self, stamp_ns: int, *, tolerance_ns: int = 1_000_000, max_gap_ns: int = 200_000_000) -> Pose | None:
         if not self.stamps_ns:
             return None
         i = bisect.bisect_left(self.stamps_ns, stamp_ns)

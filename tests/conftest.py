@@ -17,7 +17,6 @@ def _no_bench_dir(monkeypatch: pytest.MonkeyPatch) -> None:
 
 # --- a small simulated mission with its map, shared by the pipeline and stage tests -------
 
-
 @pytest.fixture(scope="session")
 def test_recipe(tmp_path_factory: pytest.TempPathFactory) -> object:
     """The default recipe scaled down for 320x240 test missions."""
@@ -40,18 +39,12 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> object:
     from logproc.synth.mission import SynthConfig, simulate
 
     out = tmp_path_factory.mktemp("sim")
-    return simulate(
-        SynthConfig(env="underwater", frames=20, width=320, height=240, seed=3, strength=0.5), out
-    )
+    return simulate(SynthConfig(env="underwater", frames=20, width=320, height=240, seed=3, strength=0.5), out)
 
 
 @pytest.fixture(scope="session")
-def simulated_map(
-    simulated: object, test_recipe: object, tmp_path_factory: pytest.TempPathFactory
-) -> object:
+def simulated_map(simulated: object, test_recipe: object, tmp_path_factory: pytest.TempPathFactory) -> object:
     """The map of the simulated survey (MapBuild)."""
     from logproc.pipeline import build_map
 
-    return build_map(
-        simulated.map_path, tmp_path_factory.mktemp("map") / "map", test_recipe, quiet=True
-    )  # type: ignore[attr-defined]
+    return build_map(simulated.map_path, tmp_path_factory.mktemp("map") / "map", test_recipe, quiet=True)  # type: ignore[attr-defined]

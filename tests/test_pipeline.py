@@ -27,29 +27,20 @@ def blank_mission(simulated: object, tmp_path_factory: pytest.TempPathFactory) -
             out.write_imu("/imu/data", sample)
         for frame in rec.frames():
             image = np.zeros_like(frame.rgb()) if frame.index == BLANK_FRAME else frame.rgb()
-            out.write_camera_info(
-                "/camera/camera_info", frame.stamp_ns, frame.log_time_ns, camera, frame.frame_id
-            )
-            out.write_image(
-                "/camera/image/compressed", frame.stamp_ns, frame.log_time_ns, image, frame.frame_id
-            )
+            out.write_camera_info("/camera/camera_info", frame.stamp_ns, frame.log_time_ns, camera, frame.frame_id)
+            out.write_image("/camera/image/compressed", frame.stamp_ns, frame.log_time_ns, image, frame.frame_id)
     return path
 
 
 @pytest.fixture(scope="module")
 def localized(
-    simulated_map: object,
-    blank_mission: Path,
-    test_recipe: Recipe,
-    tmp_path_factory: pytest.TempPathFactory,
+    simulated_map: object, blank_mission: Path, test_recipe: Recipe, tmp_path_factory: pytest.TempPathFactory
 ) -> tuple:
     from logproc.pipeline import localize
 
     work = tmp_path_factory.mktemp("run")
     map_dir = simulated_map.map_dir  # type: ignore[attr-defined]
-    loc = localize(
-        blank_mission, map_dir, work / "out.mcap", test_recipe, copy_input=True, quiet=True
-    )
+    loc = localize(blank_mission, map_dir, work / "out.mcap", test_recipe, copy_input=True, quiet=True)
     return simulated_map, loc, map_dir
 
 
@@ -81,10 +72,7 @@ def test_mission_poses_within_tolerance(simulated: object, localized: tuple) -> 
         assert r.status is LocalizationStatus.FAILED or r.world_from_cam is not None
         if r.world_from_cam is not None:
             truth: Pose = gt[r.stamp_ns]
-            good += (
-                translation_error(r.world_from_cam, truth) < 0.05
-                and rotation_error_deg(r.world_from_cam, truth) < 1.0
-            )
+            good += translation_error(r.world_from_cam, truth) < 0.05 and rotation_error_deg(r.world_from_cam, truth) < 1.0
     assert good >= 0.9 * (len(gt) - 1)
 
 
@@ -107,12 +95,7 @@ def test_output_contract_with_rosbags_and_mcap(blank_mission: Path, localized: t
         }
     with AnyReader([loc.output]) as reader:
         topics = {c.topic: c for c in reader.connections}
-        assert {
-            "/logproc/camera_pose",
-            "/logproc/localization",
-            "/tf",
-            "/camera/image/compressed",
-        } <= set(topics)
+        assert {"/logproc/camera_pose", "/logproc/localization", "/tf", "/camera/image/compressed"} <= set(topics)
         poses = []
         for con, log_time, raw in reader.messages(connections=[topics["/logproc/camera_pose"]]):
             msg = reader.deserialize(raw, con.msgtype)

@@ -17,7 +17,7 @@ def test_default_preset_loads() -> None:
 
 def test_unknown_key_rejected_with_valid_keys(tmp_path: Path) -> None:
     path = tmp_path / "r.toml"
-    path.write_text("[temporal]\nwindwo = 3\n")
+    path.write_text('[temporal]\nwindwo = 3\n')
     with pytest.raises(RecipeError) as info:
         load_recipe(path)
     text = info.value.one_line()
@@ -29,7 +29,7 @@ def test_wrong_type_rejected(tmp_path: Path) -> None:
     path.write_text('[temporal]\nwindow = "thirty"\n')
     with pytest.raises(RecipeError, match="must be a int"):
         load_recipe(path)
-    path.write_text("[temporal]\nenabled = 1\n")
+    path.write_text('[temporal]\nenabled = 1\n')
     with pytest.raises(RecipeError, match="must be a bool"):
         load_recipe(path)
 

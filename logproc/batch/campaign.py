@@ -57,17 +57,8 @@ _RECORDING_KEYS = (
 )
 _MAP_POSE_KEYS = ("pose_topic", "tf_frames", "poses")
 _TOP_KEYS = (
-    "name",
-    "description",
-    "recipe",
-    "out_dir",
-    "chunk_frames",
-    "cpus_per_task",
-    "gpus_per_task",
-    "copy_input",
-    "max_retries",
-    "map",
-    "missions",
+    "name", "description", "recipe", "out_dir", "chunk_frames", "cpus_per_task", "gpus_per_task",
+    "copy_input", "max_retries", "map", "missions",
 )
 _MAP_KEYS = ("recording", "directory", *_MAP_POSE_KEYS, *_RECORDING_KEYS)
 _MISSION_KEYS = ("name", "recording", "recipe", "ground_truth", "chunk_frames", *_RECORDING_KEYS)
@@ -147,8 +138,7 @@ def load_campaign(path: str | Path) -> Campaign:
     for name in names:
         if names.count(name) > 1:
             raise BatchError(
-                f"two missions are named {name!r}",
-                path=path,
+                f"two missions are named {name!r}", path=path,
                 hint="give each [[missions]] table a distinct name = ...",
             )
     default_out = base / f"{path.stem}-out"
@@ -179,18 +169,12 @@ class _Checker:
         unknown = sorted(set(table) - set(valid))
         if unknown:
             raise BatchError(
-                f"unknown key {unknown[0]!r} at {where}",
-                path=self.path,
+                f"unknown key {unknown[0]!r} at {where}", path=self.path,
                 hint=f"valid keys: {', '.join(sorted(valid))}",
             )
 
     def typed(
-        self,
-        table: Mapping[str, Any],
-        key: str,
-        kind: type | tuple[type, ...],
-        where: str,
-        default: Any,
+        self, table: Mapping[str, Any], key: str, kind: type | tuple[type, ...], where: str, default: Any
     ) -> Any:
         if key not in table:
             return default
@@ -205,14 +189,10 @@ class _Checker:
             )
         return value
 
-    def count(
-        self, table: Mapping[str, Any], key: str, where: str, default: int, *, minimum: int
-    ) -> int:
+    def count(self, table: Mapping[str, Any], key: str, where: str, default: int, *, minimum: int) -> int:
         value = int(self.typed(table, key, int, where, default))
         if value < minimum:
-            raise BatchError(
-                f"{key!r} at {where} must be >= {minimum}, got {value}", path=self.path
-            )
+            raise BatchError(f"{key!r} at {where} must be >= {minimum}, got {value}", path=self.path)
         return value
 
     def path_of(self, table: Mapping[str, Any], key: str, where: str, base: Path) -> Path | None:
@@ -223,9 +203,7 @@ class _Checker:
             raise BatchError(f"{key!r} at {where} is empty", path=self.path)
         return base / str(value)
 
-    def pair(
-        self, table: Mapping[str, Any], key: str, where: str, kind: tuple[type, ...]
-    ) -> list[Any] | None:
+    def pair(self, table: Mapping[str, Any], key: str, where: str, kind: tuple[type, ...]) -> list[Any] | None:
         value = table.get(key)
         if value is None:
             return None
@@ -234,9 +212,7 @@ class _Checker:
             or len(value) != 2
             or not all(isinstance(v, kind) and not isinstance(v, bool) for v in value)
         ):
-            raise BatchError(
-                f"{key!r} at {where} must be a list of two values, got {value!r}", path=self.path
-            )
+            raise BatchError(f"{key!r} at {where} must be a list of two values, got {value!r}", path=self.path)
         return value
 
 
@@ -288,20 +264,14 @@ def _map(check: _Checker, table: Mapping[str, Any], base: Path) -> MapSpec:
     if (recording is None) == (directory is None):
         raise BatchError(
             "[map] needs exactly one of recording = ... (a posed recording to build the map "
-            "from) or directory = ... (an existing map)",
-            path=check.path,
+            "from) or directory = ... (an existing map)", path=check.path,
         )
     return MapSpec(recording, directory, _options(check, table, "[map]", base))
 
 
 def _mission(
-    check: _Checker,
-    table: Mapping[str, Any],
-    where: str,
-    base: Path,
-    recipe: Recipe,
-    recipe_name: str,
-    chunk_frames: int,
+    check: _Checker, table: Mapping[str, Any], where: str, base: Path, recipe: Recipe,
+    recipe_name: str, chunk_frames: int,
 ) -> MissionSpec:
     check.keys(table, _MISSION_KEYS, where)
     recording = check.path_of(table, "recording", where, base)
@@ -312,9 +282,7 @@ def _mission(
     if not _NAME.match(name) or name in _RESERVED:
         raise BatchError(
             f"{where}: the name must be a plain folder name (letters, digits, '_', '.', '-'), not "
-            f"{', '.join(repr(r) for r in _RESERVED)}",
-            path=check.path,
-            hint="set name = ...",
+            f"{', '.join(repr(r) for r in _RESERVED)}", path=check.path, hint="set name = ...",
         )
     mission_recipe = check.typed(table, "recipe", str, where, None)
     return MissionSpec(
@@ -339,18 +307,13 @@ def file_identity(path: Path) -> dict[str, Any]:
         files = sorted(p for p in path.rglob("*") if p.is_file())
         return {
             "path": str(path.resolve()),
-            "files": [
-                [str(p.relative_to(path)), p.stat().st_size, p.stat().st_mtime_ns] for p in files
-            ],
+            "files": [[str(p.relative_to(path)), p.stat().st_size, p.stat().st_mtime_ns] for p in files],
         }
     return {"path": str(path.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns}
 
 
 def mission_fingerprint(
-    mission: MissionSpec,
-    map_fingerprint: str,
-    *,
-    copy_input: bool,
+    mission: MissionSpec, map_fingerprint: str, *, copy_input: bool,
     identity: Callable[[Path], dict[str, Any]] = file_identity,
 ) -> str:
     """What the mission's output depends on: input, recipe, map, options, ground truth.
@@ -363,9 +326,7 @@ def mission_fingerprint(
         "options": {
             "camera_topic": opts.camera_topic,
             "camera_info_topic": opts.camera_info_topic,
-            "calibration": None
-            if opts.calibration_file is None
-            else identity(opts.calibration_file),
+            "calibration": None if opts.calibration_file is None else identity(opts.calibration_file),
             "imu_topic": opts.imu_topic,
             "start_ns": opts.start_ns,
             "end_ns": opts.end_ns,

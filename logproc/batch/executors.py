@@ -35,9 +35,7 @@ RAY_HINT = "install it with: pip install 'logproc[ray]' (or pip install 'ray>=2.
 @dataclass(frozen=True)
 class ExecutorConfig:
     address: str | None = None  # Ray: a running cluster ("auto", "HOST:6379", "ray://HOST:10001")
-    num_cpus: int | None = (
-        None  # Ray: size of the local instance started when no address (None: all)
-    )
+    num_cpus: int | None = None  # Ray: size of the local instance started when no address (None: all)
     cpus_per_task: int = 1  # CPUs reserved per task = torch threads in it
     gpus_per_task: float = 0.0  # Ray: GPUs reserved per task (0: Ray hides the GPUs from it)
     max_retries: int = 3  # Ray: retries of a task whose worker died (not of a bad input)
@@ -47,9 +45,7 @@ class ExecutorConfig:
 class Executor(Protocol):
     name: str
 
-    def run(
-        self, jobs: Sequence[MissionJob], parts: MapParts, on_outcome: OnOutcome
-    ) -> list[MissionOutcome]:
+    def run(self, jobs: Sequence[MissionJob], parts: MapParts, on_outcome: OnOutcome) -> list[MissionOutcome]:
         """Run every job; call ``on_outcome`` as each finishes; outcomes in ``jobs`` order."""
         ...
 
@@ -89,9 +85,7 @@ class LocalExecutor:
     def check() -> None:
         return None
 
-    def run(
-        self, jobs: Sequence[MissionJob], parts: MapParts, on_outcome: OnOutcome
-    ) -> list[MissionOutcome]:
+    def run(self, jobs: Sequence[MissionJob], parts: MapParts, on_outcome: OnOutcome) -> list[MissionOutcome]:
         outcomes = []
         for job in jobs:
             outcome = run_job(job, parts, quiet=self.config.quiet)
@@ -103,9 +97,7 @@ class LocalExecutor:
         return None
 
 
-def finish_chunks(
-    job: MissionJob, parts: MapParts, plan: MissionPlan, *chunks: ChunkDone | Failure
-) -> MissionOutcome:
+def finish_chunks(job: MissionJob, parts: MapParts, plan: MissionPlan, *chunks: ChunkDone | Failure) -> MissionOutcome:
     """:func:`finish_mission` with the chunks as separate arguments (Ray resolves each)."""
     return finish_mission(job, parts, plan, list(chunks))
 
@@ -125,9 +117,7 @@ class RayExecutor:
         try:
             import ray  # noqa: F401
         except ImportError as err:
-            raise BatchError(
-                "the ray executor needs Ray, which is not installed", hint=RAY_HINT
-            ) from err
+            raise BatchError("the ray executor needs Ray, which is not installed", hint=RAY_HINT) from err
 
     def __init__(self, config: ExecutorConfig) -> None:
         self.check()
@@ -138,9 +128,7 @@ class RayExecutor:
         self.map_puts = 0  # how often map parts went into the object store (once per run)
         self._started = False
         if not ray.is_initialized():
-            kwargs: dict[str, Any] = {
-                "logging_level": logging.WARNING if config.quiet else logging.INFO
-            }
+            kwargs: dict[str, Any] = {"logging_level": logging.WARNING if config.quiet else logging.INFO}
             if config.address is None:
                 kwargs["num_cpus"] = config.num_cpus
                 kwargs["include_dashboard"] = False
@@ -164,9 +152,7 @@ class RayExecutor:
             retry_exceptions=False,
         )(fn)
 
-    def run(
-        self, jobs: Sequence[MissionJob], parts: MapParts, on_outcome: OnOutcome
-    ) -> list[MissionOutcome]:
+    def run(self, jobs: Sequence[MissionJob], parts: MapParts, on_outcome: OnOutcome) -> list[MissionOutcome]:
         ray = self.ray
         mission_task = self.remote(run_mission)
         plan_task = self.remote(plan_mission)
@@ -217,9 +203,7 @@ def executor_class(name: str) -> ExecutorClass:
     try:
         cls = EXECUTORS[name]
     except KeyError:
-        raise BatchError(
-            f"unknown executor {name!r}", hint=f"use one of: {', '.join(EXECUTORS)}"
-        ) from None
+        raise BatchError(f"unknown executor {name!r}", hint=f"use one of: {', '.join(EXECUTORS)}") from None
     cls.check()
     return cls
 

@@ -68,9 +68,7 @@ def load_map_parts(map_dir: Path) -> MapParts:
     map_dir = Path(map_dir)
     info = read_map_json(map_dir)
     fingerprint = f"{info.get('fingerprint', '')}:{info.get('input', {}).get('sha256', '')}"
-    return MapParts(
-        open_map(map_dir), retrieve.load_retrieval(map_dir / "retrieval.npz"), map_dir, fingerprint
-    )
+    return MapParts(open_map(map_dir), retrieve.load_retrieval(map_dir / "retrieval.npz"), map_dir, fingerprint)
 
 
 @dataclass(frozen=True)
@@ -164,18 +162,11 @@ class Stopwatch:
         return Spent(time.perf_counter() - self.wall0, time.process_time() - self.cpu0)
 
 
-def failed(
-    name: str, failure: Failure, *, spent: Spent | None = None, chunks: int = 0
-) -> MissionOutcome:
+def failed(name: str, failure: Failure, *, spent: Spent | None = None, chunks: int = 0) -> MissionOutcome:
     spent = spent or Spent()
     return MissionOutcome(
-        name,
-        "failed",
-        seconds=spent.seconds,
-        cpu_seconds=spent.cpu_seconds,
-        chunks=chunks,
-        error=failure.message,
-        trace=failure.trace,
+        name, "failed", seconds=spent.seconds, cpu_seconds=spent.cpu_seconds, chunks=chunks,
+        error=failure.message, trace=failure.trace,
     )
 
 
@@ -220,10 +211,8 @@ class ChunkDone:
 
 
 def cut_chunks(
-    frames: Sequence[tuple[int, int, Camera | None]],
-    chunk_frames: int,
-    start_ns: int | None = None,
-    end_ns: int | None = None,
+    frames: Sequence[tuple[int, int, Camera | None]], chunk_frames: int,
+    start_ns: int | None = None, end_ns: int | None = None,
 ) -> tuple[ChunkSpec, ...]:
     """Runs of ``chunk_frames`` frames ``(log_time_ns, stamp_ns, camera)`` as time ranges.
 
@@ -282,8 +271,7 @@ def planned_frames(frames: Iterable[Frame], chunk: ChunkSpec, mission: Path) -> 
     if want is not None:
         raise LocalizationError(
             f"chunk {chunk.index}: the frame at log_time {want[0][0]} ns is gone on rereading",
-            path=mission,
-            hint="was the recording changed while the campaign ran? rerun it",
+            path=mission, hint="was the recording changed while the campaign ran? rerun it",
         )
 
 
@@ -311,12 +299,7 @@ def torch_threads(n: int) -> Iterator[None]:
 def localizer(job: MissionJob, parts: MapParts) -> Localizer:
     check_compatible(parts.the_map, job.recipe)
     return Localizer.from_parts(
-        job.recipe,
-        parts.the_map,
-        parts.index,
-        mission=job.mission,
-        cache_dir=job.cache_dir,
-        quiet=True,
+        job.recipe, parts.the_map, parts.index, mission=job.mission, cache_dir=job.cache_dir, quiet=True
     )
 
 
@@ -329,21 +312,14 @@ def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> Mission
             loc = localizer(job, parts)
             timings = Timings()
             cache_path = job.cache_dir / feature_cache_name(job.recipe)
-            with (
-                job.options.open(job.mission) as rec,
-                loc.feature_cache(cache_path, overwrite=job.overwrite) as cache,
-            ):
+            with job.options.open(job.mission) as rec, loc.feature_cache(cache_path, overwrite=job.overwrite) as cache:
                 phase = localize_frames(loc, rec.frames(), cache, mission=job.mission, quiet=quiet)
                 if not phase.frames:
-                    raise LocalizationError(
-                        "the mission recording has no camera frames", path=job.mission
-                    )
+                    raise LocalizationError("the mission recording has no camera frames", path=job.mission)
                 for stage, seconds in phase.timings_s.items():
                     timings.add(stage, seconds)
                 source = WindowedFeatures([(cache, q.name) for q in phase.frames])
-                plane = plane_inputs_for(
-                    job.recipe, phase.frames, [cache.path] * len(phase.frames), rec
-                )
+                plane = plane_inputs_for(job.recipe, phase.frames, [cache.path] * len(phase.frames), rec)
                 report: dict[str, Any] = {}
                 sequential = sequential_phase(
                     loc, phase.frames, phase.states, source, quiet=quiet, plane=plane, report=report
@@ -351,14 +327,8 @@ def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> Mission
                 for stage, seconds in sequential.items():
                     timings.add(stage, seconds)
                 result = finish_localization(
-                    loc,
-                    phase.frames,
-                    phase.states,
-                    job.output,
-                    mission=job.mission,
-                    map_dir=parts.map_dir,
-                    timings=timings,
-                    copy_input=rec if job.copy_input else None,
+                    loc, phase.frames, phase.states, job.output, mission=job.mission,
+                    map_dir=parts.map_dir, timings=timings, copy_input=rec if job.copy_input else None,
                     stages=report,
                 )
             return complete(job, result, watch.spent(), chunks=0)
@@ -387,16 +357,11 @@ def localize_chunk(job: MissionJob, parts: MapParts, chunk: ChunkSpec) -> ChunkD
             job.chunk_cache_dir.mkdir(parents=True, exist_ok=True)
             loc = localizer(job, parts)
             cache_path = job.chunk_cache_dir / feature_cache_name(job.recipe, chunk=chunk.index)
-            with (
-                chunk_options(job.options, chunk).open(job.mission) as rec,
-                loc.feature_cache(cache_path, overwrite=job.overwrite) as cache,
-            ):
+            with chunk_options(job.options, chunk).open(job.mission) as rec, loc.feature_cache(
+                cache_path, overwrite=job.overwrite
+            ) as cache:
                 phase = localize_frames(
-                    loc,
-                    planned_frames(rec.frames(), chunk, job.mission),
-                    cache,
-                    mission=job.mission,
-                    quiet=True,
+                    loc, planned_frames(rec.frames(), chunk, job.mission), cache, mission=job.mission, quiet=True
                 )
         return ChunkDone(phase, watch.spent())
     except Exception as err:
@@ -413,12 +378,7 @@ def finish_mission(
         before = before + c.spent if isinstance(c, ChunkDone) else before
     for k, chunk in enumerate(chunks):
         if isinstance(chunk, Failure):
-            return failed(
-                job.name,
-                Failure(f"chunk {k}: {chunk.message}", chunk.trace),
-                spent=before,
-                chunks=len(chunks),
-            )
+            return failed(job.name, Failure(f"chunk {k}: {chunk.message}", chunk.trace), spent=before, chunks=len(chunks))
     done = [c for c in chunks if isinstance(c, ChunkDone)]
     try:
         with torch_threads(job.threads):
@@ -430,36 +390,21 @@ def finish_mission(
             frames, states, source = merge_phases([c.phase for c in done])
             try:
                 if not frames:
-                    raise LocalizationError(
-                        "the mission recording has no camera frames", path=job.mission
-                    )
+                    raise LocalizationError("the mission recording has no camera frames", path=job.mission)
                 plane = None
                 if job.recipe.plane.mode != "off":
                     feature_files = [c.phase.feature_file for c in done for _ in c.phase.frames]
                     with job.options.open(job.mission) as rec_imu:
                         plane = plane_inputs_for(job.recipe, frames, feature_files, rec_imu)
                 report: dict[str, Any] = {}
-                sequential = sequential_phase(
-                    loc, frames, states, source, quiet=True, plane=plane, report=report
-                )
+                sequential = sequential_phase(loc, frames, states, source, quiet=True, plane=plane, report=report)
                 for stage, seconds in sequential.items():
                     timings.add(stage, seconds)
                 with contextlib.ExitStack() as stack:
-                    rec = (
-                        stack.enter_context(job.options.open(job.mission))
-                        if job.copy_input
-                        else None
-                    )
+                    rec = stack.enter_context(job.options.open(job.mission)) if job.copy_input else None
                     result = finish_localization(
-                        loc,
-                        frames,
-                        states,
-                        job.output,
-                        mission=job.mission,
-                        map_dir=parts.map_dir,
-                        timings=timings,
-                        copy_input=rec,
-                        stages=report,
+                        loc, frames, states, job.output, mission=job.mission, map_dir=parts.map_dir,
+                        timings=timings, copy_input=rec, stages=report,
                     )
             finally:
                 source.close()
@@ -477,23 +422,12 @@ def complete(job: MissionJob, result: Localization, spent: Spent, *, chunks: int
         evaluate_files(result.output, job.ground_truth, job.out_dir)
         doc = json.loads((job.out_dir / "eval.json").read_text())
         recall = [
-            {
-                "translation_m": r["translation_m"],
-                "rotation_deg": r["rotation_deg"],
-                "recall": r["recall"],
-            }
+            {"translation_m": r["translation_m"], "rotation_deg": r["rotation_deg"], "recall": r["recall"]}
             for r in doc["recall"]
         ]
     outcome = MissionOutcome(
-        job.name,
-        "done",
-        frames=result.num_frames,
-        counts=dict(result.counts),
-        recall=recall,
-        seconds=spent.seconds,
-        cpu_seconds=spent.cpu_seconds,
-        chunks=chunks,
-        timings_s=dict(result.timings_s),
+        job.name, "done", frames=result.num_frames, counts=dict(result.counts), recall=recall,
+        seconds=spent.seconds, cpu_seconds=spent.cpu_seconds, chunks=chunks, timings_s=dict(result.timings_s),
     )
     write_marker(job, outcome)
     return outcome

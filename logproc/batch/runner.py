@@ -34,9 +34,7 @@ def prepare_map(campaign: Campaign, *, quiet: bool = False) -> tuple[Path, bool]
     from logproc.pipeline import build_map
 
     assert spec.recording is not None
-    built = build_map(
-        spec.recording, campaign.out_dir / "map", campaign.recipe, spec.options, quiet=quiet
-    )
+    built = build_map(spec.recording, campaign.out_dir / "map", campaign.recipe, spec.options, quiet=quiet)
     return built.map_dir, built.reused
 
 
@@ -70,15 +68,11 @@ def run_campaign(
     outcomes: dict[str, MissionOutcome] = {}
     jobs: list[MissionJob] = []
     for mission in campaign.missions:
-        fingerprint = mission_fingerprint(
-            mission, parts.fingerprint, copy_input=campaign.copy_input
-        )
+        fingerprint = mission_fingerprint(mission, parts.fingerprint, copy_input=campaign.copy_input)
         mission_dir = out / mission.name
         previous = None if overwrite else read_marker(mission_dir, fingerprint)
         if previous is not None:
-            outcomes[mission.name] = dataclasses.replace(
-                previous, status="skipped", seconds=0.0, cpu_seconds=0.0
-            )
+            outcomes[mission.name] = dataclasses.replace(previous, status="skipped", seconds=0.0, cpu_seconds=0.0)
             continue
         # A marker left from another configuration must not survive a failed rerun.
         (mission_dir / DONE_MARKER).unlink(missing_ok=True)
@@ -99,18 +93,12 @@ def run_campaign(
         )
     if jobs:
         config = ExecutorConfig(
-            address=address,
-            num_cpus=num_cpus,
-            cpus_per_task=campaign.cpus_per_task,
-            gpus_per_task=campaign.gpus_per_task,
-            max_retries=campaign.max_retries,
-            quiet=quiet,
+            address=address, num_cpus=num_cpus, cpus_per_task=campaign.cpus_per_task,
+            gpus_per_task=campaign.gpus_per_task, max_retries=campaign.max_retries, quiet=quiet,
         )
         runner = executor_cls(config)
         try:
-            with Progress(
-                f"batch {campaign.name}", total=len(jobs), unit="missions", quiet=quiet
-            ) as progress:
+            with Progress(f"batch {campaign.name}", total=len(jobs), unit="missions", quiet=quiet) as progress:
 
                 def report(outcome: MissionOutcome) -> None:
                     note = f"{outcome.name}: {outcome.status}"
@@ -147,8 +135,7 @@ def _checked(outcome: MissionOutcome, mission_dir: Path) -> MissionOutcome:
                 f"{mission_dir / OUTPUT_NAME}: written by a worker but not visible to the driver "
                 "(put the campaign's inputs and out_dir on storage shared by every node)"
             ),
-            spent=Spent(outcome.seconds, outcome.cpu_seconds),
-            chunks=outcome.chunks,
+            spent=Spent(outcome.seconds, outcome.cpu_seconds), chunks=outcome.chunks,
         )
     if outcome.status == "failed" and outcome.trace:
         write_atomic(mission_dir / "traceback.txt", outcome.trace)

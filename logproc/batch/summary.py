@@ -78,18 +78,7 @@ def summary_markdown(result: CampaignResult) -> str:
     thresholds = {_thresholds(o.recall) for o in result.outcomes if o.recall}
     shared = next(iter(thresholds)) if len(thresholds) == 1 else None
     recall_head = f"recall % ({shared})" if shared else "recall %"
-    head = [
-        "mission",
-        "status",
-        "frames",
-        "localized",
-        *STATUSES,
-        recall_head,
-        "chunks",
-        "s",
-        "cpu s",
-        "error",
-    ]
+    head = ["mission", "status", "frames", "localized", *STATUSES, recall_head, "chunks", "s", "cpu s", "error"]
     lines = [
         f"# Campaign {result.name}",
         "",
@@ -98,9 +87,7 @@ def summary_markdown(result: CampaignResult) -> str:
         f"{result.wall_s:.1f} s; map {result.map_dir}{' (reused)' if result.map_reused else ''}.",
         "",
         "| " + " | ".join(head) + " |",
-        "|"
-        + "|".join("---" if i < 2 or i == len(head) - 1 else "---:" for i in range(len(head)))
-        + "|",
+        "|" + "|".join("---" if i < 2 or i == len(head) - 1 else "---:" for i in range(len(head))) + "|",
     ]
     for o in result.outcomes:
         if o.recall:
@@ -110,15 +97,8 @@ def summary_markdown(result: CampaignResult) -> str:
             recall = "–"
         counts = [str(o.counts.get(s, 0)) if o.frames else "–" for s in STATUSES]
         row = [
-            o.name,
-            o.status,
-            str(o.frames) if o.frames else "–",
-            str(o.localized) if o.frames else "–",
-            *counts,
-            recall,
-            str(o.chunks) if o.chunks else "–",
-            f"{o.seconds:.1f}",
-            f"{o.cpu_seconds:.1f}",
+            o.name, o.status, str(o.frames) if o.frames else "–", str(o.localized) if o.frames else "–",
+            *counts, recall, str(o.chunks) if o.chunks else "–", f"{o.seconds:.1f}", f"{o.cpu_seconds:.1f}",
             _cell(o.error or ""),
         ]
         lines.append("| " + " | ".join(row) + " |")

@@ -32,36 +32,18 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "export": ("export", "export poses of a topic as TUM, KITTI, COLMAP or CSV"),
     "map": ("map", "build a map (3-D points, features, retrieval) from a posed mapping recording"),
     "map-info": ("map_info", "show a map's frames, points, track length, reprojection error"),
-    "localize": (
-        "localize",
-        "localize every frame of a mission against a map; write the output MCAP",
-    ),
+    "localize": ("localize", "localize every frame of a mission against a map; write the output MCAP"),
     "run": ("run", "map -> localize -> eval (-> viewer) for a map and a mission recording"),
-    "demo": (
-        "demo",
-        "the built-in example: simulate an underwater mission, map, localize, evaluate",
-    ),
+    "demo": ("demo", "the built-in example: simulate an underwater mission, map, localize, evaluate"),
     "view": ("view", "show results (output MCAP, map, GT, IMU) in Rerun or save them as .rrd"),
     "eval": ("eval", "score estimated poses against ground truth (recall, errors, APE/RPE, plots)"),
     "bench": ("bench", "run configurations on every benchmark case and print the results table"),
     "features": ("features", "extract local features of a recording into a resumable HDF5 cache"),
     "match": ("match", "match frame pairs of one or two recordings: matches, inliers, timing"),
-    "enhancer": (
-        "enhancer",
-        "train the self-supervised image enhancer on recordings (or show one)",
-    ),
-    "enhance": (
-        "enhance",
-        "write a recording's images enhanced (learned or CLAHE) as a new channel",
-    ),
-    "synth": (
-        "synth",
-        "simulate a survey + a mission (underwater, planetary, indoor) with exact GT",
-    ),
-    "batch": (
-        "batch",
-        "localize and evaluate every mission of a campaign against one map, locally or on Ray",
-    ),
+    "enhancer": ("enhancer", "train the self-supervised image enhancer on recordings (or show one)"),
+    "enhance": ("enhance", "write a recording's images enhanced (learned or CLAHE) as a new channel"),
+    "synth": ("synth", "simulate a survey + a mission (underwater, planetary, indoor) with exact GT"),
+    "batch": ("batch", "localize and evaluate every mission of a campaign against one map, locally or on Ray"),
 }
 
 

@@ -34,9 +34,7 @@ def add_recording_options(parser: argparse.ArgumentParser, *, poses: bool = Fals
     _add_recording_options(parser)
     if poses:
         parser.add_argument(
-            "--poses",
-            type=Path,
-            metavar="FILE.tum",
+            "--poses", type=Path, metavar="FILE.tum",
             help="map poses from a TUM file (t tx ty tz qx qy qz qw, world_from_cam) instead of a topic",
         )
 
@@ -49,9 +47,7 @@ def recording_options(args: argparse.Namespace) -> RecordingOptions:
         try:
             start, end = (parse_seconds(str(v)) for v in args.time_range)
         except ValueError as err:
-            raise RecordingError(
-                f"--time-range needs two times in seconds, got {args.time_range}"
-            ) from err
+            raise RecordingError(f"--time-range needs two times in seconds, got {args.time_range}") from err
     tf = getattr(args, "tf_frames", None)
     return RecordingOptions(
         camera_topic=args.camera_topic,

@@ -12,33 +12,22 @@ HELP = "localize and evaluate every mission of a campaign (TOML) against one map
 def configure(parser: argparse.ArgumentParser) -> None:
     from logproc.batch.executors import EXECUTORS
 
+    parser.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml", help="campaign file: a map and [[missions]]")
     parser.add_argument(
-        "campaign", type=Path, metavar="CAMPAIGN.toml", help="campaign file: a map and [[missions]]"
-    )
-    parser.add_argument(
-        "--executor",
-        choices=list(EXECUTORS),
-        default="local",
+        "--executor", choices=list(EXECUTORS), default="local",
         help="local: in this process, one mission after the other; ray: one task per mission (or chunk) on Ray",
     )
     parser.add_argument(
-        "--address",
-        metavar="ADDR",
+        "--address", metavar="ADDR",
         help="Ray cluster to join (auto, HOST:6379 or ray://HOST:10001); default: start a local instance",
     )
+    parser.add_argument("--num-cpus", type=int, metavar="N", help="CPUs of the local Ray instance (default: all)")
     parser.add_argument(
-        "--num-cpus", type=int, metavar="N", help="CPUs of the local Ray instance (default: all)"
-    )
-    parser.add_argument(
-        "--chunk-frames",
-        type=int,
-        metavar="N",
+        "--chunk-frames", type=int, metavar="N",
         help="cut each mission into runs of N frames localized in parallel (0: whole missions; "
         "default: the campaign's chunk_frames)",
     )
-    parser.add_argument(
-        "--overwrite", action="store_true", help="redo missions already done (and their caches)"
-    )
+    parser.add_argument("--overwrite", action="store_true", help="redo missions already done (and their caches)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,21 +39,13 @@ def run(args: argparse.Namespace) -> int:
         raise BatchError("--address is for --executor ray")
     campaign = load_campaign(args.campaign)
     result = run_campaign(
-        campaign,
-        args.executor,
-        address=args.address,
-        num_cpus=args.num_cpus,
-        chunk_frames=args.chunk_frames,
-        overwrite=args.overwrite,
-        quiet=args.quiet,
+        campaign, args.executor, address=args.address, num_cpus=args.num_cpus,
+        chunk_frames=args.chunk_frames, overwrite=args.overwrite, quiet=args.quiet,
     )
     sys.stdout.write(summary_markdown(result))
     print(f"summary: {result.out_dir / 'summary.md'}, {result.out_dir / 'summary.json'}")
     if result.failed:
         names = ", ".join(o.name for o in result.failed)
-        print(
-            f"logproc: {len(result.failed)} of {len(result.outcomes)} missions failed: {names}",
-            file=sys.stderr,
-        )
+        print(f"logproc: {len(result.failed)} of {len(result.outcomes)} missions failed: {names}", file=sys.stderr)
         return 1
     return 0

@@ -17,65 +17,32 @@ def configure(parser: argparse.ArgumentParser) -> None:
     from logproc.eval.bench import DEFAULT_RECIPES_DIR, DEFAULT_RESULTS, DEFAULT_WORK_DIR
     from logproc.eval.manifest import BENCH_DIR_ENV
 
-    parser.add_argument(
-        "--bench-dir",
-        type=Path,
-        default=None,
-        help=f"folder with manifest.json (default: ${BENCH_DIR_ENV}, else ../shared/bench)",
-    )
-    parser.add_argument(
-        "--configs",
-        type=_csv,
-        default=["all"],
-        metavar="A,B,...",
-        help="configurations: gt, file:PATTERN ({case} replaced), recipe names, "
-        "'recipes' (every recipe) or 'all' (gt + every recipe; the default)",
-    )
-    parser.add_argument(
-        "--cases",
-        type=_csv,
-        default=None,
-        metavar="A,B,...",
-        help="only these cases (default: every accuracy case)",
-    )
-    parser.add_argument(
-        "--recipes-dir",
-        type=Path,
-        default=DEFAULT_RECIPES_DIR,
-        help="where recipe configurations are found (default: recipes/)",
-    )
-    parser.add_argument(
-        "--work-dir",
-        type=Path,
-        default=DEFAULT_WORK_DIR,
-        help="per-run outputs, one folder per configuration and case "
-        "(default: benchmarks/results/tmp/bench)",
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=DEFAULT_RESULTS,
-        help="results JSON; the table goes beside it as .md "
-        "(default: benchmarks/results/eval_bench.json)",
-    )
+    parser.add_argument("--bench-dir", type=Path, default=None,
+                        help=f"folder with manifest.json (default: ${BENCH_DIR_ENV}, else "
+                        "../shared/bench)")
+    parser.add_argument("--configs", type=_csv, default=["all"], metavar="A,B,...",
+                        help="configurations: gt, file:PATTERN ({case} replaced), recipe names, "
+                        "'recipes' (every recipe) or 'all' (gt + every recipe; the default)")
+    parser.add_argument("--cases", type=_csv, default=None, metavar="A,B,...",
+                        help="only these cases (default: every accuracy case)")
+    parser.add_argument("--recipes-dir", type=Path, default=DEFAULT_RECIPES_DIR,
+                        help="where recipe configurations are found (default: recipes/)")
+    parser.add_argument("--work-dir", type=Path, default=DEFAULT_WORK_DIR,
+                        help="per-run outputs, one folder per configuration and case "
+                        "(default: benchmarks/results/tmp/bench)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_RESULTS,
+                        help="results JSON; the table goes beside it as .md "
+                        "(default: benchmarks/results/eval_bench.json)")
     parser.add_argument("--plots", action="store_true", help="write each run's plots")
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="delete each run's folder first (recomputes cached pipeline work)",
-    )
-    parser.add_argument(
-        "--timeout-s", type=float, default=3600.0, help="per-run time limit (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--collect",
-        action="store_true",
-        help="build the table from the runs already in --work-dir (e.g. of a "
-        "stopped bench), run nothing",
-    )
-    parser.add_argument(
-        "--list", action="store_true", help="list the configurations and cases, run nothing"
-    )
+    parser.add_argument("--overwrite", action="store_true",
+                        help="delete each run's folder first (recomputes cached pipeline work)")
+    parser.add_argument("--timeout-s", type=float, default=3600.0,
+                        help="per-run time limit (default: %(default)s)")
+    parser.add_argument("--collect", action="store_true",
+                        help="build the table from the runs already in --work-dir (e.g. of a "
+                        "stopped bench), run nothing")
+    parser.add_argument("--list", action="store_true",
+                        help="list the configurations and cases, run nothing")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,13 +65,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     configs = expand_configurations(args.configs, args.recipes_dir)
     if args.collect:
-        results = collect_bench(
-            manifest,
-            configs,
-            cases=args.cases,
-            recipes_dir=args.recipes_dir,
-            work_dir=args.work_dir,
-        )
+        results = collect_bench(manifest, configs, cases=args.cases, recipes_dir=args.recipes_dir, work_dir=args.work_dir)
         sys.stdout.write(results.table())
         json_path, md_path = write_results(results, args.out)
         if not args.quiet:

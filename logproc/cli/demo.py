@@ -10,9 +10,7 @@ HELP = "the built-in example: simulate an underwater mission, map, localize, eva
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--out", type=Path, default=Path("demo_out"), help="output folder (default demo_out)"
-    )
+    parser.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder (default demo_out)")
     parser.add_argument("--frames", type=int, default=40, help="frames per pass (map and mission)")
     parser.add_argument("--size", default="480x360", metavar="WxH", help="image size")
     parser.add_argument("--seed", type=int, default=0)
@@ -40,24 +38,16 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(text, file=sys.stderr)
 
-    say(
-        f"demo: simulating an underwater site, {args.frames} survey + {args.frames} mission frames at {width}x{height}"
-    )
+    say(f"demo: simulating an underwater site, {args.frames} survey + {args.frames} mission frames at {width}x{height}")
     sim = simulate(
-        SynthConfig(
-            env="underwater", frames=args.frames, width=width, height=height, seed=args.seed
-        ),
-        out / "sim",
-        overwrite=args.overwrite,
-        quiet=args.quiet,
+        SynthConfig(env="underwater", frames=args.frames, width=width, height=height, seed=args.seed),
+        out / "sim", overwrite=args.overwrite, quiet=args.quiet,
     )
     say("demo: building the map from the survey (poses from its /gt/camera_pose topic)")
     built = build_map(sim.map_path, out / "map", recipe, overwrite=args.overwrite, quiet=args.quiet)
     s = built.statistics
-    print(
-        f"map: {s.num_frames} frames, {s.num_points} points, mean track length {s.mean_track_length:.2f}, "
-        f"reprojection error {s.mean_reprojection_error_px:.3f} px -> {out / 'map'}"
-    )
+    print(f"map: {s.num_frames} frames, {s.num_points} points, mean track length {s.mean_track_length:.2f}, "
+          f"reprojection error {s.mean_reprojection_error_px:.3f} px -> {out / 'map'}")
     observer = None
     if args.rrd:
         from logproc.viz.log import RerunLogger
@@ -66,22 +56,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         say("demo: localizing the mission")
         loc = localize(
-            sim.mission_path,
-            out / "map",
-            out / "localized.mcap",
-            recipe,
-            copy_input=True,
-            overwrite=args.overwrite,
-            quiet=args.quiet,
-            observer=observer,
+            sim.mission_path, out / "map", out / "localized.mcap", recipe,
+            copy_input=True, overwrite=args.overwrite, quiet=args.quiet, observer=observer,
         )
     finally:
         if observer is not None:
             observer.close()
     print_summary(loc)
     sys.stdout.write(evaluate_files(loc.output, sim.mission_gt_tum, out))
-    print(
-        f"\nopen the annotated recording {loc.output} in Foxglove, or run "
-        f"`logproc view {loc.output} --map {out / 'map'} --gt {sim.mission_gt_tum} --rrd demo.rrd`"
-    )
+    print(f"\nopen the annotated recording {loc.output} in Foxglove, or run "
+          f"`logproc view {loc.output} --map {out / 'map'} --gt {sim.mission_gt_tum} --rrd demo.rrd`")
     return 0

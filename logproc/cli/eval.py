@@ -16,76 +16,37 @@ def _threshold(text: str) -> tuple[float, float]:
     try:
         t, r = (float(v) for v in text.split(","))
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"{text!r} is not METRES,DEGREES (e.g. 0.1,5)") from err
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not METRES,DEGREES (e.g. 0.1,5)"
+        ) from err
     return t, r
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "est",
-        type=Path,
-        metavar="EST",
-        help="estimate: an output recording (/logproc/camera_pose) or a TUM file",
-    )
-    parser.add_argument(
-        "--gt",
-        type=Path,
-        required=True,
-        help="ground truth: a TUM file or a recording with a pose topic",
-    )
-    parser.add_argument(
-        "--gt-topic",
-        default=None,
-        help="pose topic of a GT recording (default: the reader's choice)",
-    )
-    parser.add_argument(
-        "--est-topic",
-        default="/logproc/camera_pose",
-        help="pose topic of an EST recording (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--thresholds",
-        nargs="+",
-        type=_threshold,
-        metavar="T,R",
-        help="(metres,degrees) pairs; default: the bench case's, else 0.1,5 0.5,15",
-    )
-    parser.add_argument(
-        "--t-max-diff",
-        type=float,
-        default=0.001,
-        metavar="S",
-        help="association tolerance in seconds (default: %(default)s)",
-    )
-    parser.add_argument(
-        "--t-offset",
-        type=float,
-        default=0.0,
-        metavar="S",
-        help="seconds added to the estimate stamps (default: 0)",
-    )
-    parser.add_argument(
-        "--align",
-        choices=("none", "se3", "sim3"),
-        default="none",
-        help="Umeyama alignment of the estimate (default: none, the map frame is the GT frame)",
-    )
-    parser.add_argument(
-        "--rpe-delta",
-        type=int,
-        default=1,
-        metavar="N",
-        help="RPE step in associated frames (default: 1)",
-    )
+    parser.add_argument("est", type=Path, metavar="EST",
+                        help="estimate: an output recording (/logproc/camera_pose) or a TUM file")
+    parser.add_argument("--gt", type=Path, required=True,
+                        help="ground truth: a TUM file or a recording with a pose topic")
+    parser.add_argument("--gt-topic", default=None,
+                        help="pose topic of a GT recording (default: the reader's choice)")
+    parser.add_argument("--est-topic", default="/logproc/camera_pose",
+                        help="pose topic of an EST recording (default: %(default)s)")
+    parser.add_argument("--thresholds", nargs="+", type=_threshold, metavar="T,R",
+                        help="(metres,degrees) pairs; default: the bench case's, else 0.1,5 0.5,15")
+    parser.add_argument("--t-max-diff", type=float, default=0.001, metavar="S",
+                        help="association tolerance in seconds (default: %(default)s)")
+    parser.add_argument("--t-offset", type=float, default=0.0, metavar="S",
+                        help="seconds added to the estimate stamps (default: 0)")
+    parser.add_argument("--align", choices=("none", "se3", "sim3"), default="none",
+                        help="Umeyama alignment of the estimate (default: none, the map frame "
+                        "is the GT frame)")
+    parser.add_argument("--rpe-delta", type=int, default=1, metavar="N",
+                        help="RPE step in associated frames (default: 1)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the report as JSON")
     parser.add_argument("--markdown", type=Path, metavar="FILE", help="write the markdown tables")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write PNG plots into DIR")
-    parser.add_argument(
-        "--plot-plane",
-        choices=("auto", "xy", "xz", "yz"),
-        default="auto",
-        help="world plane of the top-down plot (default: drop the flattest axis)",
-    )
+    parser.add_argument("--plot-plane", choices=("auto", "xy", "xz", "yz"), default="auto",
+                        help="world plane of the top-down plot (default: drop the flattest axis)")
 
 
 def run(args: argparse.Namespace) -> int:

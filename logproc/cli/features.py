@@ -66,9 +66,7 @@ def add_reading_options(parser: argparse.ArgumentParser) -> None:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "recording", type=Path, help="recording (MCAP, ROS 1 bag, ROS 2 bag folder)"
-    )
+    parser.add_argument("recording", type=Path, help="recording (MCAP, ROS 1 bag, ROS 2 bag folder)")
     add_extractor_options(parser)
     add_reading_options(parser)
     parser.add_argument(
@@ -79,9 +77,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="feature cache (default: ./<recording>.features-<config>.h5)",
     )
     parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="start the cache afresh (default: resume, skip done frames)",
+        "--overwrite", action="store_true", help="start the cache afresh (default: resume, skip done frames)"
     )
 
 
@@ -99,9 +95,7 @@ def run(args: argparse.Namespace) -> int:
     seconds = 0.0
     cached = 0
     with (
-        open_recording(
-            args.recording, camera_topic=args.camera_topic, every_nth=args.every_nth
-        ) as rec,
+        open_recording(args.recording, camera_topic=args.camera_topic, every_nth=args.every_nth) as rec,
         FeatureCache(
             output,
             config_fingerprint(config),
@@ -124,9 +118,7 @@ def run(args: argparse.Namespace) -> int:
             counts.append(len(features))
             progress.advance()
         total = len(cache)
-    print(
-        f"{output}: {total} frames ({len(counts)} extracted, {cached} already cached), {config.label}"
-    )
+    print(f"{output}: {total} frames ({len(counts)} extracted, {cached} already cached), {config.label}")
     if counts:
         print(
             f"keypoints per frame: mean {sum(counts) / len(counts):.0f}, min {min(counts)}, "

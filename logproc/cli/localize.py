@@ -18,24 +18,14 @@ HELP = "localize every camera frame of a mission recording against a map; write 
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "mission", type=Path, help="mission recording: MCAP, ROS 1 .bag or ROS 2 bag folder"
-    )
-    parser.add_argument(
-        "--map", type=Path, required=True, metavar="MAP_DIR", help="map built by `logproc map`"
-    )
-    parser.add_argument(
-        "-o", "--output", type=Path, required=True, metavar="OUT.mcap", help="output MCAP"
-    )
+    parser.add_argument("mission", type=Path, help="mission recording: MCAP, ROS 1 .bag or ROS 2 bag folder")
+    parser.add_argument("--map", type=Path, required=True, metavar="MAP_DIR", help="map built by `logproc map`")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.mcap", help="output MCAP")
     add_recipe_option(parser)
     add_recording_options(parser)
     add_viewer_arguments(parser, rerun_flag=True)
-    parser.add_argument(
-        "--copy-input", action="store_true", help="copy every input channel into the output"
-    )
-    parser.add_argument(
-        "--cache-dir", type=Path, help="caches (default: OUT.mcap.cache beside the output)"
-    )
+    parser.add_argument("--copy-input", action="store_true", help="copy every input channel into the output")
+    parser.add_argument("--cache-dir", type=Path, help="caches (default: OUT.mcap.cache beside the output)")
     parser.add_argument("--overwrite", action="store_true", help="redo everything, ignoring caches")
 
 
@@ -45,16 +35,9 @@ def run(args: argparse.Namespace) -> int:
     observer = observer_from(args, f"localize {args.mission.name}")
     try:
         loc = localize(
-            args.mission,
-            args.map,
-            args.output,
-            recipe_from(args),
-            recording_options(args),
-            copy_input=args.copy_input,
-            cache_dir=args.cache_dir,
-            overwrite=args.overwrite,
-            quiet=args.quiet,
-            observer=observer,
+            args.mission, args.map, args.output, recipe_from(args), recording_options(args),
+            copy_input=args.copy_input, cache_dir=args.cache_dir, overwrite=args.overwrite,
+            quiet=args.quiet, observer=observer,
         )
     finally:
         if observer is not None:
@@ -69,8 +52,6 @@ def print_summary(loc: object) -> None:
     assert isinstance(loc, Localization)
     n = max(1, loc.num_frames)
     counts = ", ".join(f"{k} {v}" for k, v in loc.counts.items())
-    print(
-        f"localized {loc.num_frames - loc.counts.get('failed', 0)}/{loc.num_frames} frames ({counts}) -> {loc.output}"
-    )
+    print(f"localized {loc.num_frames - loc.counts.get('failed', 0)}/{loc.num_frames} frames ({counts}) -> {loc.output}")
     stages = ", ".join(f"{k} {v / n:.3f}" for k, v in loc.timings_s.items())
     print(f"  seconds per frame: {stages}; total {sum(loc.timings_s.values()) / n:.3f}")

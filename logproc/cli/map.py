@@ -19,12 +19,8 @@ HELP = "build a map (3-D points, features, retrieval) from a posed mapping recor
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "recording", type=Path, help="mapping recording: MCAP, ROS 1 .bag or ROS 2 bag folder"
-    )
-    parser.add_argument(
-        "-o", "--output", type=Path, required=True, metavar="MAP_DIR", help="map directory"
-    )
+    parser.add_argument("recording", type=Path, help="mapping recording: MCAP, ROS 1 .bag or ROS 2 bag folder")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="MAP_DIR", help="map directory")
     add_recipe_option(parser)
     add_recording_options(parser, poses=True)
     add_viewer_arguments(parser, rerun_flag=True)
@@ -43,14 +39,8 @@ def run(args: argparse.Namespace) -> int:
     observer = observer_from(args, f"map {args.recording.name}")
     try:
         built = build_map(
-            args.recording,
-            args.output,
-            recipe_from(args),
-            recording_options(args),
-            overwrite=args.overwrite,
-            quiet=args.quiet,
-            observer=observer,
-            sfm=args.sfm,
+            args.recording, args.output, recipe_from(args), recording_options(args),
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer, sfm=args.sfm,
         )
     finally:
         if observer is not None:

@@ -29,22 +29,11 @@ def run(args: argparse.Namespace) -> int:
         "map_dir": str(args.map_dir),
         "frames": len(the_map.frames),
         "points": len(pts),
-        **{
-            k: stats[k]
-            for k in (
-                "mean_track_length",
-                "mean_reprojection_error_px",
-                "median_reprojection_error_px",
-                "num_observations",
-            )
-            if k in stats
-        },
+        **{k: stats[k] for k in ("mean_track_length", "mean_reprojection_error_px", "median_reprojection_error_px", "num_observations") if k in stats},
         "frames_with_points": int(sum(1 for n in seen if n > 0)),
         "points_per_frame_median": float(np.median(seen)) if seen else 0.0,
         "camera_path_extent_xyz": (hi - lo).round(4).tolist(),
-        "points_extent_xyz": (pts.max(axis=0) - pts.min(axis=0)).round(4).tolist()
-        if len(pts)
-        else [0, 0, 0],
+        "points_extent_xyz": (pts.max(axis=0) - pts.min(axis=0)).round(4).tolist() if len(pts) else [0, 0, 0],
         "extractor": the_map.config.get("features", {}).get("extractor"),
         "input": the_map.info.get("input", {}),
         "build_seconds": the_map.info.get("timings_s", {}),

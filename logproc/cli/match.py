@@ -25,39 +25,22 @@ HELP = "match frame pairs of one or two recordings: matches, RANSAC inliers, tim
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "recordings", type=Path, nargs="+", metavar="REC", help="one or two recordings"
-    )
+    parser.add_argument("recordings", type=Path, nargs="+", metavar="REC", help="one or two recordings")
     which = parser.add_mutually_exclusive_group()
     which.add_argument(
-        "--frames",
-        type=int,
-        nargs=2,
-        metavar=("I", "J"),
-        help="frame indices (default: 0 1, or 0 0 for two recordings)",
+        "--frames", type=int, nargs=2, metavar=("I", "J"), help="frame indices (default: 0 1, or 0 0 for two recordings)"
     )
-    which.add_argument(
-        "--pairs", type=Path, metavar="PAIRS.txt", help="one 'I J' pair of frame indices per line"
-    )
+    which.add_argument("--pairs", type=Path, metavar="PAIRS.txt", help="one 'I J' pair of frame indices per line")
     add_extractor_options(parser)
     add_reading_options(parser)
     g = parser.add_argument_group("matching")
     g.add_argument("--matcher", default="auto", help="auto, lighterglue, lightglue or nn-mutual")
+    g.add_argument("--min-score", type=float, default=0.1, help="glue matchers: minimum match probability")
     g.add_argument(
-        "--min-score", type=float, default=0.1, help="glue matchers: minimum match probability"
+        "--model", choices=["fundamental", "homography"], default="fundamental", help="RANSAC model for the inlier count"
     )
-    g.add_argument(
-        "--model",
-        choices=["fundamental", "homography"],
-        default="fundamental",
-        help="RANSAC model for the inlier count",
-    )
-    g.add_argument(
-        "--ransac-px", type=float, default=3.0, metavar="PX", help="RANSAC inlier threshold"
-    )
-    parser.add_argument(
-        "--json", type=Path, metavar="OUT.json", help="also write the results as JSON"
-    )
+    g.add_argument("--ransac-px", type=float, default=3.0, metavar="PX", help="RANSAC inlier threshold")
+    parser.add_argument("--json", type=Path, metavar="OUT.json", help="also write the results as JSON")
 
 
 def read_pairs(path: Path) -> list[tuple[int, int]]:
@@ -85,9 +68,7 @@ def read_pairs(path: Path) -> list[tuple[int, int]]:
     return pairs
 
 
-def read_frames(
-    path: Path, indices: set[int], args: argparse.Namespace
-) -> dict[int, NDArray[np.uint8]]:
+def read_frames(path: Path, indices: set[int], args: argparse.Namespace) -> dict[int, NDArray[np.uint8]]:
     """The images of the frames at ``indices`` (reading stops after the last one)."""
     from logproc.io import open_recording
 
@@ -150,10 +131,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = extractor_config_from(args)
     extractor = make_extractor(config)
-    matcher = make_matcher(
-        MatcherConfig(name=args.matcher, min_score=args.min_score, device=args.device),
-        extractor.name,
-    )
+    matcher = make_matcher(MatcherConfig(name=args.matcher, min_score=args.min_score, device=args.device), extractor.name)
     features: dict[tuple[int, int], Any] = {}
     extract_s: list[float] = []
 

@@ -14,35 +14,13 @@ HELP = "map -> localize -> eval (-> viewer) for a map and a mission recording"
 
 def configure(parser: argparse.ArgumentParser) -> None:
     add_recipe_option(parser)
-    parser.add_argument(
-        "recipe_file", nargs="?", help="recipe name or TOML file (same as --recipe)"
-    )
-    parser.add_argument(
-        "--map-recording", type=Path, help="posed mapping recording (or [run] map_recording)"
-    )
-    parser.add_argument(
-        "--mission", type=Path, help="mission recording (or [run] mission_recording)"
-    )
-    parser.add_argument(
-        "--gt",
-        type=Path,
-        help="mission ground truth: TUM file or recording (or [run] ground_truth)",
-    )
-    parser.add_argument(
-        "--poses",
-        type=Path,
-        metavar="FILE.tum",
-        help="map poses from a TUM file instead of a topic",
-    )
-    parser.add_argument(
-        "-o",
-        "--work-dir",
-        type=Path,
-        help="output folder (or [run] work_dir; default: run-<recipe>)",
-    )
-    parser.add_argument(
-        "--copy-input", action="store_true", help="copy every input channel into the output"
-    )
+    parser.add_argument("recipe_file", nargs="?", help="recipe name or TOML file (same as --recipe)")
+    parser.add_argument("--map-recording", type=Path, help="posed mapping recording (or [run] map_recording)")
+    parser.add_argument("--mission", type=Path, help="mission recording (or [run] mission_recording)")
+    parser.add_argument("--gt", type=Path, help="mission ground truth: TUM file or recording (or [run] ground_truth)")
+    parser.add_argument("--poses", type=Path, metavar="FILE.tum", help="map poses from a TUM file instead of a topic")
+    parser.add_argument("-o", "--work-dir", type=Path, help="output folder (or [run] work_dir; default: run-<recipe>)")
+    parser.add_argument("--copy-input", action="store_true", help="copy every input channel into the output")
     parser.add_argument("--overwrite", action="store_true", help="redo everything, ignoring caches")
     add_viewer_arguments(parser, rerun_flag=True)
 
@@ -61,10 +39,7 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(recipe.run, key)
         return (base / value) if value else None
 
-    map_rec, mission = (
-        pick(args.map_recording, "map_recording"),
-        pick(args.mission, "mission_recording"),
-    )
+    map_rec, mission = pick(args.map_recording, "map_recording"), pick(args.mission, "mission_recording")
     if map_rec is None or mission is None:
         raise RecipeError(
             "no map or mission recording given",
@@ -77,27 +52,14 @@ def run(args: argparse.Namespace) -> int:
     observer = observer_from(args, f"run {recipe.name}")
     try:
         built = build_map(
-            map_rec,
-            work / "map",
-            recipe,
-            RecordingOptions(pose_file=args.poses),
-            overwrite=args.overwrite,
-            quiet=args.quiet,
-            observer=observer,
+            map_rec, work / "map", recipe, RecordingOptions(pose_file=args.poses),
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
         )
         s = built.statistics
-        print(
-            f"map: {s.num_frames} frames, {s.num_points} points, reprojection error {s.mean_reprojection_error_px:.3f} px"
-        )
+        print(f"map: {s.num_frames} frames, {s.num_points} points, reprojection error {s.mean_reprojection_error_px:.3f} px")
         loc = localize(
-            mission,
-            work / "map",
-            work / "localized.mcap",
-            recipe,
-            copy_input=args.copy_input,
-            overwrite=args.overwrite,
-            quiet=args.quiet,
-            observer=observer,
+            mission, work / "map", work / "localized.mcap", recipe, copy_input=args.copy_input,
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
         )
     finally:
         if observer is not None:

@@ -13,71 +13,27 @@ _FORMATS = ("mcap-ros2", "mcap-protobuf", "bag1", "bag2")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--env", choices=_ENVS, default="underwater", help="environment (default underwater)"
-    )
+    parser.add_argument("--env", choices=_ENVS, default="underwater", help="environment (default underwater)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
-    parser.add_argument(
-        "--frames",
-        type=int,
-        default=60,
-        metavar="N",
-        help="frames per pass (map and mission; default 60)",
-    )
-    parser.add_argument(
-        "--size", default="640x480", metavar="WxH", help="image size WxH (default 640x480)"
-    )
+    parser.add_argument("--frames", type=int, default=60, metavar="N", help="frames per pass (map and mission; default 60)")
+    parser.add_argument("--size", default="640x480", metavar="WxH", help="image size WxH (default 640x480)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     parser.add_argument(
-        "--strength",
-        type=float,
-        default=None,
-        metavar="X",
+        "--strength", type=float, default=None, metavar="X",
         help="degradation strength: 0 clean, 1 the environment's look (default), up to 5",
     )
+    parser.add_argument("--map-strength", type=float, default=None, metavar="X", help="strength of the map pass (default: --strength)")
     parser.add_argument(
-        "--map-strength",
-        type=float,
-        default=None,
-        metavar="X",
-        help="strength of the map pass (default: --strength)",
-    )
-    parser.add_argument(
-        "--strength-variation",
-        type=float,
-        default=0.0,
-        metavar="F",
+        "--strength-variation", type=float, default=0.0, metavar="F",
         help="0-1: the mission's strength varies smoothly by up to this fraction (default 0)",
     )
-    parser.add_argument(
-        "--format",
-        dest="fmt",
-        choices=_FORMATS,
-        default="mcap-ros2",
-        help="container (default mcap-ros2)",
-    )
-    parser.add_argument(
-        "--texture", default=None, metavar="IMAGE", help="a photo to use as the ground texture"
-    )
-    parser.add_argument(
-        "--rate", type=float, default=5.0, metavar="HZ", help="camera rate, 5-20 Hz (default 5)"
-    )
-    parser.add_argument(
-        "--imu-rate", type=float, default=100.0, metavar="HZ", help="IMU rate in Hz (default 100)"
-    )
-    parser.add_argument(
-        "--mission-heading",
-        type=float,
-        default=15.0,
-        metavar="DEG",
-        help="mission heading off the survey's, degrees (default 15)",
-    )
-    parser.add_argument(
-        "--jpeg-quality", type=int, default=90, metavar="Q", help="JPEG quality (default 90)"
-    )
-    parser.add_argument(
-        "--overwrite", action="store_true", help="render again even if the outputs are up to date"
-    )
+    parser.add_argument("--format", dest="fmt", choices=_FORMATS, default="mcap-ros2", help="container (default mcap-ros2)")
+    parser.add_argument("--texture", default=None, metavar="IMAGE", help="a photo to use as the ground texture")
+    parser.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="camera rate, 5-20 Hz (default 5)")
+    parser.add_argument("--imu-rate", type=float, default=100.0, metavar="HZ", help="IMU rate in Hz (default 100)")
+    parser.add_argument("--mission-heading", type=float, default=15.0, metavar="DEG", help="mission heading off the survey's, degrees (default 15)")
+    parser.add_argument("--jpeg-quality", type=int, default=90, metavar="Q", help="JPEG quality (default 90)")
+    parser.add_argument("--overwrite", action="store_true", help="render again even if the outputs are up to date")
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -86,9 +42,7 @@ def parse_size(text: str) -> tuple[int, int]:
     try:
         width, height = (int(p) for p in parts)
     except ValueError as err:
-        raise SynthError(
-            f"bad --size {text!r}", hint="write it as WIDTHxHEIGHT, e.g. 640x480"
-        ) from err
+        raise SynthError(f"bad --size {text!r}", hint="write it as WIDTHxHEIGHT, e.g. 640x480") from err
     return width, height
 
 
@@ -114,9 +68,7 @@ def run(args: argparse.Namespace) -> int:
     )
     out = simulate(config, args.out, overwrite=args.overwrite, quiet=args.quiet)
     state = "up to date, nothing rendered" if out.skipped else "written"
-    print(
-        f"{out.out_dir}: {config.env}, {config.frames} + {config.frames} frames {width}x{height}, {state}"
-    )
+    print(f"{out.out_dir}: {config.env}, {config.frames} + {config.frames} frames {width}x{height}, {state}")
     for label, path in (
         ("map", out.map_path),
         ("mission", out.mission_path),

@@ -14,13 +14,9 @@ HELP = "show results (output MCAP, map, ground truth, IMU) in Rerun or save them
 def configure(parser: argparse.ArgumentParser) -> None:
     from logproc.viz.options import add_viewer_arguments
 
-    parser.add_argument(
-        "results", metavar="OUT.mcap", help="output MCAP of `logproc localize`/`run`"
-    )
+    parser.add_argument("results", metavar="OUT.mcap", help="output MCAP of `logproc localize`/`run`")
     parser.add_argument("--map", dest="map_dir", metavar="MAP_DIR", help="map directory to show")
-    parser.add_argument(
-        "--gt", metavar="GT", help="ground-truth camera poses (TUM, world_from_cam)"
-    )
+    parser.add_argument("--gt", metavar="GT", help="ground-truth camera poses (TUM, world_from_cam)")
     parser.add_argument(
         "--imu-from", metavar="REC", help="recording whose IMU to plot (usually the mission)"
     )
@@ -38,17 +34,13 @@ def run(args: argparse.Namespace) -> int:
 
     results = Path(args.results)
     if not results.is_file():
-        raise VizError(
-            "no such file", path=results, hint="give the output MCAP of `logproc localize`"
-        )
+        raise VizError("no such file", path=results, hint="give the output MCAP of `logproc localize`")
     for name in ("map_dir", "gt", "imu_from", "images_from"):
         value = getattr(args, name)
         if value is not None and not Path(value).exists():
             raise VizError("no such file or directory", path=value)
     if args.rrd is not None and Path(args.rrd).resolve() == results.resolve():
-        raise VizError(
-            "the .rrd would overwrite the input", path=args.rrd, hint="pick another --rrd path"
-        )
+        raise VizError("the .rrd would overwrite the input", path=args.rrd, hint="pick another --rrd path")
     logger = logger_from_args(args, recording_name=results.name)
     if logger is None:
         raise VizError(

@@ -63,9 +63,7 @@ def umeyama(source_xyz: FloatArray, target_xyz: FloatArray, *, with_scale: bool)
     if np.linalg.det(u) * np.linalg.det(vt) < 0:
         s[2, 2] = -1.0
     rotation = u @ s @ vt
-    scale = (
-        float(np.trace(np.diag(d) @ s) / np.mean(np.sum(src_c**2, axis=1))) if with_scale else 1.0
-    )
+    scale = float(np.trace(np.diag(d) @ s) / np.mean(np.sum(src_c**2, axis=1))) if with_scale else 1.0
     translation = mu_dst - scale * rotation @ mu_src
     return Alignment("sim3" if with_scale else "se3", rotation, translation, scale)
 

@@ -103,14 +103,7 @@ class RecipeConfiguration:
             ) from err
         # Recipes that differ only after mapping share the case's map (named by its config).
         maps = work_dir.parent.parent / "_maps" / case.name
-        run = run_case(
-            case.map_recording,
-            case.query_recording,
-            self.recipe,
-            work_dir,
-            quiet=quiet,
-            map_root=maps,
-        )
+        run = run_case(case.map_recording, case.query_recording, self.recipe, work_dir, quiet=quiet, map_root=maps)
         return CaseOutput(Path(run.output), {k: float(v) for k, v in run.timings_s.items()})
 
 
@@ -235,13 +228,8 @@ def run_one(
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         status, maxrss_kib, timed_out = _wait(proc, timeout_s)
     wall = time.perf_counter() - start
-    res = RunResult(
-        config=config,
-        case=case.name,
-        ok=False,
-        wall_s=wall,
-        peak_rss_mib=maxrss_kib / 1024.0 if maxrss_kib else math.nan,
-    )
+    res = RunResult(config=config, case=case.name, ok=False, wall_s=wall,
+                    peak_rss_mib=maxrss_kib / 1024.0 if maxrss_kib else math.nan)
     doc: dict[str, Any] = {}
     if result_path.is_file():
         try:
@@ -271,9 +259,7 @@ def _fill_from_result(res: RunResult, doc: Mapping[str, Any]) -> None:
     res.rotation_errors_deg = [float(v) for v in doc["rotation_errors_deg"]]
     res.report = str(doc.get("report", ""))
     # The worker's own children (if the pipeline spawns any) count towards the peak.
-    reported = (
-        max(float(doc.get("children_maxrss_kib", 0)), float(doc.get("self_maxrss_kib", 0))) / 1024.0
-    )
+    reported = max(float(doc.get("children_maxrss_kib", 0)), float(doc.get("self_maxrss_kib", 0))) / 1024.0
     if reported > (res.peak_rss_mib if math.isfinite(res.peak_rss_mib) else 0.0):
         res.peak_rss_mib = reported
 
@@ -393,73 +379,40 @@ class BenchResults:
             "recall": [w / n_gt if n_gt else math.nan for w in within],
             "translation_median_m": _median(t_err),
             "rotation_median_deg": _median(r_err),
-            "seconds_per_frame": {k: v / frames_timed for k, v in seconds.items()}
-            if frames_timed
-            else {},
+            "seconds_per_frame": {k: v / frames_timed for k, v in seconds.items()} if frames_timed else {},
             "peak_rss_mib": max(peaks) if peaks else math.nan,
         }
 
     def table(self) -> str:
         """The paper-style table: a pooled row per configuration, then its cases."""
         stages = self.stages()
-        header = [
-            "configuration",
-            "case",
-            "GT frames",
-            "tight %",
-            "loose %",
-            "median t (m)",
-            "median R (°)",
-            *(f"{s} s/frame" for s in stages),
-            "total s/frame",
-            "peak MiB",
-            "note",
-        ]
+        header = ["configuration", "case", "GT frames", "tight %", "loose %", "median t (m)",
+                  "median R (°)", *(f"{s} s/frame" for s in stages), "total s/frame",
+                  "peak MiB", "note"]
         rows: list[list[str]] = []
         for config in self.configs:
             p = self.pooled(config)
             note = f"{p['failed_runs']} of {p['cases']} runs failed" if p["failed_runs"] else ""
             rows.append(
-                [
-                    f"**{config}**",
-                    "all",
-                    str(p["n_gt"]),
-                    *(_pct(r) for r in p["recall"]),
-                    _num(p["translation_median_m"], 4),
-                    _num(p["rotation_median_deg"], 3),
-                    *_per_frame(p["seconds_per_frame"], stages),
-                    _num(p["peak_rss_mib"], 0),
-                    note,
-                ]
+                [f"**{config}**", "all", str(p["n_gt"]), *(_pct(r) for r in p["recall"]),
+                 _num(p["translation_median_m"], 4), _num(p["rotation_median_deg"], 3),
+                 *_per_frame(p["seconds_per_frame"], stages), _num(p["peak_rss_mib"], 0), note]
             )
             for run in (r for r in self.runs if r.config == config):
-                spf = (
-                    {k: v / run.n_gt for k, v in run.timings_s.items()}
-                    if run.ok and run.n_gt
-                    else {}
-                )
+                spf = {k: v / run.n_gt for k, v in run.timings_s.items()} if run.ok and run.n_gt else {}
                 rows.append(
-                    [
-                        "",
-                        run.case,
-                        str(run.n_gt) if run.ok else "–",
-                        _pct(run.recall(0)),
-                        _pct(run.recall(1)),
-                        _num(run.translation_median_m, 4),
-                        _num(run.rotation_median_deg, 3),
-                        *_per_frame(spf, stages),
-                        _num(run.peak_rss_mib, 0),
-                        "" if run.ok else f"error: {run.error}",
-                    ]
+                    ["", run.case, str(run.n_gt) if run.ok else "–",
+                     _pct(run.recall(0)), _pct(run.recall(1)),
+                     _num(run.translation_median_m, 4), _num(run.rotation_median_deg, 3),
+                     *_per_frame(spf, stages), _num(run.peak_rss_mib, 0),
+                     "" if run.ok else f"error: {run.error}"]
                 )
         lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
         lines += ["| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" for row in rows]
-        foot = (
-            "tight / loose: each case's thresholds from the manifest ((0.03 D, 5°), (0.15 D, "
-            "15°), D = scene scale); % of ALL GT frames (no estimate = failure); 'all' pools "
-            "the frames of every case; s/frame = stage seconds / query frames; total = "
-            "pipeline total (its 'total', else the sum of its '*_total' entries, else of its stages) + eval; peak = max RSS of the run's process."
-        )
+        foot = ("tight / loose: each case's thresholds from the manifest ((0.03 D, 5°), (0.15 D, "
+                "15°), D = scene scale); % of ALL GT frames (no estimate = failure); 'all' pools "
+                "the frames of every case; s/frame = stage seconds / query frames; total = "
+                "pipeline total (its 'total', else the sum of its '*_total' entries, else of its stages) + eval; peak = max RSS of the run's process.")
         return "\n".join(lines) + "\n\n" + foot + "\n"
 
     def to_dict(self) -> dict[str, Any]:
@@ -534,29 +487,17 @@ def run_bench(
     if not subset.cases:
         raise EvalError("the bench has no accuracy case", path=manifest.path)
     runs: list[RunResult] = []
-    with Progress(
-        "bench", total=len(configs) * len(subset.cases), quiet=quiet, unit="runs"
-    ) as progress:
+    with Progress("bench", total=len(configs) * len(subset.cases), quiet=quiet, unit="runs") as progress:
         for config in configs:
             for case in subset.cases:
                 folder = run_dir(work_dir, config, case)
                 if overwrite and folder.exists():
                     shutil.rmtree(folder)
-                res = run_one(
-                    config,
-                    case,
-                    recipes_dir=recipes_dir,
-                    work_dir=folder,
-                    plots=plots,
-                    timeout_s=timeout_s,
-                    quiet=True,
-                )
+                res = run_one(config, case, recipes_dir=recipes_dir, work_dir=folder,
+                              plots=plots, timeout_s=timeout_s, quiet=True)
                 runs.append(res)
-                note = (
-                    f"{config} x {case.name}: tight {_pct(res.recall(0))} %"
-                    if res.ok
-                    else f"{config} x {case.name}: error: {res.error}"
-                )
+                note = (f"{config} x {case.name}: tight {_pct(res.recall(0))} %"
+                        if res.ok else f"{config} x {case.name}: error: {res.error}")
                 progress.advance(note=note)
     return BenchResults(subset, list(configs), runs, Path(recipes_dir))
 

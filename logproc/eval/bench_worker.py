@@ -55,13 +55,8 @@ def run_spec(spec: dict[str, Any]) -> dict[str, Any]:
         "ground_truth": gt.describe(),
         "thresholds_from": f"bench case {case.name}",
     }
-    res = evaluate(
-        gt.trajectory,
-        est.trajectory,
-        EvalConfig(thresholds=case.thresholds),
-        results=est.results,
-        meta=meta,
-    )
+    res = evaluate(gt.trajectory, est.trajectory, EvalConfig(thresholds=case.thresholds),
+                   results=est.results, meta=meta)
     write_json(work_dir / "eval.json", result_to_dict(res))
     write_markdown(work_dir / "eval.md", to_markdown(res, title=str(meta["label"])))
     timings[EVAL_STAGE] = time.perf_counter() - start  # plotting is not part of scoring

@@ -17,9 +17,7 @@ def evaluate_files(estimate: Path, gt: Path, work: Path) -> str:
     case = thresholds_for_file(gt) if gt.is_file() else None
     thresholds = case[1] if case is not None else DEFAULT_THRESHOLDS
     truth, est = load_ground_truth(gt), load_estimate(estimate)
-    res = evaluate(
-        truth.trajectory, est.trajectory, EvalConfig(thresholds=thresholds), results=est.results
-    )
+    res = evaluate(truth.trajectory, est.trajectory, EvalConfig(thresholds=thresholds), results=est.results)
     text = to_markdown(res, title=f"{estimate.name} vs {gt.name}")
     write_json(work / "eval.json", result_to_dict(res))
     write_markdown(work / "eval.md", text)

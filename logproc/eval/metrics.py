@@ -274,9 +274,7 @@ def rpe(gt: Trajectory, est: Trajectory, delta: int = 1) -> PoseErrorMetric:
         empty = np.zeros((0, 3, 3))
         return _pose_error_metric("RPE", empty, np.zeros((0, 3)))
     i, j = np.arange(n), np.arange(delta, delta + n)
-    q_rot, q_t = _relative(
-        gt.rotations[i], gt.positions_xyz[i], gt.rotations[j], gt.positions_xyz[j]
-    )
+    q_rot, q_t = _relative(gt.rotations[i], gt.positions_xyz[i], gt.rotations[j], gt.positions_xyz[j])
     p_rot, p_t = _relative(
         est.rotations[i], est.positions_xyz[i], est.rotations[j], est.positions_xyz[j]
     )
@@ -293,7 +291,9 @@ def frame_statuses(
     assoc = associate(
         gt.stamps_ns, stamps, t_max_diff_ns=config.t_max_diff_ns, t_offset_ns=config.t_offset_ns
     )
-    return tuple(ordered[int(j)].status.value if j >= 0 else MISSING for j in assoc.est_index)
+    return tuple(
+        ordered[int(j)].status.value if j >= 0 else MISSING for j in assoc.est_index
+    )
 
 
 def evaluate(
@@ -314,10 +314,7 @@ def evaluate(
     if len(gt) == 0:
         raise EvalError("the ground truth has no poses", hint="check the GT file or --gt-topic")
     assoc = associate(
-        gt.stamps_ns,
-        est.stamps_ns,
-        t_max_diff_ns=config.t_max_diff_ns,
-        t_offset_ns=config.t_offset_ns,
+        gt.stamps_ns, est.stamps_ns, t_max_diff_ns=config.t_max_diff_ns, t_offset_ns=config.t_offset_ns
     )
     gt_idx = np.flatnonzero(assoc.matched)
     est_idx = assoc.est_index[gt_idx]

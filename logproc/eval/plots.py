@@ -69,36 +69,19 @@ def plot_trajectory(res: EvalResult, path: Path, *, plane: Plane = "auto") -> Pa
     used[est_idx] = True
     est = res.est.positions_xyz
     if np.any(~used):
-        ax.scatter(
-            est[~used, a], est[~used, b], s=8, c="0.65", label="estimate (no GT frame)", zorder=2
-        )
+        ax.scatter(est[~used, a], est[~used, b], s=8, c="0.65", label="estimate (no GT frame)", zorder=2)
     vmax = max(th.translation_m for th in res.config.thresholds)
     if len(est_idx):
         sc = ax.scatter(
-            est[est_idx, a],
-            est[est_idx, b],
-            c=res.translation_errors_m[matched],
-            cmap="viridis",
-            vmin=0.0,
-            vmax=vmax,
-            s=22,
-            edgecolors="none",
-            label="estimate",
-            zorder=3,
+            est[est_idx, a], est[est_idx, b], c=res.translation_errors_m[matched],
+            cmap="viridis", vmin=0.0, vmax=vmax, s=22, edgecolors="none", label="estimate", zorder=3,
         )
         cbar = fig.colorbar(sc, ax=ax, extend="max")
         cbar.set_label("translation error (m)")
     missing = ~matched
     if np.any(missing):
-        ax.scatter(
-            gt[missing, a],
-            gt[missing, b],
-            marker="x",
-            s=40,
-            c="tab:red",
-            label=f"no estimate ({int(np.count_nonzero(missing))})",
-            zorder=4,
-        )
+        ax.scatter(gt[missing, a], gt[missing, b], marker="x", s=40, c="tab:red",
+                   label=f"no estimate ({int(np.count_nonzero(missing))})", zorder=4)
     ax.set_xlabel(f"{names[a]} (m)")
     ax.set_ylabel(f"{names[b]} (m)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -122,29 +105,15 @@ def plot_errors_over_time(res: EvalResult, path: Path) -> Path:
         for name in dict.fromkeys(statuses):
             sel = matched & (np.array(statuses) == name)
             if np.any(sel):
-                ax.scatter(
-                    t[sel],
-                    errors[sel],
-                    s=12,
-                    c=_STATUS_COLOURS.get(name, "tab:blue"),
-                    label=name or "estimate",
-                    zorder=2,
-                )
+                ax.scatter(t[sel], errors[sel], s=12, c=_STATUS_COLOURS.get(name, "tab:blue"),
+                           label=name or "estimate", zorder=2)
         for th in res.config.thresholds:
             ax.axhline(getattr(th, bound), ls="--", lw=0.8, color="tab:orange")
         if np.any(~matched):
             # Frames without an estimate, along the bottom edge of the axes.
-            ax.scatter(
-                t[~matched],
-                np.zeros(np.count_nonzero(~matched)),
-                marker="x",
-                s=30,
-                c="tab:red",
-                transform=ax.get_xaxis_transform(),
-                clip_on=False,
-                label="no estimate",
-                zorder=3,
-            )
+            ax.scatter(t[~matched], np.zeros(np.count_nonzero(~matched)), marker="x", s=30,
+                       c="tab:red", transform=ax.get_xaxis_transform(), clip_on=False,
+                       label="no estimate", zorder=3)
         ax.set_ylabel(unit)
         ax.set_ylim(bottom=0)
         ax.grid(True, lw=0.3)
@@ -171,24 +140,12 @@ def plot_cumulative(res: EvalResult, path: Path) -> Path:
         for th in res.config.thresholds:
             x = getattr(th, bound)
             ax.axvline(x, ls="--", lw=0.8, color="tab:orange")
-            ax.annotate(
-                f"{100.0 * np.count_nonzero(e <= x) / n:.1f} %",
-                (x, 2),
-                fontsize=8,
-                xytext=(3, 0),
-                textcoords="offset points",
-                color="tab:orange",
-            )
+            ax.annotate(f"{100.0 * np.count_nonzero(e <= x) / n:.1f} %", (x, 2), fontsize=8,
+                        xytext=(3, 0), textcoords="offset points", color="tab:orange")
         localized = res.n_matched / n
         ax.axhline(100.0 * localized, ls=":", lw=0.8, color="0.4")
-        ax.annotate(
-            f"localized {100.0 * localized:.1f} %",
-            (0, 100.0 * localized),
-            fontsize=8,
-            xytext=(3, -10),
-            textcoords="offset points",
-            color="0.4",
-        )
+        ax.annotate(f"localized {100.0 * localized:.1f} %", (0, 100.0 * localized), fontsize=8,
+                    xytext=(3, -10), textcoords="offset points", color="0.4")
         ax.set_xlim(0, limit)
         ax.set_ylim(0, 100)
         ax.set_xlabel(unit)

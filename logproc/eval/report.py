@@ -102,19 +102,11 @@ def to_markdown(res: EvalResult, title: str | None = None) -> str:
         _pm(res.rotation.mean, res.rotation.std, 3),
     ]
     lines += _table(header, [row])
-    align_note = (
-        "no alignment"
-        if res.alignment.mode == "none"
-        else f"{res.alignment.mode} Umeyama alignment"
-    )
+    align_note = "no alignment" if res.alignment.mode == "none" else f"{res.alignment.mode} Umeyama alignment"
     if res.alignment.mode == "sim3":
         align_note += f", scale {res.alignment.scale:.4f}"
-    lines += [
-        "",
-        f"APE and RPE as evo defines them ({align_note}; RPE delta = "
-        f"{res.config.rpe_delta} frame(s), consecutive associated pairs):",
-        "",
-    ]
+    lines += ["", f"APE and RPE as evo defines them ({align_note}; RPE delta = "
+              f"{res.config.rpe_delta} frame(s), consecutive associated pairs):", ""]
     lines += _table(
         ["metric", "relation", "rmse", "mean", "median", "std", "min", "max", "pairs"],
         _metric_rows(res.ape) + _metric_rows(res.rpe),
@@ -124,14 +116,8 @@ def to_markdown(res: EvalResult, title: str | None = None) -> str:
         header = ["status", "frames", "share", *(f"within {th.label}" for th in ths)]
         header += ["median t (m)", "median R (°)"]
         rows = [
-            [
-                g.status,
-                str(g.n),
-                _pct(g.share),
-                *(_pct(r) for r in g.recall),
-                _num(g.translation_median_m, 4),
-                _num(g.rotation_median_deg, 3),
-            ]
+            [g.status, str(g.n), _pct(g.share), *(_pct(r) for r in g.recall),
+             _num(g.translation_median_m, 4), _num(g.rotation_median_deg, 3)]
             for g in res.by_status
         ]
         lines += _table(header, rows)
@@ -147,10 +133,7 @@ def _metric_rows(metric: PoseErrorMetric) -> list[list[str]]:
     ):
         rows.append(
             [metric.name, relation]
-            + [
-                _num(getattr(stats, k), digits)
-                for k in ("rmse", "mean", "median", "std", "min", "max")
-            ]
+            + [_num(getattr(stats, k), digits) for k in ("rmse", "mean", "median", "std", "min", "max")]
             + [str(metric.n_pairs)]
         )
     return rows

@@ -58,9 +58,7 @@ def load_estimate(path: Path, *, topic: str = CAMERA_POSE_TOPIC) -> Source:
         if not results:
             raise
         # No pose topic: the results carry the same poses (see the output contract).
-        return Source(
-            path, "recording", Trajectory.from_results(results), results, LOCALIZATION_TOPIC
-        )
+        return Source(path, "recording", Trajectory.from_results(results), results, LOCALIZATION_TOPIC)
     return Source(path, "recording", Trajectory.from_pose_samples(samples), results, topic)
 
 

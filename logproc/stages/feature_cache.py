@@ -63,13 +63,9 @@ class FeatureCache:
         if mode not in ("a", "w", "r"):
             raise ValueError(f"mode must be 'a', 'w' or 'r', got {mode!r}")
         if config_fingerprint is None and mode != "r":
-            raise FeatureError(
-                "a feature cache opened for writing needs a config fingerprint", path=path
-            )
+            raise FeatureError("a feature cache opened for writing needs a config fingerprint", path=path)
         if mode == "r" and not self.path.is_file():
-            raise FeatureError(
-                "no such feature cache", path=path, hint="run `logproc features` first"
-            )
+            raise FeatureError("no such feature cache", path=path, hint="run `logproc features` first")
         self.readonly = mode == "r"
         if mode != "r":
             self.path.parent.mkdir(parents=True, exist_ok=True)

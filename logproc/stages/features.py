@@ -172,9 +172,7 @@ def resolve_device(device: str) -> torch.device:
     except RuntimeError as err:
         raise FeatureError(f"unknown device {device!r}", hint="use auto, cpu or cuda") from err
     if resolved.type == "cuda" and not torch.cuda.is_available():
-        raise FeatureError(
-            "CUDA was asked for but is not available", hint="use --device auto or cpu"
-        )
+        raise FeatureError("CUDA was asked for but is not available", hint="use --device auto or cpu")
     return resolved
 
 
@@ -206,9 +204,7 @@ def _resize(image: Image, size: tuple[int, int]) -> Image:
     return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
 
 
-def _to_original(
-    keypoints: NDArray[np.float32], original: tuple[int, int], resized: tuple[int, int]
-) -> NDArray[np.float32]:
+def _to_original(keypoints: NDArray[np.float32], original: tuple[int, int], resized: tuple[int, int]) -> NDArray[np.float32]:
     """Map (N, 2) pixels of the resized image back through pixel centres: ``(p + 0.5) s - 0.5``."""
     if original == resized:
         return keypoints
@@ -243,9 +239,7 @@ class _TorchExtractor:
         """(B, C, H, W) float in [0, 1] -> per image (keypoints (N, 2), scores (N,), descriptors (N, D))."""
         raise NotImplementedError
 
-    def _prepare(
-        self, image: Image
-    ) -> tuple[NDArray[np.float32], tuple[int, int], tuple[int, int]]:
+    def _prepare(self, image: Image) -> tuple[NDArray[np.float32], tuple[int, int], tuple[int, int]]:
         """-> (H, W, C) float32 in [0, 1] at the working size, original and working (W, H)."""
         arr = _check_image(image)
         original = (int(arr.shape[1]), int(arr.shape[0]))
@@ -328,9 +322,7 @@ class ALIKEDExtractor(_TorchExtractor):
         # threshold <= 0 selects kornia's top-k mode: a fixed budget also in murky images
         threshold = -1.0 if config.detection_threshold is None else config.detection_threshold
         self.model = ALIKED(
-            model_name=model_name,
-            max_num_keypoints=config.max_keypoints,
-            detection_threshold=threshold,
+            model_name=model_name, max_num_keypoints=config.max_keypoints, detection_threshold=threshold
         )
         self.model.load_state_dict(state)
         self.model.eval().to(self.device)
@@ -356,9 +348,7 @@ class DISKExtractor(_TorchExtractor):
         self.model.eval().to(self.device)
 
     def _run(self, batch: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
-        threshold = (
-            0.0 if self.config.detection_threshold is None else self.config.detection_threshold
-        )
+        threshold = 0.0 if self.config.detection_threshold is None else self.config.detection_threshold
         out = self.model(
             batch, n=self.config.max_keypoints, score_threshold=threshold, pad_if_not_divisible=True
         )

@@ -89,14 +89,10 @@ def match_map_frames(
     return corr, src
 
 
-def covisibility_clusters(
-    map_indices: Sequence[int], the_map: Map, min_shared: int = 5
-) -> list[list[int]]:
+def covisibility_clusters(map_indices: Sequence[int], the_map: Map, min_shared: int = 5) -> list[list[int]]:
     """The map frames ``map_indices`` grouped into connected components of frames that share
     at least ``min_shared`` map points (hloc's covisibility clustering)."""
-    points = {
-        j: set(the_map.point_index[j][the_map.point_index[j] >= 0].tolist()) for j in map_indices
-    }
+    points = {j: set(the_map.point_index[j][the_map.point_index[j] >= 0].tolist()) for j in map_indices}
     parent = {j: j for j in map_indices}
 
     def root(j: int) -> int:
@@ -128,20 +124,14 @@ def _estimate(
     with most inliers wins): on repetitive ground, wrong retrievals then cannot outvote or
     dilute the right place."""
     if not config.covisibility_clustering:
-        return (
-            estimate_pose(corr, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed),
-            corr,
-            src,
-        )
+        return estimate_pose(corr, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed), corr, src
     best: tuple[PoseEstimate | None, Correspondences, NDArray[np.int64]] = (None, corr, src)
     for cluster in covisibility_clusters(sorted({int(j) for j in src if j >= 0}), the_map):
         keep = np.isin(src, cluster)
         if keep.sum() < max(6, config.min_inliers // 2):
             continue  # a cluster this small cannot give an anchor: spare the RANSAC
         c, s = corr.select(keep), src[keep]
-        estimate = estimate_pose(
-            c, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed
-        )
+        estimate = estimate_pose(c, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
         if estimate is not None and (best[0] is None or estimate.num_inliers > best[0].num_inliers):
             best = (estimate, c, s)
     return best
@@ -173,9 +163,7 @@ def global_match(
     per matched frame fall below ``config.min_links_per_frame``. A frame that does not reach the
     threshold is FAILED (its best inlier count is kept for diagnostics, its pose is not).
     """
-    order = sorted(
-        variant_scores, key=lambda v: -float(np.max(variant_scores[v][1], initial=-np.inf))
-    )
+    order = sorted(variant_scores, key=lambda v: -float(np.max(variant_scores[v][1], initial=-np.inf)))
     best: FrameState | None = None
     for variant in order:
         retrieved = [int(j) for j in variant_scores[variant][0]]
@@ -198,26 +186,17 @@ def global_match(
                 if best is None:
                     best = FrameState(stage="global_match", num_matches=len(corr), variant=variant)
                 break  # this variant gives too few links to ever make an anchor
-            if not last and (
-                config.early_stop_inliers <= 0 or len(corr) < config.early_stop_inliers
-            ):
+            if not last and (config.early_stop_inliers <= 0 or len(corr) < config.early_stop_inliers):
                 continue  # not enough links yet to possibly stop early
             estimate, used, used_src = _estimate(corr, src, frame, the_map, config, seed)
             if estimate is None:
                 continue
-            confident = (
-                config.early_stop_inliers > 0 and estimate.num_inliers >= config.early_stop_inliers
-            )
+            confident = config.early_stop_inliers > 0 and estimate.num_inliers >= config.early_stop_inliers
             if not (last or confident):
                 continue
             if estimate.num_inliers >= config.min_inliers and passes_ratio_guard(estimate, config):
                 return state_from_estimate(
-                    estimate,
-                    used,
-                    used_src,
-                    status=LocalizationStatus.ANCHOR,
-                    stage="global_match",
-                    variant=variant,
+                    estimate, used, used_src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
                 )
             if best is None or estimate.num_inliers > best.best_failed_inliers:
                 best = FrameState(

@@ -192,9 +192,7 @@ def verify_with_poses(
     """Keep the matches (M, 2) whose epipolar (Sampson) error under the known poses is small."""
     if not len(matches):
         return matches
-    F = fundamental_from_poses(
-        frame_i.camera, frame_i.world_from_cam, frame_j.camera, frame_j.world_from_cam
-    )
+    F = fundamental_from_poses(frame_i.camera, frame_i.world_from_cam, frame_j.camera, frame_j.world_from_cam)
     xy_i = frame_i.camera.undistort_points(feats_i.keypoints[matches[:, 0]].astype(np.float64))
     xy_j = frame_j.camera.undistort_points(feats_j.keypoints[matches[:, 1]].astype(np.float64))
     keep = sampson_error_px(F, xy_i, xy_j) <= max_error_px
@@ -234,9 +232,7 @@ def to_reconstruction(
         obs = order[starts[t] : starts[t + 1]]
         track = pycolmap.Track()
         for o in obs:
-            track.add_element(
-                frames[int(tri.tracks.image[o])].image_id, int(tri.tracks.keypoint[o])
-            )
+            track.add_element(frames[int(tri.tracks.image[o])].image_id, int(tri.tracks.keypoint[o]))
         rec.add_point3D(tri.points_xyz[t], track, colors[t])
     return rec
 
@@ -280,9 +276,7 @@ def statistics(rec: Any, num_pairs: int = 0, num_verified: int = 0) -> MapStatis
         num_points=rec.num_points3D(),
         num_observations=int(rec.compute_num_observations()),
         mean_track_length=float(rec.compute_mean_track_length()) if rec.num_points3D() else 0.0,
-        mean_reprojection_error_px=float(rec.compute_mean_reprojection_error())
-        if rec.num_points3D()
-        else 0.0,
+        mean_reprojection_error_px=float(rec.compute_mean_reprojection_error()) if rec.num_points3D() else 0.0,
         median_reprojection_error_px=float(np.median(errors)) if len(errors) else 0.0,
         frames_with_points=int(sum(1 for n in per_frame if n > 0)),
         mean_points_per_frame=float(np.mean(per_frame)) if per_frame else 0.0,
@@ -302,9 +296,7 @@ def sample_colors(image: NDArray[np.uint8], keypoints: NDArray[np.float32]) -> N
     return np.asarray(px, dtype=np.uint8)
 
 
-def track_colors(
-    tri: Triangulated, keypoint_colors: Sequence[NDArray[np.uint8]]
-) -> NDArray[np.uint8]:
+def track_colors(tri: Triangulated, keypoint_colors: Sequence[NDArray[np.uint8]]) -> NDArray[np.uint8]:
     """Mean colour (T, 3) of each track's observations."""
     num = len(tri.points_xyz)
     acc = np.zeros((num, 3))
@@ -381,9 +373,7 @@ def read_map_json(map_dir: Path) -> dict[str, Any]:
     path = map_dir / "map.json"
     if not path.is_file():
         raise MapError(
-            "not a map directory (no map.json)",
-            path=map_dir,
-            hint="build one with `logproc map REC -o DIR`",
+            "not a map directory (no map.json)", path=map_dir, hint="build one with `logproc map REC -o DIR`"
         )
     try:
         data: dict[str, Any] = json.loads(path.read_text())

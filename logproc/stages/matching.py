@@ -66,9 +66,7 @@ class Matches:
         return Matches(np.zeros((0, 2), np.int64), np.zeros(0, np.float32))
 
 
-def matched_keypoints(
-    a: Features, b: Features, matches: Matches
-) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+def matched_keypoints(a: Features, b: Features, matches: Matches) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """The matched pixels: (M, 2) in ``a`` and (M, 2) in ``b``."""
     return a.keypoints[matches.indices[:, 0]], b.keypoints[matches.indices[:, 1]]
 
@@ -283,9 +281,7 @@ class GlueMatcher:
 
     def __init__(self, config: MatcherConfig, glue: str) -> None:
         if config.features is None:
-            raise FeatureError(
-                f"{glue} needs to know the features it matches", hint="use make_matcher"
-            )
+            raise FeatureError(f"{glue} needs to know the features it matches", hint="use make_matcher")
         self.name = glue
         self.config = config
         self.device = resolve_device(config.device)
@@ -407,13 +403,9 @@ class GlueMatcher:
         do_early_stop = net.conf.depth_confidence > 0
         lengths_t = torch.tensor(lengths, device=dev, dtype=torch.float32)
 
-        def finish(
-            rows: torch.Tensor, layer: int, d0: torch.Tensor, d1: torch.Tensor, v1: torch.Tensor
-        ) -> None:
+        def finish(rows: torch.Tensor, layer: int, d0: torch.Tensor, d1: torch.Tensor, v1: torch.Tensor) -> None:
             scores = self._log_assignment(layer, d0, d1, v1)
-            m0, _, mscores0, _ = filter_matches(
-                functional.pad(scores, (0, 1, 0, 1)), net.conf.filter_threshold
-            )
+            m0, _, mscores0, _ = filter_matches(functional.pad(scores, (0, 1, 0, 1)), net.conf.filter_threshold)
             m0_np = m0.cpu().numpy()
             s_np = mscores0.float().cpu().numpy()
             for j, k in enumerate(rows.tolist()):
@@ -430,9 +422,7 @@ class GlueMatcher:
             else:
                 desc0 = layer.self_attn(desc0, enc0)
             desc1 = layer.self_attn(desc1, enc1, mask1 & mask1.transpose(-1, -2))
-            cross = torch.ones(
-                (len(active), 1, m, 1), dtype=torch.bool, device=dev
-            ) & mask1.transpose(-1, -2)
+            cross = torch.ones((len(active), 1, m, 1), dtype=torch.bool, device=dev) & mask1.transpose(-1, -2)
             desc0, desc1 = layer.cross_attn(desc0, desc1, cross)
             if i == n_layers - 1:
                 finish(active, i, desc0, desc1, v1)
@@ -452,9 +442,7 @@ class GlueMatcher:
                     enc0, enc1 = enc0[:, keep], enc1[:, keep]
         return [o if o is not None else Matches.empty() for o in out]
 
-    def _log_assignment(
-        self, layer: int, desc0: torch.Tensor, desc1: torch.Tensor, valid1: torch.Tensor
-    ) -> torch.Tensor:
+    def _log_assignment(self, layer: int, desc0: torch.Tensor, desc1: torch.Tensor, valid1: torch.Tensor) -> torch.Tensor:
         """kornia's ``MatchAssignment`` + ``sigmoid_log_double_softmax``, padded columns excluded.
 
         Returns (B, M, N) log assignment scores (dustbins left out), ``-inf`` at padding.

@@ -20,17 +20,11 @@ def _centre(state: FrameState) -> FloatArray:
     return state.cam_from_world.inverse().translation  # type: ignore[union-attr]
 
 
-def expected_position(
-    index: int, states: Sequence[FrameState], reach: int = 30
-) -> tuple[FloatArray, float] | None:
+def expected_position(index: int, states: Sequence[FrameState], reach: int = 30) -> tuple[FloatArray, float] | None:
     """Camera centre (3,) predicted from the nearest localized frames on both sides (or one
     side, extrapolated) within ``reach`` frames, and the typical step length per frame there."""
     lo, hi = max(0, index - reach), min(len(states), index + reach + 1)
-    loc = [
-        i
-        for i in range(lo, hi)
-        if i != index and states[i].localized and states[i].cam_from_world is not None
-    ]
+    loc = [i for i in range(lo, hi) if i != index and states[i].localized and states[i].cam_from_world is not None]
     if len(loc) < 2:
         return None
     centres = {i: _centre(states[i]) for i in loc}
@@ -62,11 +56,7 @@ def distance_to_localized(index: int, states: Sequence[FrameState]) -> int:
 
 
 def jumps_away(
-    index: int,
-    states: Sequence[FrameState],
-    centre_xyz: FloatArray,
-    max_steps: float,
-    reach: int = 30,
+    index: int, states: Sequence[FrameState], centre_xyz: FloatArray, max_steps: float, reach: int = 30
 ) -> bool:
     """True when a camera centre (3,) for frame ``index`` lies more than ``max_steps`` typical
     steps (times the frames to the nearest localized one) from where the neighbours within

@@ -171,41 +171,29 @@ class OrthoGrid:
         return np.array([[r, 0.0, self.origin_uv[0]], [0.0, r, self.origin_uv[1]], [0.0, 0.0, 1.0]])
 
     def plane_uv(self, pixels: FloatArray) -> FloatArray:
-        return np.asarray(
-            self.origin_uv + self.resolution * np.asarray(pixels, np.float64), dtype=np.float64
-        )
+        return np.asarray(self.origin_uv + self.resolution * np.asarray(pixels, np.float64), dtype=np.float64)
 
 
-def image_from_ortho(
-    plane: GroundPlane, grid: OrthoGrid, cam_from_world: Pose, camera: Camera
-) -> FloatArray:
+def image_from_ortho(plane: GroundPlane, grid: OrthoGrid, cam_from_world: Pose, camera: Camera) -> FloatArray:
     """Homography (3, 3): ortho pixel -> (undistorted) image pixel."""
     R, t = cam_from_world.rotation, cam_from_world.translation
     plane_to_cam = np.c_[R @ plane.axes_xyz[0], R @ plane.axes_xyz[1], R @ plane.origin_xyz + t]
     return np.asarray(camera.K @ plane_to_cam @ grid.to_plane, dtype=np.float64)
 
 
-def _incidence_ok(
-    plane: GroundPlane, centre: FloatArray, points_xyz: FloatArray, max_deg: float
-) -> NDArray[np.bool_]:
+def _incidence_ok(plane: GroundPlane, centre: FloatArray, points_xyz: FloatArray, max_deg: float) -> NDArray[np.bool_]:
     ray = points_xyz - centre
     cos = -(ray @ plane.normal_xyz) / np.maximum(np.linalg.norm(ray, axis=1), 1e-12)
     return np.asarray(cos > np.cos(np.radians(max_deg)))
 
 
 def ground_footprint(
-    plane: GroundPlane,
-    cam_from_world: Pose,
-    camera: Camera,
-    max_incidence_deg: float,
-    samples: int = 17,
+    plane: GroundPlane, cam_from_world: Pose, camera: Camera, max_incidence_deg: float, samples: int = 17
 ) -> FloatArray:
     """Plane coordinates (N, 2) of the image's pixels (a grid of samples) whose rays meet the
     plane at most ``max_incidence_deg`` from the normal; (0, 2) when none do."""
     world_from_cam = cam_from_world.inverse()
-    gx, gy = np.meshgrid(
-        np.linspace(0, camera.width - 1, samples), np.linspace(0, camera.height - 1, samples)
-    )
+    gx, gy = np.meshgrid(np.linspace(0, camera.width - 1, samples), np.linspace(0, camera.height - 1, samples))
     pix = np.c_[gx.ravel(), gy.ravel(), np.ones(gx.size)]
     rays = (world_from_cam.rotation @ np.linalg.solve(camera.K, pix.T)).T
     centre = world_from_cam.translation
@@ -230,40 +218,27 @@ def grid_around(plane_uv: FloatArray, resolution: float, max_px: int) -> OrthoGr
 
 
 def render_ortho(
-    image: Image,
-    plane: GroundPlane,
-    grid: OrthoGrid,
-    cam_from_world: Pose,
-    camera: Camera,
-    max_incidence_deg: float,
+    image: Image, plane: GroundPlane, grid: OrthoGrid, cam_from_world: Pose, camera: Camera, max_incidence_deg: float
 ) -> tuple[Image, NDArray[np.bool_]]:
     """The image warped onto ``grid`` (H, W, 3) and its valid mask (H, W)."""
     import cv2
 
     H = image_from_ortho(plane, grid, cam_from_world, camera)
     src = _undistorted(image, camera)
-    out = cv2.warpPerspective(
-        src, H, (grid.width, grid.height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    )
+    out = cv2.warpPerspective(src, H, (grid.width, grid.height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
     # Validity on a coarse lattice, then upsampled: the exact per-pixel test is needless.
     step = 8
-    us, vs = np.meshgrid(
-        np.arange(0, grid.width + step, step), np.arange(0, grid.height + step, step)
-    )
+    us, vs = np.meshgrid(np.arange(0, grid.width + step, step), np.arange(0, grid.height + step, step))
     pix = np.c_[us.ravel(), vs.ravel(), np.ones(us.size)]
     proj = pix @ H.T
     with np.errstate(divide="ignore", invalid="ignore"):
         x, y = proj[:, 0] / proj[:, 2], proj[:, 1] / proj[:, 2]
-    inside = (
-        (proj[:, 2] > 0) & (x >= 0) & (x <= camera.width - 1) & (y >= 0) & (y <= camera.height - 1)
-    )
+    inside = (proj[:, 2] > 0) & (x >= 0) & (x <= camera.width - 1) & (y >= 0) & (y <= camera.height - 1)
     centre = cam_from_world.inverse().translation
     world = plane.to_world(grid.plane_uv(pix[:, :2]))
     inside &= _incidence_ok(plane, centre, world, max_incidence_deg)
     coarse = inside.reshape(us.shape).astype(np.uint8)
-    mask = cv2.resize(
-        coarse, (us.shape[1] * step, us.shape[0] * step), interpolation=cv2.INTER_NEAREST
-    )
+    mask = cv2.resize(coarse, (us.shape[1] * step, us.shape[0] * step), interpolation=cv2.INTER_NEAREST)
     mask = mask[: grid.height, : grid.width]
     mask = cv2.erode(mask, np.ones((2 * step + 1, 2 * step + 1), np.uint8)) > 0
     out[~mask] = 0
@@ -361,9 +336,7 @@ class PlaneLocalizer:
 
     # -- refine a guess
 
-    def localize(
-        self, image: Image, camera: Camera, guess: Pose, *, passes: int = 2
-    ) -> PlaneFix | None:
+    def localize(self, image: Image, camera: Camera, guess: Pose, *, passes: int = 2) -> PlaneFix | None:
         """Refine ``guess`` (cam_from_world) by matching ortho views rendered with it, again
         from each new pose while it still moves; None when fewer than ``min_inliers`` agree."""
         cam = pinhole(camera)
@@ -382,9 +355,7 @@ class PlaneLocalizer:
     def _localize_once(self, image: Image, camera: Camera, guess: Pose) -> PlaneFix | None:
         cfg = self.config
         grid = grid_around(
-            ground_footprint(self.plane, guess, camera, cfg.max_incidence_deg),
-            self.resolution,
-            cfg.max_ortho_px,
+            ground_footprint(self.plane, guess, camera, cfg.max_incidence_deg), self.resolution, cfg.max_ortho_px
         )
         if grid is None:
             return None
@@ -396,12 +367,7 @@ class PlaneLocalizer:
         renders = []
         for j in chosen:
             m_ortho, m_mask = render_ortho(
-                self.map_images(j),
-                self.plane,
-                grid,
-                self.map_poses[j],
-                self.map_cameras[j],
-                cfg.max_incidence_deg,
+                self.map_images(j), self.plane, grid, self.map_poses[j], self.map_cameras[j], cfg.max_incidence_deg
             )
             renders.append(_in_mask(self.extractor.extract(m_ortho), m_mask))
         H_q = image_from_ortho(self.plane, grid, guess, camera)
@@ -431,19 +397,9 @@ class PlaneLocalizer:
         scores = []
         for j, (pose, cam) in enumerate(zip(self.map_poses, self.map_cameras, strict=True)):
             uv, z = cam.project(pose, pts)
-            ok = (
-                (z > 0)
-                & (uv[:, 0] >= 0)
-                & (uv[:, 0] < cam.width)
-                & (uv[:, 1] >= 0)
-                & (uv[:, 1] < cam.height)
-            )
+            ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
             ok &= _incidence_ok(self.plane, self.map_centres[j], pts, self.config.max_incidence_deg)
-            rng = (
-                float(np.linalg.norm(pts[ok] - self.map_centres[j], axis=1).mean())
-                if ok.any()
-                else np.inf
-            )
+            rng = float(np.linalg.norm(pts[ok] - self.map_centres[j], axis=1).mean()) if ok.any() else np.inf
             scores.append((int(ok.sum()), -rng, j))
         scores.sort(reverse=True)
         return [j for n, _, j in scores[: self.config.map_frames] if n > 0]
@@ -464,16 +420,10 @@ class PlaneLocalizer:
         h0 = plane.camera_height
         c0 = plane.origin_xyz + h0 * plane.normal_xyz
         guess0 = Pose(R0, c0).inverse()
-        grid = grid_around(
-            ground_footprint(plane, guess0, cam, cfg.max_incidence_deg),
-            self.resolution,
-            cfg.max_ortho_px,
-        )
+        grid = grid_around(ground_footprint(plane, guess0, cam, cfg.max_incidence_deg), self.resolution, cfg.max_ortho_px)
         if grid is None:
             return []
-        ortho, mask = render_ortho(
-            _undistorted(image, camera), plane, grid, guess0, cam, cfg.max_incidence_deg
-        )
+        ortho, mask = render_ortho(_undistorted(image, camera), plane, grid, guess0, cam, cfg.max_incidence_deg)
         kq, dq = _sift(ortho, mask)
         if dq is None or len(kq) < 10:
             return []
@@ -535,9 +485,7 @@ def _rot_z(angle: float) -> FloatArray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _sift(
-    image: Image, mask: NDArray[np.bool_], max_features: int = 2000
-) -> tuple[NDArray[np.float32], Any]:
+def _sift(image: Image, mask: NDArray[np.bool_], max_features: int = 2000) -> tuple[NDArray[np.float32], Any]:
     import cv2
 
     gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
@@ -563,9 +511,7 @@ def _predict(frames: Sequence[QueryFrame], known: Sequence[tuple[int, Pose]], i:
     return Pose(wj.rotation, wj.translation + alpha * (wj.translation - wk.translation)).inverse()
 
 
-def _near_known(
-    states: Sequence[FrameState], i: int, step: int, reach: int
-) -> list[tuple[int, Pose]]:
+def _near_known(states: Sequence[FrameState], i: int, step: int, reach: int) -> list[tuple[int, Pose]]:
     """Up to two localized frames (index, cam_from_world) on one side of i (``step`` +1:
     before it, -1: after it), nearest first, within ``reach`` frames."""
     out: list[tuple[int, Pose]] = []
@@ -581,42 +527,25 @@ def _near_known(
 class _Stage:
     """State of one run of :func:`plane_localize`."""
 
-    def __init__(
-        self,
-        frames: Sequence[QueryFrame],
-        states: list[FrameState],
-        images: Callable[[int], Image],
-        imu: ImuAtFrames,
-        localizer: PlaneLocalizer,
-        on_frame: Callable[[int, int], None] | None,
-    ) -> None:
+    def __init__(self, frames: Sequence[QueryFrame], states: list[FrameState], images: Callable[[int], Image],
+                 imu: ImuAtFrames, localizer: PlaneLocalizer,
+                 on_frame: Callable[[int, int], None] | None) -> None:
         self.frames, self.states, self.images, self.imu = frames, states, images, imu
         self.localizer, self.on_frame = localizer, on_frame
         self.cfg, self.plane = localizer.config, localizer.plane
         self.counts = {
-            "tracked": 0,
-            "searched": 0,
-            "search_hits": 0,
-            "search_pending": 0,
-            "attempts": 0,
-            "adjust_pairs": 0,
-            "adjusted": 0,
-            "adjust_added": 0,
+            "tracked": 0, "searched": 0, "search_hits": 0, "search_pending": 0, "attempts": 0,
+            "adjust_pairs": 0, "adjusted": 0, "adjust_added": 0,
         }
-        self.attempted: set[tuple[int, int]] = (
-            set()
-        )  # (frame, the localized frame it was tried from)
+        self.attempted: set[tuple[int, int]] = set()  # (frame, the localized frame it was tried from)
         self.searched: set[int] = set()
         self.pending: dict[int, PlaneFix] = {}  # search hits not confirmed (yet)
         self.links: dict[int, MapLinks] = {}  # map links of the frames localized here
 
     def accept(self, i: int, est: PlaneFix, status: LocalizationStatus) -> None:
         self.states[i] = FrameState(
-            status=status,
-            stage="plane",
-            cam_from_world=est.cam_from_world,
-            num_inliers=est.num_inliers,
-            num_matches=est.estimate.num_matches,
+            status=status, stage="plane", cam_from_world=est.cam_from_world,
+            num_inliers=est.num_inliers, num_matches=est.estimate.num_matches,
         )
         self.links[i] = MapLinks(est.points_xy, est.points_xyz)
 
@@ -636,9 +565,7 @@ class _Stage:
         if up is None:
             return guess
         wc = guess.inverse()
-        return Pose(
-            align_up(wc.rotation, np.asarray(up), self.plane.normal_xyz), wc.translation
-        ).inverse()
+        return Pose(align_up(wc.rotation, np.asarray(up), self.plane.normal_xyz), wc.translation).inverse()
 
     def jumped(self, est: PlaneFix, guess: Pose, max_move: float, max_deg: float) -> bool:
         world_from_guess = guess.inverse()
@@ -689,9 +616,7 @@ class _Stage:
             up = self.imu.up[i]
             assert up is not None
             for guess in self.localizer.search(self.images(i), self.frames[i].camera, up):
-                est = self.localizer.localize(
-                    self.images(i), self.frames[i].camera, self.with_gravity(guess, i), passes=3
-                )
+                est = self.localizer.localize(self.images(i), self.frames[i].camera, self.with_gravity(guess, i), passes=3)
                 if est is not None and self.confirmed(i, est):
                     self.counts["search_hits"] += 1
                     return True
@@ -720,10 +645,7 @@ class _Stage:
         for j, other in list(self.pending.items()):
             gap = abs(i - j)
             if gap <= cfg.max_gap + 1 and not self.jumped(
-                other,
-                est.cam_from_world,
-                2 * step * gap + 0.05 * self.plane.camera_height,
-                cfg.max_jump_deg,
+                other, est.cam_from_world, 2 * step * gap + 0.05 * self.plane.camera_height, cfg.max_jump_deg
             ):
                 self.accept(j, self.pending.pop(j), LocalizationStatus.ANCHOR)
                 self.counts["search_hits"] += 1
@@ -744,9 +666,7 @@ class _Stage:
         for i, s in enumerate(states):
             if s.localized and s.cam_from_world is not None:
                 poses[i] = s.cam_from_world
-                links[i] = self.links.get(i) or MapLinks(
-                    self.frames[i].camera.undistort_points(s.link_xy), s.link_xyz
-                )
+                links[i] = self.links.get(i) or MapLinks(self.frames[i].camera.undistort_points(s.link_xy), s.link_xyz)
         if not poses:
             return
         for i in range(len(states)):
@@ -759,45 +679,23 @@ class _Stage:
                     break
         cameras = {i: pinhole(self.frames[i].camera) for i in poses}
         pairs = match_neighbours(
-            sorted(poses),
-            lambda i: _undistorted(self.images(i), self.frames[i].camera),
-            cameras,
-            self.localizer.extractor,
-            self.localizer.matcher,
-            gap=cfg.adjust_gap,
+            sorted(poses), lambda i: _undistorted(self.images(i), self.frames[i].camera), cameras,
+            self.localizer.extractor, self.localizer.matcher, gap=cfg.adjust_gap,
             on_frame=None if on_frame is None else (lambda i: on_frame(len(poses))),
         )
-        linked = (
-            {p.a for p in pairs}
-            | {p.b for p in pairs}
-            | {i for i in links if len(links[i].points_xy)}
-        )
+        linked = {p.a for p in pairs} | {p.b for p in pairs} | {i for i in links if len(links[i].points_xy)}
         order = sorted(linked)
         attitude = self.imu.attitude
-        relative = (
-            [
-                RelativeRotation(a, b, att_b.T @ att_a)
-                for a, b in itertools.pairwise(order)
-                if b - a <= cfg.adjust_gap
-                and a < len(attitude)
-                and b < len(attitude)
-                and (att_a := attitude[a]) is not None
-                and (att_b := attitude[b]) is not None
-            ]
-            if cfg.gyro_sigma_deg > 0
-            else []
-        )
+        relative = [
+            RelativeRotation(a, b, att_b.T @ att_a)
+            for a, b in itertools.pairwise(order)
+            if b - a <= cfg.adjust_gap and a < len(attitude) and b < len(attitude)
+            and (att_a := attitude[a]) is not None and (att_b := attitude[b]) is not None
+        ] if cfg.gyro_sigma_deg > 0 else []
         fits = adjust_on_plane(
-            self.plane.normal_xyz,
-            self.plane.origin_xyz,
-            {i: poses[i] for i in order},
-            cameras,
-            links,
-            pairs,
-            relative=relative,
-            rotation_px_per_rad=1.0 / np.radians(cfg.gyro_sigma_deg) if relative else 0.0,
-            gap=cfg.adjust_gap,
-            inlier_px=cfg.ransac_max_error_px,
+            self.plane.normal_xyz, self.plane.origin_xyz, {i: poses[i] for i in order}, cameras, links, pairs,
+            relative=relative, rotation_px_per_rad=1.0 / np.radians(cfg.gyro_sigma_deg) if relative else 0.0,
+            gap=cfg.adjust_gap, inlier_px=cfg.ransac_max_error_px,
         )
         self.counts["adjust_pairs"] = len(pairs)
         accepted: dict[int, Pose] = {}
@@ -808,24 +706,15 @@ class _Stage:
         # with both poses; frames it joins through are themselves accepted, so a chain grows
         # only outward from frames the map localized
         support = pair_inliers(
-            self.plane.normal_xyz,
-            self.plane.origin_xyz,
-            {i: f.cam_from_world for i, f in fits.items()},
-            cameras,
-            pairs,
-            inlier_px=cfg.ransac_max_error_px,
+            self.plane.normal_xyz, self.plane.origin_xyz, {i: f.cam_from_world for i, f in fits.items()},
+            cameras, pairs, inlier_px=cfg.ransac_max_error_px,
         )
         added: dict[int, int] = {}
         while True:
             grown = False
             for p, count in zip(pairs, support, strict=True):
                 for new, old in ((p.a, p.b), (p.b, p.a)):
-                    if (
-                        new not in fits
-                        or new in accepted
-                        or states[new].localized
-                        or old not in accepted
-                    ):
+                    if new not in fits or new in accepted or states[new].localized or old not in accepted:
                         continue
                     if count >= cfg.min_inliers:
                         accepted[new] = fits[new].cam_from_world
@@ -836,11 +725,8 @@ class _Stage:
         for i, pose in accepted.items():
             if i in added:
                 states[i] = FrameState(
-                    status=LocalizationStatus.REFINED,
-                    stage="plane",
-                    cam_from_world=pose,
-                    num_inliers=fits[i].num_inliers,
-                    num_matches=fits[i].num_links,
+                    status=LocalizationStatus.REFINED, stage="plane", cam_from_world=pose,
+                    num_inliers=fits[i].num_inliers, num_matches=fits[i].num_links,
                 )
             else:
                 states[i].cam_from_world = pose
@@ -851,12 +737,9 @@ class _Stage:
         """Median distance between the centres of consecutive localized frames."""
         centres = [
             (i, s.cam_from_world.inverse().translation)
-            for i, s in enumerate(self.states)
-            if s.localized and s.cam_from_world is not None
+            for i, s in enumerate(self.states) if s.localized and s.cam_from_world is not None
         ]
-        steps = [
-            np.linalg.norm(b - a) for (i, a), (j, b) in itertools.pairwise(centres) if j == i + 1
-        ]
+        steps = [np.linalg.norm(b - a) for (i, a), (j, b) in itertools.pairwise(centres) if j == i + 1]
         return float(np.median(steps)) if steps else self.plane.camera_height
 
 
@@ -895,14 +778,7 @@ def _search_order(
     n = len(states)
     localized = np.array([i for i, s in enumerate(states) if s.localized], dtype=np.int64)
     candidates = np.array(
-        [
-            i
-            for i in range(n)
-            if not states[i].localized
-            and i not in skip
-            and i < len(up_cam)
-            and up_cam[i] is not None
-        ],
+        [i for i in range(n) if not states[i].localized and i not in skip and i < len(up_cam) and up_cam[i] is not None],
         dtype=np.int64,
     )
     if not len(candidates):
@@ -910,9 +786,7 @@ def _search_order(
     if len(localized):
         pos = np.clip(np.searchsorted(localized, candidates), 1, len(localized)) - 1
         nxt = np.clip(pos + 1, 0, len(localized) - 1)
-        distance = np.minimum(
-            np.abs(candidates - localized[pos]), np.abs(candidates - localized[nxt])
-        )
+        distance = np.minimum(np.abs(candidates - localized[pos]), np.abs(candidates - localized[nxt]))
     else:
         distance = np.full(len(candidates), n)
     chosen: list[int] = []
@@ -932,9 +806,7 @@ def save_image(directory: Path, name: str, image: Image) -> None:
     path = directory / f"{name}.jpg"
     if path.is_file():
         return
-    ok, data = cv2.imencode(
-        ".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95]
-    )
+    ok, data = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
     if not ok:
         raise LocalizationError("cannot encode a frame for the plane stage", path=path)
     directory.mkdir(parents=True, exist_ok=True)
@@ -947,9 +819,7 @@ def load_image(path: Path) -> Image:
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise LocalizationError(
-            "cannot read a kept frame image",
-            path=path,
-            hint="run again with --overwrite to rebuild the caches",
+            "cannot read a kept frame image", path=path, hint="run again with --overwrite to rebuild the caches"
         )
     return np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 

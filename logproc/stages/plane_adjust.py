@@ -163,40 +163,19 @@ def adjust_on_plane(
     """
     order = sorted(poses)
     if len(order) <= window:
-        return _adjust_block(
-            normal_xyz,
-            origin_xyz,
-            order,
-            poses,
-            cameras,
-            links,
-            pairs,
-            relative,
-            rotation_px_per_rad,
-            gap=gap,
-            scale_px=scale_px,
-            inlier_px=inlier_px,
-            iterations=iterations,
-        )
+        return _adjust_block(normal_xyz, origin_xyz, order, poses, cameras, links, pairs, relative,
+                             rotation_px_per_rad, gap=gap, scale_px=scale_px, inlier_px=inlier_px,
+                             iterations=iterations)
     out: dict[int, FrameFit] = {}
     step = max(1, window - 2 * margin)
     for start in range(0, len(order), step):
         block = order[max(0, start - margin) : start + step + margin]
         inside = set(block)
         fits = _adjust_block(
-            normal_xyz,
-            origin_xyz,
-            block,
-            poses,
-            cameras,
-            links,
+            normal_xyz, origin_xyz, block, poses, cameras, links,
             [p for p in pairs if p.a in inside and p.b in inside],
-            [r for r in relative if r.a in inside and r.b in inside],
-            rotation_px_per_rad,
-            gap=gap,
-            scale_px=scale_px,
-            inlier_px=inlier_px,
-            iterations=iterations,
+            [r for r in relative if r.a in inside and r.b in inside], rotation_px_per_rad, gap=gap,
+            scale_px=scale_px, inlier_px=inlier_px, iterations=iterations,
         )
         out.update({i: fits[i] for i in order[start : start + step] if i in fits})
     return out
@@ -229,9 +208,7 @@ def _adjust_block(
     if gyro:
         # a gyro that disagrees with the images (not aligned with the camera, or wrong) would
         # bend every pose: it is kept only when the links' cost grows little with it
-        with_gyro = _Problem(
-            normal_xyz, origin_xyz, order, poses, cameras, links, used, gyro, rotation_px_per_rad
-        )
+        with_gyro = _Problem(normal_xyz, origin_xyz, order, poses, cameras, links, used, gyro, rotation_px_per_rad)
         x_gyro = _solve(with_gyro, colours, scale_px, iterations)
         alone, joint = _data_cost(problem, x, scale_px), _data_cost(with_gyro, x_gyro, scale_px)
         if joint <= _MAX_GYRO_COST_RATIO * alone:
@@ -243,9 +220,7 @@ def _adjust_block(
     mission_count = np.bincount(problem.src[:half][ok_pair], minlength=count) + np.bincount(
         problem.dst[:half][ok_pair], minlength=count
     )
-    links_count = np.bincount(problem.m_frame, minlength=count) + np.bincount(
-        problem.src, minlength=count
-    )
+    links_count = np.bincount(problem.m_frame, minlength=count) + np.bincount(problem.src, minlength=count)
     R, t = problem.current(x)
     return {
         i: FrameFit(Pose(R[k], t[k]), int(map_count[k]), int(mission_count[k]), int(links_count[k]))
@@ -263,9 +238,7 @@ def _data_cost(problem: _Problem, x: FloatArray, scale_px: float) -> float:
     return _cost(res, np.ones(len(res), dtype=bool), scale_px)
 
 
-def _solve(
-    problem: _Problem, colours: NDArray[np.int64], scale_px: float, iterations: int
-) -> FloatArray:
+def _solve(problem: _Problem, colours: NDArray[np.int64], scale_px: float, iterations: int) -> FloatArray:
     """Per-frame updates x (F, 6) minimising the problem's cost from x = 0."""
     robust = problem.robust_rows
     x = np.zeros((len(problem.rot0), 6))
@@ -314,13 +287,9 @@ def pair_inliers(
     if not posed:
         return out
     order = sorted({i for k in posed for i in (pairs[k].a, pairs[k].b)})
-    problem = _Problem(
-        normal_xyz, origin_xyz, order, poses, cameras, {}, [pairs[k] for k in posed], [], 0.0
-    )
+    problem = _Problem(normal_xyz, origin_xyz, order, poses, cameras, {}, [pairs[k] for k in posed], [], 0.0)
     _, ok = problem.agreeing(np.zeros((len(order), 6)), inlier_px)
-    owner = np.repeat(
-        np.arange(len(posed)), [len(pairs[k].xy_a) for k in posed]
-    )  # pair of each match
+    owner = np.repeat(np.arange(len(posed)), [len(pairs[k].xy_a) for k in posed])  # pair of each match
     for k, count in zip(posed, np.bincount(owner[ok], minlength=len(posed)), strict=True):
         out[k] = int(count)
     return out
@@ -345,16 +314,11 @@ class _Problem:
         col = {i: k for k, i in enumerate(order)}
         self.rot0 = np.stack([poses[i].rotation for i in order])
         self.t0 = np.stack([poses[i].translation for i in order])
-        self.intr = np.array(
-            [[cameras[i].fx, cameras[i].fy, cameras[i].cx, cameras[i].cy] for i in order]
-        )
+        self.intr = np.array([[cameras[i].fx, cameras[i].fy, cameras[i].cx, cameras[i].cy] for i in order])
         self.n = np.asarray(normal_xyz, dtype=np.float64)
         self.d0 = float(self.n @ np.asarray(origin_xyz, dtype=np.float64))
         with_links = [i for i in order if i in links]
-        self.m_frame = np.concatenate(
-            [np.full(len(links[i].points_xy), col[i], np.int64) for i in with_links]
-            + [np.zeros(0, np.int64)]
-        )
+        self.m_frame = np.concatenate([np.full(len(links[i].points_xy), col[i], np.int64) for i in with_links] + [np.zeros(0, np.int64)])
         self.m_xy = np.concatenate([links[i].points_xy for i in with_links] + [np.zeros((0, 2))])
         self.m_xyz = np.concatenate([links[i].points_xyz for i in with_links] + [np.zeros((0, 3))])
         # both directions of every match: a pixel in ``src`` transferred into ``dst``
@@ -363,21 +327,13 @@ class _Problem:
         empty = [np.zeros(0, np.int64)]
         self.src = np.concatenate(a + b + empty)
         self.dst = np.concatenate(b + a + empty)
-        src_xy = np.concatenate(
-            [p.xy_a for p in pairs] + [p.xy_b for p in pairs] + [np.zeros((0, 2))]
-        )
-        self.dst_xy = np.concatenate(
-            [p.xy_b for p in pairs] + [p.xy_a for p in pairs] + [np.zeros((0, 2))]
-        )
-        self.rays = np.c_[
-            (src_xy - self.intr[self.src, 2:]) / self.intr[self.src, :2], np.ones(len(self.src))
-        ]
+        src_xy = np.concatenate([p.xy_a for p in pairs] + [p.xy_b for p in pairs] + [np.zeros((0, 2))])
+        self.dst_xy = np.concatenate([p.xy_b for p in pairs] + [p.xy_a for p in pairs] + [np.zeros((0, 2))])
+        self.rays = np.c_[(src_xy - self.intr[self.src, 2:]) / self.intr[self.src, :2], np.ones(len(self.src))]
         # gyro priors: each 3-vector residual is laid out as two rows (x, y) and (z, 0)
         self.r_a = np.array([col[r.a] for r in relative], dtype=np.int64)
         self.r_b = np.array([col[r.b] for r in relative], dtype=np.int64)
-        self.r_expected = (
-            np.stack([r.b_from_a for r in relative]) if relative else np.zeros((0, 3, 3))
-        )
+        self.r_expected = np.stack([r.b_from_a for r in relative]) if relative else np.zeros((0, 3, 3))
         self.r_weight = rotation_px_per_rad
         nm, npair, nr = len(self.m_frame), len(self.src), len(self.r_a)
         self.first = np.concatenate([self.m_frame, self.src, self.r_a, self.r_a])
@@ -387,9 +343,7 @@ class _Problem:
     def current(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         return _rotations(x[:, :3]) @ self.rot0, self.t0 + x[:, 3:]
 
-    def _project(
-        self, R: FloatArray, t: FloatArray, frame: NDArray[np.int64], pts: FloatArray
-    ) -> FloatArray:
+    def _project(self, R: FloatArray, t: FloatArray, frame: NDArray[np.int64], pts: FloatArray) -> FloatArray:
         cam = np.einsum("nij,nj->ni", R[frame], pts) + t[frame]
         z = np.where(np.abs(cam[:, 2]) < 1e-9, 1e-9, cam[:, 2])
         return np.asarray(cam[:, :2] / z[:, None] * self.intr[frame, :2] + self.intr[frame, 2:])
@@ -407,28 +361,20 @@ class _Problem:
         if len(self.r_a):
             # E = R_b R_a^T expected^T ~ I + [v]x: v ~ the disagreement's rotation vector
             E = R[self.r_b] @ R[self.r_a].transpose(0, 2, 1) @ self.r_expected.transpose(0, 2, 1)
-            v = 0.5 * np.stack(
-                [E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], axis=1
-            )
+            v = 0.5 * np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], axis=1)
             v = v * self.r_weight
             out.append(v[:, :2])
             out.append(np.c_[v[:, 2], np.zeros(len(v))])
         return np.concatenate(out)
 
-    def agreeing(
-        self, x: FloatArray, inlier_px: float
-    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    def agreeing(self, x: FloatArray, inlier_px: float) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         """Which map links (K,) and which mission matches (M,) agree with the poses at ``x``
         within ``inlier_px``; a match agrees when both of its transfers do."""
         err = np.linalg.norm(self.residuals(x), axis=1)
         nm, half = len(self.m_frame), len(self.src) // 2
-        return err[:nm] < inlier_px, np.maximum(
-            err[nm : nm + half], err[nm + half : nm + 2 * half]
-        ) < inlier_px
+        return err[:nm] < inlier_px, np.maximum(err[nm : nm + half], err[nm + half : nm + 2 * half]) < inlier_px
 
-    def jacobians(
-        self, x: FloatArray, colours: NDArray[np.int64], eps: float = 1e-6
-    ) -> tuple[FloatArray, FloatArray]:
+    def jacobians(self, x: FloatArray, colours: NDArray[np.int64], eps: float = 1e-6) -> tuple[FloatArray, FloatArray]:
         """Forward differences, one colour of frames at a time: (N, 2, 6) w.r.t. the first
         frame of each residual row (its own frame, ``src``, ``a``) and w.r.t. the second
         (``dst``, ``b``; zero for map links)."""

@@ -70,11 +70,7 @@ class FrameState:
         return self.status is not LocalizationStatus.FAILED
 
     def to_result(self, frame: QueryFrame) -> LocalizationResult:
-        pose = (
-            None
-            if self.cam_from_world is None or not self.localized
-            else self.cam_from_world.inverse()
-        )
+        pose = None if self.cam_from_world is None or not self.localized else self.cam_from_world.inverse()
         return LocalizationResult(
             frame_index=frame.index,
             stamp_ns=frame.stamp_ns,

@@ -43,9 +43,7 @@ class RefineReport:
     bundle_adjusted: bool = False
 
 
-def _pose_pairs(
-    states: Sequence[FrameState], gap: int, touching: Collection[int] | None = None
-) -> list[tuple[int, int]]:
+def _pose_pairs(states: Sequence[FrameState], gap: int, touching: Collection[int] | None = None) -> list[tuple[int, int]]:
     """Localized pairs up to ``gap`` apart (same variant), only those with a frame in
     ``touching`` when given."""
     loc = [i for i, s in enumerate(states) if s.localized]
@@ -101,24 +99,14 @@ def triangulate_mission_points(
     known: PairMatchCache = {} if cache is None else cache
     for i, partners in by_first.items():
         todo = [j for j in partners if (i, j, states[i].variant) not in known]
-        for j, m in zip(
-            todo,
-            matcher.match_many(feats[i], [feats[j] for j in todo]) if todo else [],
-            strict=True,
-        ):
+        for j, m in zip(todo, matcher.match_many(feats[i], [feats[j] for j in todo]) if todo else [], strict=True):
             known[i, j, states[i].variant] = m.indices.astype(np.int64)
         for j in partners:
             idx = known[i, j, states[i].variant]
             if len(idx):
-                F = fundamental_from_poses(
-                    cams[local[i]], poses[local[i]], cams[local[j]], poses[local[j]]
-                )
-                xy_i = frames[i].camera.undistort_points(
-                    feats[i].keypoints[idx[:, 0]].astype(np.float64)
-                )
-                xy_j = frames[j].camera.undistort_points(
-                    feats[j].keypoints[idx[:, 1]].astype(np.float64)
-                )
+                F = fundamental_from_poses(cams[local[i]], poses[local[i]], cams[local[j]], poses[local[j]])
+                xy_i = frames[i].camera.undistort_points(feats[i].keypoints[idx[:, 0]].astype(np.float64))
+                xy_j = frames[j].camera.undistort_points(feats[j].keypoints[idx[:, 1]].astype(np.float64))
                 idx = idx[sampson_error_px(F, xy_i, xy_j) <= max_epipolar_error_px]
             pair_list.append((local[i], local[j]))
             matches.append(idx.astype(np.int64))
@@ -140,9 +128,7 @@ def triangulate_mission_points(
         state.link_keypoint = np.concatenate([state.link_keypoint, kp[fresh]])
         state.link_point = np.concatenate([state.link_point, -1 - (first_id + track[fresh])])
         state.link_xyz = np.concatenate([state.link_xyz, tri.points_xyz[track[fresh]]])
-        state.link_xy = np.concatenate(
-            [state.link_xy, feats[i].keypoints[kp[fresh]].astype(np.float64)]
-        )
+        state.link_xy = np.concatenate([state.link_xy, feats[i].keypoints[kp[fresh]].astype(np.float64)])
     return len(tri.points_xyz)
 
 
@@ -172,19 +158,9 @@ def refine(
             break  # mission points only serve registration: none to register, none needed
         # Failed frames borrow links only from their window's anchors: points elsewhere
         # would cost matching and serve nothing.
-        lenders = {
-            a
-            for i in failed
-            for a in window_anchors(i, states, temporal.window, temporal.max_anchors)
-        }
+        lenders = {a for i in failed for a in window_anchors(i, states, temporal.window, temporal.max_anchors)}
         report.mission_points += triangulate_mission_points(
-            frames,
-            states,
-            source,
-            matcher,
-            first_id=report.mission_points,
-            touching=lenders,
-            cache=pair_matches,
+            frames, states, source, matcher, first_id=report.mission_points, touching=lenders, cache=pair_matches
         )
         failed.sort(key=lambda i: distance_to_localized(i, states))
         new = 0
@@ -195,29 +171,18 @@ def refine(
             corr, src, variant, _ = localize_from_neighbours(
                 frames[i], anchors, states, source, the_map, matcher, map_frames=temporal.map_frames
             )
-            estimate = estimate_pose(
-                corr, frames[i].camera, max_error_px=global_config.ransac_max_error_px, seed=seed
-            )
+            estimate = estimate_pose(corr, frames[i].camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
             if estimate is None or estimate.num_inliers < config.min_inliers:
                 if estimate is not None:
-                    states[i].best_failed_inliers = max(
-                        states[i].best_failed_inliers, estimate.num_inliers
-                    )
+                    states[i].best_failed_inliers = max(states[i].best_failed_inliers, estimate.num_inliers)
                 states[i].stage = "refine"
                 continue
-            if jumps_away(
-                i, states, estimate.world_from_cam.translation, max_jump_steps, temporal.window
-            ):
+            if jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, temporal.window):
                 report.rejected_jumps += 1
                 states[i].stage = "refine"
                 continue
             states[i] = state_from_estimate(
-                estimate,
-                corr,
-                src,
-                status=LocalizationStatus.REFINED,
-                stage="refine",
-                variant=variant,
+                estimate, corr, src, status=LocalizationStatus.REFINED, stage="refine", variant=variant
             )
             refined.append(i)
             new += 1

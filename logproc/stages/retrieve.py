@@ -75,7 +75,9 @@ def _params_from(state: Mapping[str, NDArray[Any]]) -> dict[str, Any]:
     return dict(json.loads(str(state["params"])))
 
 
-def spherical_kmeans(x: FloatArray32, k: int, *, seed: int, iterations: int = 25) -> FloatArray32:
+def spherical_kmeans(
+    x: FloatArray32, k: int, *, seed: int, iterations: int = 25
+) -> FloatArray32:
     """Cluster unit vectors (N, D) into ``k`` unit centroids (k, D) by cosine similarity.
 
     k-means++ seeding from a seeded generator; empty clusters are re-seeded from the points
@@ -332,9 +334,7 @@ def build_retrieval(
         raise FeatureError(f"{len(features)} feature sets but {len(names)} names")
     desc = make_descriptor(descriptor, **params) if isinstance(descriptor, str) else descriptor
     desc.fit(features, seed)
-    db = (
-        np.stack([desc.describe(f) for f in features]) if features else np.zeros((0, 0), np.float32)
-    )
+    db = np.stack([desc.describe(f) for f in features]) if features else np.zeros((0, 0), np.float32)
     return RetrievalIndex(desc, db.astype(np.float32), list(names))
 
 
@@ -371,18 +371,14 @@ def load_retrieval(path: str | Path) -> RetrievalIndex:
     except FileNotFoundError:
         raise MapError("no retrieval index", path=path, hint="build the map first") from None
     except (OSError, ValueError) as err:
-        raise MapError(
-            f"cannot read the retrieval index ({err})", path=path, hint="rebuild the map"
-        ) from err
+        raise MapError(f"cannot read the retrieval index ({err})", path=path, hint="rebuild the map") from err
     try:
         version = int(arrays["format_version"])
         name = str(arrays["descriptor_name"])
         db = np.asarray(arrays["db_descriptors"], dtype=np.float32)
         names = [str(n) for n in arrays["names"]]
     except KeyError as err:
-        raise MapError(
-            f"the retrieval index lacks {err}", path=path, hint="rebuild the map"
-        ) from None
+        raise MapError(f"the retrieval index lacks {err}", path=path, hint="rebuild the map") from None
     if version != RETRIEVAL_FORMAT_VERSION:
         raise MapError(
             f"retrieval index format {version}, this logproc reads {RETRIEVAL_FORMAT_VERSION}",

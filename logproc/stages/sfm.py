@@ -35,9 +35,7 @@ class SfmResult:
         return sum(p is not None for p in self.world_from_cam)
 
 
-def sequential_pairs(
-    num_frames: int, neighbours: int, similarity: NDArray[np.float64] | None, per_frame: int
-) -> list[tuple[int, int]]:
+def sequential_pairs(num_frames: int, neighbours: int, similarity: NDArray[np.float64] | None, per_frame: int) -> list[tuple[int, int]]:
     """Time neighbours (``neighbours`` // 2 after each frame) plus each frame's ``per_frame``
     most similar frames by global descriptor (revisits), as sorted ``(i, j)``, ``i < j``."""
     half = max(1, neighbours // 2)
@@ -83,37 +81,22 @@ def sfm_poses(
             image_ids: list[int] = []
             for name, camera, feats in zip(names, cameras, features, strict=True):
                 if camera not in camera_ids:
-                    camera_ids[camera] = int(
-                        db.write_camera(camera.to_pycolmap(len(camera_ids) + 1), use_camera_id=True)
-                    )
+                    camera_ids[camera] = int(db.write_camera(camera.to_pycolmap(len(camera_ids) + 1), use_camera_id=True))
                     rig = pycolmap.Rig(rig_id=camera_ids[camera])
-                    rig.add_ref_sensor(
-                        pycolmap.sensor_t(pycolmap.SensorType.CAMERA, camera_ids[camera])
-                    )
+                    rig.add_ref_sensor(pycolmap.sensor_t(pycolmap.SensorType.CAMERA, camera_ids[camera]))
                     db.write_rig(rig, use_rig_id=True)
-                image = pycolmap.Image(
-                    name=name, camera_id=camera_ids[camera], image_id=len(image_ids) + 1
-                )
+                image = pycolmap.Image(name=name, camera_id=camera_ids[camera], image_id=len(image_ids) + 1)
                 image_id = int(db.write_image(image, use_image_id=True))
                 frame = pycolmap.Frame(frame_id=image_id, rig_id=camera_ids[camera])
                 frame.add_data_id(image.data_id)
                 db.write_frame(frame, use_frame_id=True)
-                db.write_keypoints(
-                    image_id,
-                    colmap_from_opencv_pixels(feats.keypoints.astype(np.float64)).astype(
-                        np.float32
-                    ),
-                )
+                db.write_keypoints(image_id, colmap_from_opencv_pixels(feats.keypoints.astype(np.float64)).astype(np.float32))
                 image_ids.append(image_id)
             by_first: dict[int, list[int]] = {}
             for i, j in pairs:
                 by_first.setdefault(i, []).append(j)
             for i, partners in by_first.items():
-                for j, m in zip(
-                    partners,
-                    matcher.match_many(features[i], [features[j] for j in partners]),
-                    strict=True,
-                ):
+                for j, m in zip(partners, matcher.match_many(features[i], [features[j] for j in partners]), strict=True):
                     if len(m):
                         db.write_matches(image_ids[i], image_ids[j], m.indices.astype(np.uint32))
         finally:
@@ -128,9 +111,7 @@ def sfm_poses(
         options.ba_refine_extra_params = False
         options.num_threads = 2
         (root / "sparse").mkdir()
-        models = pycolmap.incremental_mapping(
-            str(database), str(root), str(root / "sparse"), options
-        )
+        models = pycolmap.incremental_mapping(str(database), str(root), str(root / "sparse"), options)
     if not models:
         raise MapError(
             "SfM registered no images: the frames do not overlap enough",

@@ -35,9 +35,7 @@ def window_anchors(index: int, states: Sequence[FrameState], window: int, limit:
     return near[:limit]
 
 
-def anchor_correspondences(
-    query_matches: Matches, anchor: FrameState, query_keypoints: np.ndarray
-) -> Correspondences:
+def anchor_correspondences(query_matches: Matches, anchor: FrameState, query_keypoints: np.ndarray) -> Correspondences:
     """Links of the query through its matches with an anchor's linked keypoints."""
     m = query_matches.indices
     if not len(m) or not len(anchor.link_keypoint):
@@ -72,10 +70,7 @@ def localize_from_neighbours(
     same = [a for a in anchors if states[a].variant == variant]
     query = source.features(frame.index, variant)
     all_matches = matcher.match_many(query, [source.features(a, variant) for a in same])
-    parts = [
-        anchor_correspondences(m, states[a], query.keypoints)
-        for a, m in zip(same, all_matches, strict=True)
-    ]
+    parts = [anchor_correspondences(m, states[a], query.keypoints) for a, m in zip(same, all_matches, strict=True)]
     sources = [np.full(len(p), -1, np.int64) for p in parts]
     support: Counter[int] = Counter()
     for a in same:
@@ -126,33 +121,23 @@ def temporal_match(
                 continue
             tried[i] = key
             corr, src, variant, _ = localize_from_neighbours(
-                frame, anchors, states, source, the_map, matcher, map_frames=map_frames
+                frame, anchors, states, source, the_map, matcher,
+                map_frames=map_frames
             )
-            estimate = estimate_pose(
-                corr, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed
-            )
+            estimate = estimate_pose(corr, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
             if estimate is None:
                 continue
             if (
                 estimate.num_inliers >= global_config.min_inliers
                 and passes_ratio_guard(estimate, global_config)
-                and not jumps_away(
-                    i, states, estimate.world_from_cam.translation, max_jump_steps, config.window
-                )
+                and not jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, config.window)
             ):
                 states[i] = state_from_estimate(
-                    estimate,
-                    corr,
-                    src,
-                    status=LocalizationStatus.TEMPORAL,
-                    stage="temporal",
-                    variant=variant,
+                    estimate, corr, src, status=LocalizationStatus.TEMPORAL, stage="temporal", variant=variant
                 )
                 new += 1
             else:
-                states[i].best_failed_inliers = max(
-                    states[i].best_failed_inliers, estimate.num_inliers
-                )
+                states[i].best_failed_inliers = max(states[i].best_failed_inliers, estimate.num_inliers)
                 states[i].stage = "temporal"
         total_new += new
         if on_pass is not None:
@@ -183,10 +168,7 @@ def reinforce_anchors(
     for frame in frames:
         i = frame.index
         state = states[i]
-        if (
-            state.status is not LocalizationStatus.ANCHOR
-            or state.num_inliers >= config.reinforce_below
-        ):
+        if state.status is not LocalizationStatus.ANCHOR or state.num_inliers >= config.reinforce_below:
             continue
         anchors = window_anchors(i, states, config.window, config.max_anchors)
         if not anchors:
@@ -201,25 +183,16 @@ def reinforce_anchors(
         both_src = np.concatenate([np.full(len(own), -1, np.int64), src])
         keep = both.unique_index()
         both, both_src = both.select(keep), both_src[keep]
-        estimate = estimate_pose(
-            both, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed
-        )
+        estimate = estimate_pose(both, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
         if estimate is None or estimate.num_inliers <= state.num_inliers:
             continue
         if not passes_ratio_guard(estimate, global_config):
             continue
-        if jumps_away(
-            i, states, estimate.world_from_cam.translation, max_jump_steps, config.window
-        ):
+        if jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, config.window):
             continue
         support = dict(state.map_support)
         states[i] = state_from_estimate(
-            estimate,
-            both,
-            both_src,
-            status=LocalizationStatus.ANCHOR,
-            stage=state.stage,
-            variant=variant,
+            estimate, both, both_src, status=LocalizationStatus.ANCHOR, stage=state.stage, variant=variant
         )
         for j, n in support.items():  # the map frames it was found with still support it
             states[i].map_support[j] = max(states[i].map_support.get(j, 0), n)

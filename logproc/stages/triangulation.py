@@ -39,9 +39,7 @@ class Tracks:
 
 
 def build_tracks(
-    num_keypoints: Sequence[int],
-    pair_images: Sequence[tuple[int, int]],
-    pair_matches: Sequence[IntArray],
+    num_keypoints: Sequence[int], pair_images: Sequence[tuple[int, int]], pair_matches: Sequence[IntArray]
 ) -> Tracks:
     """Connected components of the match graph; an image seen twice in one track is dropped
     from that track (an ambiguous observation), tracks shorter than 2 are removed.
@@ -139,11 +137,7 @@ def triangulate_tracks(
     rot_wc = np.stack([p.rotation for p in world_from_cams])[tracks.image]  # (O, 3, 3)
     centres = np.stack([p.translation for p in world_from_cams])[tracks.image]  # (O, 3)
     bearing = np.stack(
-        [
-            (xy[:, 0] - intr[:, 2]) / intr[:, 0],
-            (xy[:, 1] - intr[:, 3]) / intr[:, 1],
-            np.ones(n_obs),
-        ],
+        [(xy[:, 0] - intr[:, 2]) / intr[:, 0], (xy[:, 1] - intr[:, 3]) / intr[:, 1], np.ones(n_obs)],
         axis=1,
     )
     rays = np.einsum("oij,oj->oi", rot_wc, bearing)
@@ -180,11 +174,7 @@ def triangulate_tracks(
 
 
 def _intersect_rays(
-    track: IntArray,
-    rays: FloatArray,
-    centres: FloatArray,
-    alive: NDArray[np.bool_],
-    num_tracks: int,
+    track: IntArray, rays: FloatArray, centres: FloatArray, alive: NDArray[np.bool_], num_tracks: int
 ) -> FloatArray:
     """Point (T, 3) closest to the alive rays of each track (least squares)."""
     proj = np.eye(3)[None] - rays[:, :, None] * rays[:, None, :]  # (O, 3, 3)

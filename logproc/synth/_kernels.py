@@ -81,23 +81,9 @@ def heights_grads_at(h: Array, x0: float, y0: float, cell: float, xy: Array) -> 
 
 @njit(cache=True)
 def _march(
-    ox: float,
-    oy: float,
-    oz: float,
-    dx: float,
-    dy: float,
-    dz: float,
-    t0: float,
-    h: Array,
-    x0: float,
-    y0: float,
-    cell: float,
-    slopes: Array,
-    tile: int,
-    h_min: float,
-    h_max: float,
-    tol: float,
-    max_iter: int,
+    ox: float, oy: float, oz: float, dx: float, dy: float, dz: float, t0: float,
+    h: Array, x0: float, y0: float, cell: float, slopes: Array, tile: int,
+    h_min: float, h_max: float, tol: float, max_iter: int,
 ) -> float:
     """First crossing of the ray with the surface (inf on a miss).
 
@@ -141,17 +127,8 @@ def _march(
 
 @njit(cache=True)
 def _cell_walk(
-    ox: float,
-    oy: float,
-    oz: float,
-    dx: float,
-    dy: float,
-    dz: float,
-    t: float,
-    h: Array,
-    x0: float,
-    y0: float,
-    cell: float,
+    ox: float, oy: float, oz: float, dx: float, dy: float, dz: float, t: float,
+    h: Array, x0: float, y0: float, cell: float,
 ) -> float:
     """Exact first crossing after ``t`` (ray above the surface there), or -1 to fall back.
 
@@ -224,18 +201,8 @@ def _cell_walk(
 
 @njit(cache=True)
 def _polish(
-    ox: float,
-    oy: float,
-    oz: float,
-    dx: float,
-    dy: float,
-    dz: float,
-    t: float,
-    h: Array,
-    x0: float,
-    y0: float,
-    cell: float,
-    tol: float,
+    ox: float, oy: float, oz: float, dx: float, dy: float, dz: float, t: float,
+    h: Array, x0: float, y0: float, cell: float, tol: float,
 ) -> float:
     """From ``t`` just before the first crossing (clearance in [0, tol]) to the crossing.
 
@@ -293,42 +260,17 @@ def _polish(
 
 @njit(cache=True)
 def trace(
-    origins: Array,
-    dirs: Array,
-    t_start: Array,
-    h: Array,
-    x0: float,
-    y0: float,
-    cell: float,
-    slopes: Array,
-    tile: int,
-    h_min: float,
-    h_max: float,
-    tol: float,
-    max_iter: int,
+    origins: Array, dirs: Array, t_start: Array,
+    h: Array, x0: float, y0: float, cell: float, slopes: Array, tile: int,
+    h_min: float, h_max: float, tol: float, max_iter: int,
 ) -> Array:
     """Ray parameters t (N,) of the first hits of rays o + t d (inf on a miss)."""
     n = dirs.shape[0]
     out = np.empty(n)
     for k in range(n):
         out[k] = _march(
-            origins[k, 0],
-            origins[k, 1],
-            origins[k, 2],
-            dirs[k, 0],
-            dirs[k, 1],
-            dirs[k, 2],
-            t_start[k],
-            h,
-            x0,
-            y0,
-            cell,
-            slopes,
-            tile,
-            h_min,
-            h_max,
-            tol,
-            max_iter,
+            origins[k, 0], origins[k, 1], origins[k, 2], dirs[k, 0], dirs[k, 1], dirs[k, 2],
+            t_start[k], h, x0, y0, cell, slopes, tile, h_min, h_max, tol, max_iter,
         )
     return out
 
@@ -351,15 +293,8 @@ def bilinear(grid: Array, x0: float, y0: float, cell: float, xy: Array) -> Array
 
 @njit(cache=True, inline="always")
 def _taps(
-    flat: Array,
-    off: int,
-    rows: int,
-    cols: int,
-    ch: int,
-    u: float,
-    v: float,
-    weight: float,
-    out: Array,
+    flat: Array, off: int, rows: int, cols: int, ch: int, u: float, v: float,
+    weight: float, out: Array,
 ) -> None:
     """out[:ch] += weight * bilinear lookup of all channels of one pyramid level."""
     i, fu = _cell(u, cols)
@@ -372,23 +307,15 @@ def _taps(
     w11 = fu * fv * weight
     for c in range(ch):
         out[c] += (
-            w00 * flat[base + c]
-            + w01 * flat[base + ch + c]
-            + w10 * flat[base + down + c]
-            + w11 * flat[base + down + ch + c]
+            w00 * flat[base + c] + w01 * flat[base + ch + c]
+            + w10 * flat[base + down + c] + w11 * flat[base + down + ch + c]
         )
 
 
 @njit(cache=True, inline="always")
 def _mip(
-    flat: Array,
-    offsets: Array,
-    shapes: Array,
-    ch: int,
-    u0: float,
-    v0: float,
-    lod: float,
-    out: Array,
+    flat: Array, offsets: Array, shapes: Array, ch: int, u0: float, v0: float,
+    lod: float, out: Array,
 ) -> None:
     """Trilinear lookup at level-0 grid coordinates (u0, v0) into out[:ch]."""
     levels = offsets.shape[0]
@@ -401,29 +328,15 @@ def _mip(
     _taps(flat, offsets[lo], shapes[lo, 0], shapes[lo, 1], ch, u0 * s0, v0 * s0, 1.0 - frac, out)
     if frac > 0.0:
         _taps(
-            flat,
-            offsets[lo + 1],
-            shapes[lo + 1, 0],
-            shapes[lo + 1, 1],
-            ch,
-            u0 * s0 * 0.5,
-            v0 * s0 * 0.5,
-            frac,
-            out,
+            flat, offsets[lo + 1], shapes[lo + 1, 0], shapes[lo + 1, 1], ch,
+            u0 * s0 * 0.5, v0 * s0 * 0.5, frac, out,
         )
 
 
 @njit(cache=True)
 def trilinear(
-    flat: Array,
-    offsets: Array,
-    shapes: Array,
-    ch: int,
-    x0: float,
-    y0: float,
-    texel: float,
-    xy: Array,
-    footprint: Array,
+    flat: Array, offsets: Array, shapes: Array, ch: int,
+    x0: float, y0: float, texel: float, xy: Array, footprint: Array,
 ) -> Array:
     """Mip-mapped lookup (N, C): level log2(footprint / texel), linear between levels.
 
@@ -443,25 +356,10 @@ def trilinear(
 
 @njit(cache=True, parallel=True)
 def trace_grid(
-    origin: Array,
-    rot: Array,
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    rows: Array,
-    cols: Array,
-    t_start: Array,
-    h: Array,
-    x0: float,
-    y0: float,
-    cell: float,
-    slopes: Array,
-    tile: int,
-    h_min: float,
-    h_max: float,
-    tol: float,
-    max_iter: int,
+    origin: Array, rot: Array, fx: float, fy: float, cx: float, cy: float,
+    rows: Array, cols: Array, t_start: Array,
+    h: Array, x0: float, y0: float, cell: float, slopes: Array, tile: int,
+    h_min: float, h_max: float, tol: float, max_iter: int,
 ) -> Array:
     """Depths (len(rows), len(cols)) of the pixels at rows x cols (inf on a miss).
 
@@ -476,47 +374,17 @@ def trace_grid(
             dy = rot[1, 0] * xc + rot[1, 1] * yc + rot[1, 2]
             dz = rot[2, 0] * xc + rot[2, 1] * yc + rot[2, 2]
             out[r, c] = _march(
-                origin[0],
-                origin[1],
-                origin[2],
-                dx,
-                dy,
-                dz,
-                t_start[r, c],
-                h,
-                x0,
-                y0,
-                cell,
-                slopes,
-                tile,
-                h_min,
-                h_max,
-                tol,
-                max_iter,
+                origin[0], origin[1], origin[2], dx, dy, dz, t_start[r, c],
+                h, x0, y0, cell, slopes, tile, h_min, h_max, tol, max_iter,
             )
     return out
 
 
 @njit(cache=True, parallel=True)
 def shade(
-    origin: Array,
-    rot: Array,
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-    depth: Array,
-    normals: Array,
-    nx0: float,
-    ny0: float,
-    ncell: float,
-    flat: Array,
-    offsets: Array,
-    shapes: Array,
-    ch: int,
-    tx0: float,
-    ty0: float,
-    texel: float,
+    origin: Array, rot: Array, fx: float, fy: float, cx: float, cy: float, depth: Array,
+    normals: Array, nx0: float, ny0: float, ncell: float,
+    flat: Array, offsets: Array, shapes: Array, ch: int, tx0: float, ty0: float, texel: float,
     sky: Array,
 ) -> tuple[Array, Array, Array, Array, Array, Array]:
     """Per pixel of a depth map (H, W): albedo (H, W, 3), light (H, W), normals (H, W, 3),
@@ -588,17 +456,8 @@ def shade(
 
 @njit(cache=True)
 def underwater_direct(
-    albedo: Array,
-    light: Array,
-    normals: Array,
-    dirs: Array,
-    range_m: Array,
-    axis: Array,
-    beta: Array,
-    ambient_tint: Array,
-    lamp_power: float,
-    w: float,
-    far: float,
+    albedo: Array, light: Array, normals: Array, dirs: Array, range_m: Array, axis: Array,
+    beta: Array, ambient_tint: Array, lamp_power: float, w: float, far: float,
 ) -> tuple[Array, Array]:
     """Direct light reaching the camera (H, W, 3) and the lamp's beam factor (H, W).
 
@@ -613,11 +472,7 @@ def underwater_direct(
             rr = range_m[r, c]
             if not math.isfinite(rr):
                 rr = far
-            cos_n = -(
-                normals[r, c, 0] * dirs[r, c, 0]
-                + normals[r, c, 1] * dirs[r, c, 1]
-                + normals[r, c, 2] * dirs[r, c, 2]
-            )
+            cos_n = -(normals[r, c, 0] * dirs[r, c, 0] + normals[r, c, 1] * dirs[r, c, 1] + normals[r, c, 2] * dirs[r, c, 2])
             cos_n = min(max(cos_n, 0.0), 1.0)
             ca = dirs[r, c, 0] * axis[0] + dirs[r, c, 1] * axis[1] + dirs[r, c, 2] * axis[2]
             ca = min(max(ca, 0.0), 1.0)
@@ -636,14 +491,8 @@ def underwater_direct(
 
 @njit(cache=True)
 def underwater_scatter(
-    direct: Array,
-    blurred: Array,
-    range_m: Array,
-    spot: Array,
-    beta_veil: float,
-    veil: Array,
-    s: float,
-    far: float,
+    direct: Array, blurred: Array, range_m: Array, spot: Array, beta_veil: float,
+    veil: Array, s: float, far: float,
 ) -> Array:
     """Forward scatter (blend toward the blurred image with distance) + backscatter veil."""
     hgt, wid, _ = direct.shape
@@ -656,16 +505,12 @@ def underwater_scatter(
             mix = min(max(1.0 - math.exp(-0.2 * s * rr), 0.0), 0.85)
             back = (0.4 + 0.6 * spot[r, c]) * (1.0 - math.exp(-beta_veil * 2.0 * rr))
             for k in range(3):
-                out[r, c, k] = (
-                    direct[r, c, k] * (1.0 - mix) + blurred[r, c, k] * mix + veil[k] * back
-                )
+                out[r, c, k] = direct[r, c, k] * (1.0 - mix) + blurred[r, c, k] * mix + veil[k] * back
     return out
 
 
 @njit(cache=True)
-def sensor(
-    img: Array, noise: Array, pre_gain: float, shot: float, read: float, post_gain: float
-) -> Array:
+def sensor(img: Array, noise: Array, pre_gain: float, shot: float, read: float, post_gain: float) -> Array:
     """((img * pre_gain) + sqrt(shot * . + read^2) * noise) * post_gain, elementwise."""
     out = np.empty_like(img)
     flat_in = img.reshape(-1)

@@ -49,12 +49,7 @@ class EnvironmentModel(Protocol):
 
 
 def _sensor_noise(
-    img: F32,
-    rng: np.random.Generator,
-    shot: float,
-    read: float,
-    pre_gain: float = 1.0,
-    post_gain: float = 1.0,
+    img: F32, rng: np.random.Generator, shot: float, read: float, pre_gain: float = 1.0, post_gain: float = 1.0
 ) -> F32:
     """Poisson-Gaussian noise on ``img * pre_gain`` (variance ``shot * I + read**2`` per pixel
     and channel), then ``post_gain`` (a camera's gain after a dim exposure)."""
@@ -62,9 +57,7 @@ def _sensor_noise(
         return np.asarray(img * np.float32(pre_gain * post_gain), dtype=np.float32)
     noise = rng.standard_normal(img.shape, dtype=np.float32)
     sensor: Any = _k.sensor
-    return np.asarray(
-        sensor(np.ascontiguousarray(img, dtype=np.float32), noise, pre_gain, shot, read, post_gain)
-    )
+    return np.asarray(sensor(np.ascontiguousarray(img, dtype=np.float32), noise, pre_gain, shot, read, post_gain))
 
 
 def _scale_px(camera: Camera) -> float:
@@ -111,29 +104,16 @@ class Underwater:
         ambient_tint = np.exp(-beta * self.water_depth_m)
         kernels: Any = _k
         direct, spot = kernels.underwater_direct(
-            render.albedo,
-            render.light,
-            render.normals,
-            render.directions,
-            render.range_m,
-            _optical_axis(ctx).astype(np.float64),
-            beta,
-            ambient_tint,
-            self.lamp_power,
-            w,
-            _FAR_M,
+            render.albedo, render.light, render.normals, render.directions, render.range_m,
+            _optical_axis(ctx).astype(np.float64), beta, ambient_tint, self.lamp_power, w, _FAR_M,
         )
         # Forward scatter: a blur that grows with distance (blend toward a blurred copy).
         blurred = cv2.GaussianBlur(direct, (0, 0), 1.2 * s * _scale_px(ctx.camera))
         veil = np.asarray(self.backscatter, dtype=np.float64) * min(s, 2.0)
-        img = kernels.underwater_scatter(
-            direct, blurred, render.range_m, spot, float(beta[1]), veil, s, _FAR_M
-        )
+        img = kernels.underwater_scatter(direct, blurred, render.range_m, spot, float(beta[1]), veil, s, _FAR_M)
         img = self._marine_snow(img, ctx, s)
         # Low light: the sensor sees less, gain brings it back partly (noise grows).
-        return _sensor_noise(
-            img, ctx.rng, 0.003 * s, 0.008 * s, 1.0 / (1.0 + 0.7 * w), 1.0 + 0.35 * w
-        )
+        return _sensor_noise(img, ctx.rng, 0.003 * s, 0.008 * s, 1.0 / (1.0 + 0.7 * w), 1.0 + 0.35 * w)
 
     def _marine_snow(self, img: F32, ctx: FrameContext, s: float) -> F32:
         h, w = img.shape[:2]
@@ -145,26 +125,11 @@ class Underwater:
         xs = ctx.rng.uniform(0, w, count)
         ys = ctx.rng.uniform(0, h, count)
         near = ctx.rng.random(count) < 0.15  # close, out of focus, big and soft
-        radius = (
-            np.where(near, ctx.rng.uniform(2.0, 5.0, count), ctx.rng.uniform(0.6, 1.6, count))
-            * scale
-        )
-        bright = np.where(
-            near, ctx.rng.uniform(0.15, 0.35, count), ctx.rng.uniform(0.3, 0.9, count)
-        )
+        radius = np.where(near, ctx.rng.uniform(2.0, 5.0, count), ctx.rng.uniform(0.6, 1.6, count)) * scale
+        bright = np.where(near, ctx.rng.uniform(0.15, 0.35, count), ctx.rng.uniform(0.3, 0.9, count))
         for x, y, rad, b, n in zip(xs, ys, radius, bright, near, strict=True):
-            cv2.circle(
-                layers[int(n)],
-                (int(x * 16), int(y * 16)),
-                max(int(rad * 16), 8),
-                float(b),
-                -1,
-                cv2.LINE_AA,
-                4,
-            )
-        snow = cv2.GaussianBlur(layers[0], (0, 0), 0.6 * scale) + cv2.GaussianBlur(
-            layers[1], (0, 0), 2.5 * scale
-        )
+            cv2.circle(layers[int(n)], (int(x * 16), int(y * 16)), max(int(rad * 16), 8), float(b), -1, cv2.LINE_AA, 4)
+        snow = cv2.GaussianBlur(layers[0], (0, 0), 0.6 * scale) + cv2.GaussianBlur(layers[1], (0, 0), 2.5 * scale)
         tint = np.array([0.8, 0.95, 1.0], dtype=np.float32)
         return np.asarray(img + snow[:, :, None] * tint, dtype=np.float32)
 
@@ -209,13 +174,9 @@ class Indoor:
         vignette = (1.0 - 0.3 * w * rho2).clip(0.2, 1.0)
         warm = (1 - w) + w * np.array([1.0, 0.86, 0.66], dtype=np.float32)
         img = img * (vignette[:, :, None] * warm * np.float32(1.0 / (1.0 + 3.0 * w)))
-        return _sensor_noise(
-            img.astype(np.float32), ctx.rng, 0.003 * s, 0.006 * s, 1.0, 1.0 + 1.4 * w
-        )
+        return _sensor_noise(img.astype(np.float32), ctx.rng, 0.003 * s, 0.006 * s, 1.0, 1.0 + 1.4 * w)
 
-    def _motion_blur(
-        self, img: F32, render: RenderOutput, ctx: FrameContext, exposure: float
-    ) -> F32:
+    def _motion_blur(self, img: F32, render: RenderOutput, ctx: FrameContext, exposure: float) -> F32:
         """Average of the image seen over the exposure, centred on the frame's time.
 
         The point seen at pixel p moves to q_dt = project(pose(dt), X(p)); the image at dt is
@@ -233,14 +194,8 @@ class Indoor:
         def flow(dt: float) -> tuple[F32, F32]:
             cam_from_world = ctx.pose_at(dt).inverse()
             fu, fv = image_flow(
-                render.points,
-                render.hit,
-                cam_from_world.rotation,
-                cam_from_world.translation,
-                cam.fx,
-                cam.fy,
-                cam.cx,
-                cam.cy,
+                render.points, render.hit, cam_from_world.rotation, cam_from_world.translation,
+                cam.fx, cam.fy, cam.cx, cam.cy,
             )
             return np.asarray(fu), np.asarray(fv)
 

@@ -106,19 +106,13 @@ class SynthConfig:
 
     def validate(self) -> None:
         if self.env not in ENVIRONMENTS:
-            raise SynthError(
-                f"unknown environment {self.env!r}", hint=f"use one of {', '.join(ENVIRONMENTS)}"
-            )
+            raise SynthError(f"unknown environment {self.env!r}", hint=f"use one of {', '.join(ENVIRONMENTS)}")
         if self.fmt not in FORMATS:
-            raise SynthError(
-                f"unknown format {self.fmt!r}", hint=f"use one of {', '.join(FORMATS)}"
-            )
+            raise SynthError(f"unknown format {self.fmt!r}", hint=f"use one of {', '.join(FORMATS)}")
         if self.frames < 2:
             raise SynthError(f"need at least 2 frames per pass, got {self.frames}")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
-            raise SynthError(
-                f"image size {self.width}x{self.height} out of range", hint="use e.g. 640x480"
-            )
+            raise SynthError(f"image size {self.width}x{self.height} out of range", hint="use e.g. 640x480")
         if not 5.0 <= self.rate_hz <= 20.0:
             raise SynthError(f"camera rate {self.rate_hz} Hz outside 5-20 Hz")
         if not 50.0 <= self.imu_rate_hz <= 1000.0:
@@ -134,17 +128,11 @@ class SynthConfig:
         if not 1 <= self.jpeg_quality <= 100:
             raise SynthError(f"jpeg quality {self.jpeg_quality} outside 1-100")
         if self.texture is not None and not Path(self.texture).is_file():
-            raise SynthError(
-                "texture image not found", path=self.texture, hint="give an existing image file"
-            )
+            raise SynthError("texture image not found", path=self.texture, hint="give an existing image file")
 
     @property
     def resolved_strength(self) -> float:
-        return (
-            ENVIRONMENTS[self.env].default_strength
-            if self.strength is None
-            else float(self.strength)
-        )
+        return ENVIRONMENTS[self.env].default_strength if self.strength is None else float(self.strength)
 
     @property
     def resolved_map_strength(self) -> float:
@@ -167,9 +155,7 @@ class SynthConfig:
 
     @property
     def ext(self) -> str:
-        return {"mcap-ros2": ".mcap", "mcap-protobuf": ".mcap", "bag1": ".bag", "bag2": ""}[
-            self.fmt
-        ]
+        return {"mcap-ros2": ".mcap", "mcap-protobuf": ".mcap", "bag1": ".bag", "bag2": ""}[self.fmt]
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -237,31 +223,18 @@ def make_camera(width: int, height: int, hfov_deg: float) -> Camera:
     return Camera(width, height, fx, fx, (width - 1) / 2.0, (height - 1) / 2.0)
 
 
-def _footprint_bounds(
-    camera: Camera, poses: list[Pose], ground_z: float
-) -> tuple[float, float, float, float]:
+def _footprint_bounds(camera: Camera, poses: list[Pose], ground_z: float) -> tuple[float, float, float, float]:
     """xy bounds of the image corners projected onto the plane z = ground_z."""
     w, h = camera.width - 1.0, camera.height - 1.0
     corners = np.array([[0, 0], [w, 0], [0, h], [w, h]], dtype=np.float64)
-    d_cam = np.column_stack(
-        [
-            (corners[:, 0] - camera.cx) / camera.fx,
-            (corners[:, 1] - camera.cy) / camera.fy,
-            np.ones(4),
-        ]
-    )
+    d_cam = np.column_stack([(corners[:, 0] - camera.cx) / camera.fx, (corners[:, 1] - camera.cy) / camera.fy, np.ones(4)])
     pts = []
     for p in poses:
         d = d_cam @ p.rotation.T
         t = (ground_z - p.translation[2]) / np.minimum(d[:, 2], -1e-3)
         pts.append(p.translation[:2] + t[:, None] * d[:, :2])
     allp = np.vstack(pts)
-    return (
-        float(allp[:, 0].min()),
-        float(allp[:, 1].min()),
-        float(allp[:, 0].max()),
-        float(allp[:, 1].max()),
-    )
+    return float(allp[:, 0].min()), float(allp[:, 1].min()), float(allp[:, 0].max()), float(allp[:, 1].max())
 
 
 def plan_simulation(config: SynthConfig) -> SynthPlan:
@@ -281,28 +254,17 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     c, s = np.cos(rot), np.sin(rot)
     turn = np.array([[c, -s], [s, c]])
     map_wp = lawnmower_waypoints(n_lanes, lane, spacing) @ turn.T
-    map_plan = PassPlan(
-        config.map_altitude_m, config.speed_mps, config.map_heading_deg, config.map_tilt_deg
-    )
+    map_plan = PassPlan(config.map_altitude_m, config.speed_mps, config.map_heading_deg, config.map_tilt_deg)
     map_traj = path_trajectory(map_wp, duration, map_plan, rng)
     # Mission: a loop over the surveyed block (legs crossing the lanes, legs parallel to them),
     # higher, at another heading, camera tilted forward.
     half_x = max(0.35 * lane, 1.5 * step)
     half_y = max(0.4 * (n_lanes - 1) * spacing, 1.5 * step)
-    mission_wp = (
-        loop_waypoints(
-            half_x, half_y, laps=int(np.ceil((n - 1) * step / (4 * (half_x + half_y)))) + 1
-        )
-        @ turn.T
-    )
+    mission_wp = loop_waypoints(half_x, half_y, laps=int(np.ceil((n - 1) * step / (4 * (half_x + half_y)))) + 1) @ turn.T
     mission_plan = PassPlan(
-        config.mission_altitude_m,
-        config.speed_mps,
-        config.map_heading_deg + config.mission_heading_deg,
-        config.mission_tilt_deg,
-        heading_wobble_deg=4.0,
-        attitude_wobble_deg=2.0,
-        altitude_wobble_m=0.08,
+        config.mission_altitude_m, config.speed_mps,
+        config.map_heading_deg + config.mission_heading_deg, config.mission_tilt_deg,
+        heading_wobble_deg=4.0, attitude_wobble_deg=2.0, altitude_wobble_m=0.08,
     )
     mission_traj = path_trajectory(mission_wp, duration, mission_plan, rng)
     map_times = np.arange(n) / config.rate_hz
@@ -315,12 +277,7 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     margin = 0.5
     bounds = (xmin - margin, ymin - margin, xmax + margin, ymax + margin)
     sxy = np.vstack([map_wp, mission_wp])
-    survey = (
-        float(sxy[:, 0].min()),
-        float(sxy[:, 1].min()),
-        float(sxy[:, 0].max()),
-        float(sxy[:, 1].max()),
-    )
+    survey = (float(sxy[:, 0].min()), float(sxy[:, 1].min()), float(sxy[:, 0].max()), float(sxy[:, 1].max()))
     # Texels about one pixel footprint at the closest range the passes see.
     closest = min(config.map_altitude_m, config.mission_altitude_m) - 0.4
     texel = max(closest / cam.fx, 0.0015)
@@ -336,19 +293,7 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
         "frame_step_m": step,
         "texel_m": texel,
     }
-    return SynthPlan(
-        config,
-        cam,
-        map_traj,
-        mission_traj,
-        map_times,
-        mission_times,
-        imu_times,
-        bounds,
-        survey,
-        texel,
-        layout,
-    )
+    return SynthPlan(config, cam, map_traj, mission_traj, map_times, mission_times, imu_times, bounds, survey, texel, layout)
 
 
 def build_site(plan: SynthPlan) -> Scene:
@@ -356,11 +301,7 @@ def build_site(plan: SynthPlan) -> Scene:
     cfg = plan.config
     env = ENVIRONMENTS[cfg.env]
     scene = build_scene(
-        env.terrain,
-        plan.bounds_xy,
-        plan.survey_xy,
-        texel_m=plan.texel_m,
-        seed=cfg.seed,
+        env.terrain, plan.bounds_xy, plan.survey_xy, texel_m=plan.texel_m, seed=cfg.seed,
         texture=None if cfg.texture is None else Path(cfg.texture),
     )
     scene.sky_rgb = env.sky_rgb
@@ -368,13 +309,7 @@ def build_site(plan: SynthPlan) -> Scene:
 
 
 def render_frame(
-    scene: Scene,
-    plan: SynthPlan,
-    traj: Trajectory,
-    time_s: float,
-    index: int,
-    pass_code: int,
-    strength: float,
+    scene: Scene, plan: SynthPlan, traj: Trajectory, time_s: float, index: int, pass_code: int, strength: float
 ) -> np.ndarray:
     """One recorded frame (H, W, 3) uint8 RGB at ``time_s`` of ``traj``."""
     cfg = plan.config
@@ -394,9 +329,7 @@ def render_frame(
 
 def _imu_samples(plan: SynthPlan) -> tuple[list[ImuSample], ImuData]:
     cfg = plan.config
-    data = simulate_imu(
-        plan.mission_traj, plan.imu_times_s, cfg.imu_noise, np.random.default_rng([cfg.seed, 0x1A0])
-    )
+    data = simulate_imu(plan.mission_traj, plan.imu_times_s, cfg.imu_noise, np.random.default_rng([cfg.seed, 0x1A0]))
     samples = []
     for t, g, a in zip(data.times_s, data.gyro, data.accel, strict=True):
         stamp = MISSION_EPOCH_NS + round(t * NS_PER_S)
@@ -463,18 +396,8 @@ def simulate(
 
     def result(skipped: bool) -> SynthOutput:
         return SynthOutput(
-            out,
-            paths["map"],
-            paths["mission"],
-            paths["mission_gt"],
-            paths["map_gt_tum"],
-            paths["mission_gt_tum"],
-            paths["scene_json"],
-            plan.camera,
-            map_gt,
-            mission_gt,
-            imu,
-            skipped,
+            out, paths["map"], paths["mission"], paths["mission_gt"], paths["map_gt_tum"],
+            paths["mission_gt_tum"], paths["scene_json"], plan.camera, map_gt, mission_gt, imu, skipped,
         )
 
     if not overwrite and _done(paths, cfg):
@@ -485,24 +408,12 @@ def simulate(
         raise SynthError(f"cannot create output folder: {err.strerror}", path=out) from err
     scene = build_site(plan)
     topics = TOPICS[cfg.fmt]
-    meta = {
-        "generator": "logproc synth",
-        "env": cfg.env,
-        "seed": str(cfg.seed),
-        "config_digest": cfg.digest(),
-    }
+    meta = {"generator": "logproc synth", "env": cfg.env, "seed": str(cfg.seed), "config_digest": cfg.digest()}
     fmt = cast(Any, cfg.fmt)
 
     def write_pass(
-        path: Path,
-        traj: Trajectory,
-        times: F64,
-        epoch: int,
-        pass_code: int,
-        strengths: F64,
-        gt: list[PoseSample] | None,
-        imu_samples: list[ImuSample],
-        label: str,
+        path: Path, traj: Trajectory, times: F64, epoch: int, pass_code: int, strengths: F64,
+        gt: list[PoseSample] | None, imu_samples: list[ImuSample], label: str,
     ) -> None:
         k = 0
         with (
@@ -515,12 +426,8 @@ def simulate(
                     writer.write_imu(topics.imu, imu_samples[k])
                     k += 1
                 image = render_frame(scene, plan, traj, float(t), i, pass_code, float(strengths[i]))
-                writer.write_camera_info(
-                    topics.camera_info, stamp, stamp, plan.camera, CAMERA_FRAME
-                )
-                writer.write_image(
-                    topics.image, stamp, stamp, image, CAMERA_FRAME, jpeg_quality=cfg.jpeg_quality
-                )
+                writer.write_camera_info(topics.camera_info, stamp, stamp, plan.camera, CAMERA_FRAME)
+                writer.write_image(topics.image, stamp, stamp, image, CAMERA_FRAME, jpeg_quality=cfg.jpeg_quality)
                 if gt is not None:
                     writer.write_pose(topics.gt_pose, gt[i])
                 progress.advance()
@@ -528,31 +435,9 @@ def simulate(
                 writer.write_imu(topics.imu, sample)
 
     map_strengths = np.full(cfg.frames, cfg.resolved_map_strength)
-    write_pass(
-        paths["map"],
-        plan.map_traj,
-        plan.map_times_s,
-        MAP_EPOCH_NS,
-        1,
-        map_strengths,
-        map_gt,
-        [],
-        "map",
-    )
-    write_pass(
-        paths["mission"],
-        plan.mission_traj,
-        plan.mission_times_s,
-        MISSION_EPOCH_NS,
-        2,
-        cfg.mission_strengths(),
-        None,
-        imu,
-        "mission",
-    )
-    with RecordingWriter(
-        paths["mission_gt"], fmt, profile_metadata={**meta, "pass": "mission_gt"}
-    ) as writer:
+    write_pass(paths["map"], plan.map_traj, plan.map_times_s, MAP_EPOCH_NS, 1, map_strengths, map_gt, [], "map")
+    write_pass(paths["mission"], plan.mission_traj, plan.mission_times_s, MISSION_EPOCH_NS, 2, cfg.mission_strengths(), None, imu, "mission")
+    with RecordingWriter(paths["mission_gt"], fmt, profile_metadata={**meta, "pass": "mission_gt"}) as writer:
         for sample in mission_gt:
             writer.write_pose(topics.gt_pose, sample)
     write_tum(paths["map_gt_tum"], map_gt)
@@ -561,9 +446,7 @@ def simulate(
     return result(False)
 
 
-def _scene_record(
-    plan: SynthPlan, scene: Scene, imu: ImuData, paths: dict[str, Path]
-) -> dict[str, Any]:
+def _scene_record(plan: SynthPlan, scene: Scene, imu: ImuData, paths: dict[str, Path]) -> dict[str, Any]:
     cfg = plan.config
     cam = plan.camera
     return {
@@ -577,51 +460,30 @@ def _scene_record(
         "environment": ENVIRONMENTS[cfg.env].description,
         "versions": software_versions(),
         "camera": {
-            "width": cam.width,
-            "height": cam.height,
-            "fx": cam.fx,
-            "fy": cam.fy,
-            "cx": cam.cx,
-            "cy": cam.cy,
-            "distortion_model": "none",
-            "frame_id": CAMERA_FRAME,
+            "width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
+            "distortion_model": "none", "frame_id": CAMERA_FRAME,
         },
         "topics": dataclasses.asdict(TOPICS[cfg.fmt]),
         "files": {name: p.name for name, p in paths.items()},
-        "world": {
-            "frame_id": WORLD_FRAME,
-            "axes": "x east, y north, z up (m); terrain z = h(x, y)",
-        },
+        "world": {"frame_id": WORLD_FRAME, "axes": "x east, y north, z up (m); terrain z = h(x, y)"},
         "camera_axes": "OpenCV optical frame (x right, y down, z forward); poses are world_from_cam",
         "map": {
-            "first_stamp_ns": MAP_EPOCH_NS,
-            "frames": len(plan.map_times_s),
-            "rate_hz": cfg.rate_hz,
+            "first_stamp_ns": MAP_EPOCH_NS, "frames": len(plan.map_times_s), "rate_hz": cfg.rate_hz,
             **plan.map_traj.info,
         },
         "mission": {
-            "first_stamp_ns": MISSION_EPOCH_NS,
-            "frames": len(plan.mission_times_s),
-            "rate_hz": cfg.rate_hz,
+            "first_stamp_ns": MISSION_EPOCH_NS, "frames": len(plan.mission_times_s), "rate_hz": cfg.rate_hz,
             **plan.mission_traj.info,
         },
         "imu": {
-            "topic": TOPICS[cfg.fmt].imu,
-            "rate_hz": cfg.imu_rate_hz,
-            "samples": len(imu.times_s),
-            "frame_id": CAMERA_FRAME,
-            "gravity_m_s2": 9.81,
+            "topic": TOPICS[cfg.fmt].imu, "rate_hz": cfg.imu_rate_hz, "samples": len(imu.times_s),
+            "frame_id": CAMERA_FRAME, "gravity_m_s2": 9.81,
             "model": "gyro = body rates, accel = R^T (a - g), g = (0, 0, -9.81) world; constant bias + white noise",
             "noise": dataclasses.asdict(cfg.imu_noise),
-            "gyro_bias_rad_s": imu.gyro_bias.tolist(),
-            "accel_bias_m_s2": imu.accel_bias.tolist(),
+            "gyro_bias_rad_s": imu.gyro_bias.tolist(), "accel_bias_m_s2": imu.accel_bias.tolist(),
         },
         "layout": plan.layout,
-        "site": {
-            "bounds_xy": list(plan.bounds_xy),
-            "survey_xy": list(plan.survey_xy),
-            **scene.describe(),
-        },
+        "site": {"bounds_xy": list(plan.bounds_xy), "survey_xy": list(plan.survey_xy), **scene.describe()},
     }
 
 
@@ -642,9 +504,7 @@ def load_config(out_dir: str | Path) -> SynthConfig:
         record = json.loads(path.read_text())
         return SynthConfig.from_dict(record["config"])
     except (OSError, ValueError, KeyError, TypeError) as err:
-        raise SynthError(
-            f"cannot read the simulation record: {err}", path=path, hint="run logproc synth first"
-        ) from err
+        raise SynthError(f"cannot read the simulation record: {err}", path=path, hint="run logproc synth first") from err
 
 
 def load_scene(out_dir: str | Path) -> Scene:

@@ -94,30 +94,12 @@ def render(scene: Scene, camera: Camera, world_from_cam: Pose, *, coarse: int = 
     tex = scene.texture
     tx0, ty0 = tex.grid.origin_xy
     albedo, light, normals, points, range_m, unit = _k.shade(
-        origin,
-        rot,
-        *intr,
-        depth,
-        scene.normals,
-        x0,
-        y0,
-        hf.grid.cell,
-        tex.flat,
-        tex.offsets,
-        tex.shapes,
-        tex.num_channels,
-        tx0,
-        ty0,
-        tex.grid.cell,
+        origin, rot, *intr, depth,
+        scene.normals, x0, y0, hf.grid.cell,
+        tex.flat, tex.offsets, tex.shapes, tex.num_channels, tx0, ty0, tex.grid.cell,
         np.asarray(scene.sky_rgb, dtype=np.float32),
     )
     return RenderOutput(
-        albedo=albedo,
-        light=light,
-        normals=normals,
-        points=points,
-        depth=depth,
-        range_m=range_m,
-        hit=np.isfinite(depth),
-        directions=unit,
+        albedo=albedo, light=light, normals=normals, points=points, depth=depth,
+        range_m=range_m, hit=np.isfinite(depth), directions=unit,
     )

@@ -121,31 +121,14 @@ class HeightField:
         return np.asarray(h), np.asarray(grad)
 
     def trace(
-        self,
-        origins: F64,
-        directions: F64,
-        t_start: F64,
-        *,
-        tol_m: float = 5e-4,
-        max_iter: int = 400,
+        self, origins: F64, directions: F64, t_start: F64, *, tol_m: float = 5e-4, max_iter: int = 400
     ) -> F64:
         """Ray parameters (N,) of the first hits of ``o + t d`` (inf on a miss)."""
         x0, y0 = self.grid.origin_xy
         return np.asarray(
             _k.trace(
-                origins,
-                directions,
-                t_start,
-                self.heights,
-                x0,
-                y0,
-                self.grid.cell,
-                self.slope_tiles,
-                self.tile,
-                self.h_min,
-                self.h_max,
-                tol_m,
-                max_iter,
+                origins, directions, t_start, self.heights, x0, y0, self.grid.cell,
+                self.slope_tiles, self.tile, self.h_min, self.h_max, tol_m, max_iter,
             )
         )
 
@@ -182,15 +165,8 @@ class TexturePyramid:
         x0, y0 = self.grid.origin_xy
         return np.asarray(
             _k.trilinear(
-                self.flat,
-                self.offsets,
-                self.shapes,
-                self.num_channels,
-                x0,
-                y0,
-                self.grid.cell,
-                xy,
-                fp,
+                self.flat, self.offsets, self.shapes, self.num_channels,
+                x0, y0, self.grid.cell, xy, fp,
             )
         )
 
@@ -238,9 +214,7 @@ class Scene:
         d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
         o = np.asarray(origins, dtype=np.float64)
         o = np.broadcast_to(o.reshape(-1, 3) if o.size != 3 else o.reshape(1, 3), d.shape)
-        ts = (
-            np.zeros(len(d)) if t_start is None else np.ascontiguousarray(t_start, dtype=np.float64)
-        )
+        ts = np.zeros(len(d)) if t_start is None else np.ascontiguousarray(t_start, dtype=np.float64)
         t = self.height.trace(o, d, ts)
         return t, np.isfinite(t)
 

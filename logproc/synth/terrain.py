@@ -71,11 +71,7 @@ def _resample(src: F64 | F32, src_grid: GridSpec, dst_grid: GridSpec) -> F32:
     map_x = np.broadcast_to(map_x, dst_grid.shape).copy()
     map_y = np.broadcast_to(map_y, dst_grid.shape).copy()
     out = cv2.remap(
-        np.asarray(src, dtype=np.float32),
-        map_x,
-        map_y,
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
+        np.asarray(src, dtype=np.float32), map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     )
     return np.asarray(out, dtype=np.float32)
 
@@ -175,9 +171,7 @@ def _tile_pattern(
     return mask, table[key % 4096]
 
 
-def _speckles(
-    shape: tuple[int, int], cell: float, rng: np.random.Generator, contrast: float
-) -> F32:
+def _speckles(shape: tuple[int, int], cell: float, rng: np.random.Generator, contrast: float) -> F32:
     """A multiplier around 1 with sparse bright and dark specks (shell grit, dark grains)."""
     n = value_noise(shape, cell, rng)
     bright = smoothstep(1.8, 2.6, n)
@@ -197,11 +191,7 @@ def _ripples(
     warp = fbm(grid.shape, _cells(grid, 1.2), rng, octaves=3)
     phase = 2 * np.pi * (x * np.cos(ang) + y * np.sin(ang)) / wavelength + 1.6 * warp
     wave = (np.sin(phase) + 0.3 * np.sin(2 * phase + 0.7)).astype(np.float32)
-    mask = smoothstep(
-        -0.3 + (1 - coverage),
-        0.6 + (1 - coverage),
-        fbm(grid.shape, _cells(grid, 2.5), rng, octaves=2),
-    )
+    mask = smoothstep(-0.3 + (1 - coverage), 0.6 + (1 - coverage), fbm(grid.shape, _cells(grid, 2.5), rng, octaves=2))
     return np.asarray(amplitude * wave * mask, dtype=np.float32)
 
 
@@ -218,13 +208,8 @@ def _rocks(
         r = float(np.exp(rng.uniform(np.log(radius[0]), np.log(radius[1]))))
         blobs.append(
             Blob(
-                float(x),
-                float(y),
-                r,
-                r * rng.uniform(0.55, 1.0),
-                rng.uniform(0, np.pi),
-                r * rng.uniform(*aspect),
-                sharpness=rng.uniform(2.2, 3.5),
+                float(x), float(y), r, r * rng.uniform(0.55, 1.0), rng.uniform(0, np.pi),
+                r * rng.uniform(*aspect), sharpness=rng.uniform(2.2, 3.5),
             )
         )
     return blobs
@@ -292,28 +277,16 @@ def underwater(ctx: SiteContext) -> Layers:
     pts = _uniform_points(rng, sb, density=45.0)
     radii = np.exp(rng.uniform(np.log(0.006), np.log(0.03), len(pts)))
     palette = linear_from_srgb(
-        [
-            [0.95, 0.93, 0.88],
-            [0.25, 0.22, 0.2],
-            [0.85, 0.55, 0.35],
-            [0.35, 0.45, 0.25],
-            [0.6, 0.6, 0.65],
-        ]
+        [[0.95, 0.93, 0.88], [0.25, 0.22, 0.2], [0.85, 0.55, 0.35], [0.35, 0.45, 0.25], [0.6, 0.6, 0.65]]
     )
-    cols = palette[rng.integers(0, len(palette), len(pts))] * rng.uniform(
-        0.8, 1.1, (len(pts), 1)
-    ).astype(np.float32)
+    cols = palette[rng.integers(0, len(palette), len(pts))] * rng.uniform(0.8, 1.1, (len(pts), 1)).astype(np.float32)
     _splat_discs(albedo, tg, pts, radii, cols.astype(np.float32), rng)
     np.clip(albedo, 0.0, 1.0, out=albedo)
     return Layers(
         heights=heights,
         albedo=albedo.astype(np.float32, copy=False),
         lighting=Lighting(75.0, rng.uniform(0, 360), sun=0.55, ambient=0.45, shadows=False),
-        info={
-            "rocks": len(blobs),
-            "pebbles": len(pts),
-            "slab_patch_xy": [float(cx), float(cy), float(half)],
-        },
+        info={"rocks": len(blobs), "pebbles": len(pts), "slab_patch_xy": [float(cx), float(cy), float(half)]},
     )
 
 
@@ -330,18 +303,12 @@ def planetary(ctx: SiteContext) -> Layers:
     crater_pts = _uniform_points(rng, bounds, density=0.04)
     for cx, cy in crater_pts:
         r = rng.uniform(0.25, 0.8)
-        win = window(
-            ((cy - hg.origin_xy[1]) / hg.cell, (cx - hg.origin_xy[0]) / hg.cell),
-            2.0 * r / hg.cell,
-            hg.shape,
-        )
+        win = window(((cy - hg.origin_xy[1]) / hg.cell, (cx - hg.origin_xy[0]) / hg.cell), 2.0 * r / hg.cell, hg.shape)
         if win is None:
             continue
         rs, cs, dr, dc = win
         d = np.sqrt((dr * hg.cell) ** 2 + (dc * hg.cell) ** 2) / r
-        prof = -0.18 * r * np.exp(-((d / 0.7) ** 2) * 2) + 0.06 * r * np.exp(
-            -(((d - 1.0) / 0.25) ** 2)
-        )
+        prof = -0.18 * r * np.exp(-((d / 0.7) ** 2) * 2) + 0.06 * r * np.exp(-(((d - 1.0) / 0.25) ** 2))
         craters[rs, cs] += prof.astype(np.float32)
     blobs = _rocks(rng, bounds, density=1.4, radius=(0.025, 0.22), aspect=(0.3, 0.7))
     lumps = fbm(hg.shape, _cells(hg, 0.05), rng, octaves=3)
@@ -352,22 +319,16 @@ def planetary(ctx: SiteContext) -> Layers:
     craters_t = _resample(craters, hg, tg)
     shape = tg.shape
     dust = linear_from_srgb([0.74, 0.52, 0.36])
-    albedo = (
-        dust[None, None, :]
-        * (
-            1.0
-            + 0.04 * fbm(shape, _cells(tg, 0.05), rng, octaves=4)
-            + 0.08 * fbm(shape, _cells(tg, 1.0), rng, octaves=3)
-        )[:, :, None]
-    )
+    albedo = dust[None, None, :] * (
+        1.0 + 0.04 * fbm(shape, _cells(tg, 0.05), rng, octaves=4) + 0.08 * fbm(shape, _cells(tg, 1.0), rng, octaves=3)
+    )[:, :, None]
     albedo *= _speckles(shape, _cells(tg, 0.008), rng, 0.3)[:, :, None]
     ejecta = np.clip(craters_t / 0.02, 0, 1)[:, :, None]
     albedo = albedo * (1.0 + 0.12 * ejecta)
     rock_mask = smoothstep(0.004, 0.015, rocks_t)[:, :, None]
-    rock_alb = (
-        linear_from_srgb([0.42, 0.32, 0.26])[None, None, :]
-        * (1.0 + 0.3 * fbm(shape, _cells(tg, 0.04), rng, octaves=4))[:, :, None]
-    )
+    rock_alb = linear_from_srgb([0.42, 0.32, 0.26])[None, None, :] * (
+        1.0 + 0.3 * fbm(shape, _cells(tg, 0.04), rng, octaves=4)
+    )[:, :, None]
     albedo = albedo * (1 - rock_mask) + rock_alb * rock_mask
     pts = _uniform_points(rng, tg.bounds_xy, density=25.0)
     radii = np.exp(rng.uniform(np.log(0.005), np.log(0.02), len(pts)))
@@ -377,9 +338,7 @@ def planetary(ctx: SiteContext) -> Layers:
     return Layers(
         heights=heights,
         albedo=np.clip(albedo, 0.0, 1.0).astype(np.float32),
-        lighting=Lighting(
-            rng.uniform(20, 28), rng.uniform(0, 360), sun=1.0, ambient=0.18, shadows=True
-        ),
+        lighting=Lighting(rng.uniform(20, 28), rng.uniform(0, 360), sun=1.0, ambient=0.18, shadows=True),
         info={"rocks": len(blobs), "craters": len(crater_pts), "pebbles": len(pts)},
     )
 
@@ -390,11 +349,7 @@ def _box_field(grid: GridSpec, boxes: list[tuple[float, float, float, float, flo
     x0, y0 = grid.origin_xy
     edge = 0.03
     for bx, by, hw, hl, ang, h in boxes:
-        win = window(
-            ((by - y0) / grid.cell, (bx - x0) / grid.cell),
-            (np.hypot(hw, hl) + 2 * edge) / grid.cell,
-            grid.shape,
-        )
+        win = window(((by - y0) / grid.cell, (bx - x0) / grid.cell), (np.hypot(hw, hl) + 2 * edge) / grid.cell, grid.shape)
         if win is None:
             continue
         rs, cs, dr, dc = win
@@ -412,10 +367,7 @@ def _stencils(albedo: F32, grid: GridSpec, rng: np.random.Generator, density: fl
     x0, y0, x1, y1 = grid.bounds_xy
     pts = _uniform_points(rng, (x0, y0, x1, y1), density)
     letters = "ABCDEFGHKLMNPRSTUVWXYZ"
-    paint = [
-        linear_from_srgb(c)
-        for c in ([0.95, 0.95, 0.92], [0.85, 0.75, 0.1], [0.75, 0.15, 0.1], [0.1, 0.3, 0.7])
-    ]
+    paint = [linear_from_srgb(c) for c in ([0.95, 0.95, 0.92], [0.85, 0.75, 0.1], [0.75, 0.15, 0.1], [0.1, 0.3, 0.7])]
     for x, y in pts:
         text = f"{letters[rng.integers(len(letters))]}{rng.integers(1, 99)}"
         height_m = rng.uniform(0.12, 0.3)
@@ -425,9 +377,7 @@ def _stencils(albedo: F32, grid: GridSpec, rng: np.random.Generator, density: fl
         (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
         pad = thick + 2
         mask = np.zeros((th + base + 2 * pad, tw + 2 * pad), np.uint8)
-        cv2.putText(
-            mask, text, (pad, pad + th), cv2.FONT_HERSHEY_SIMPLEX, scale, 255, thick, cv2.LINE_AA
-        )
+        cv2.putText(mask, text, (pad, pad + th), cv2.FONT_HERSHEY_SIMPLEX, scale, 255, thick, cv2.LINE_AA)
         # Rows grow with +y: flip so the text reads right in a top view (x right, y up).
         alpha = np.flipud(mask).astype(np.float32) / 255.0
         c0 = int((x - x0) / grid.cell)
@@ -446,11 +396,7 @@ def _local(
 ) -> tuple[slice, slice, F64, F64] | None:
     """The window of ``grid`` within ``radius`` metres of (cx, cy): slices and the world x
     (1, w) and y (h, 1) of its nodes; None outside."""
-    win = window(
-        ((cy - grid.origin_xy[1]) / grid.cell, (cx - grid.origin_xy[0]) / grid.cell),
-        radius / grid.cell,
-        grid.shape,
-    )
+    win = window(((cy - grid.origin_xy[1]) / grid.cell, (cx - grid.origin_xy[0]) / grid.cell), radius / grid.cell, grid.shape)
     if win is None:
         return None
     rs, cs, dr, dc = win
@@ -472,14 +418,7 @@ def indoor(ctx: SiteContext) -> Layers:
     bounds = hg.bounds_xy
     centres = _uniform_points(rng, bounds, density=0.25)
     boxes = [
-        (
-            float(cx),
-            float(cy),
-            rng.uniform(0.15, 0.35),
-            rng.uniform(0.15, 0.35),
-            rng.uniform(0, np.pi),
-            rng.uniform(0.12, 0.4),
-        )
+        (float(cx), float(cy), rng.uniform(0.15, 0.35), rng.uniform(0.15, 0.35), rng.uniform(0, np.pi), rng.uniform(0.12, 0.4))
         for cx, cy in centres
     ]
     box_h = _box_field(hg, boxes)
@@ -516,27 +455,16 @@ def indoor(ctx: SiteContext) -> Layers:
         rs, cs, lx, ly = loc
         u = (lx - rx) * np.cos(a) + (ly - ry) * np.sin(a)
         v = -(lx - rx) * np.sin(a) + (ly - ry) * np.cos(a)
-        m = 1.0 - smoothstep(
-            0.0, 0.01, (np.maximum(np.abs(u) - hw, np.abs(v) - hl)).astype(np.float32)
-        )
+        m = 1.0 - smoothstep(0.0, 0.01, (np.maximum(np.abs(u) - hw, np.abs(v) - hl)).astype(np.float32))
         col = linear_from_srgb(rng.uniform(0.15, 0.7, 3))
-        stripes = (0.5 + 0.5 * np.sign(np.sin(2 * np.pi * u / rng.uniform(0.05, 0.15)))).astype(
-            np.float32
-        )
+        stripes = (0.5 + 0.5 * np.sign(np.sin(2 * np.pi * u / rng.uniform(0.05, 0.15)))).astype(np.float32)
         weave = fbm(m.shape, _cells(tg, 0.03), rng, octaves=3)
         _blend(albedo, rs, cs, m, (0.7 + 0.3 * stripes + 0.1 * weave)[:, :, None] * col)
     _stencils(albedo, tg, rng, density=0.35)
     # Scuffs: low-contrast dark strokes.
     pts = _uniform_points(rng, tg.bounds_xy, density=6.0)
     radii = np.exp(rng.uniform(np.log(0.01), np.log(0.05), len(pts)))
-    _splat_discs(
-        albedo,
-        tg,
-        pts,
-        radii,
-        (albedo[0, 0][None, :] * 0.75).repeat(len(pts), 0).astype(np.float32),
-        rng,
-    )
+    _splat_discs(albedo, tg, pts, radii, (albedo[0, 0][None, :] * 0.75).repeat(len(pts), 0).astype(np.float32), rng)
     # Boxes: cardboard tops with labels and barcodes.
     card = linear_from_srgb([0.62, 0.47, 0.3])
     for bx, by, hw, hl, a, _h in boxes:
@@ -544,11 +472,7 @@ def indoor(ctx: SiteContext) -> Layers:
         if loc is None:
             continue
         rs, cs, lx, ly = loc
-        box_t = _resample(
-            box_h,
-            hg,
-            GridSpec((float(lx[0, 0]), float(ly[0, 0])), tg.cell, (ly.shape[0], lx.shape[1])),
-        )
+        box_t = _resample(box_h, hg, GridSpec((float(lx[0, 0]), float(ly[0, 0])), tg.cell, (ly.shape[0], lx.shape[1])))
         on_box = smoothstep(0.01, 0.05, box_t)
         grain = 1.0 + 0.1 * fbm(on_box.shape, _cells(tg, 0.03), rng, octaves=4)
         _blend(albedo, rs, cs, on_box, grain[:, :, None] * card)
@@ -557,9 +481,7 @@ def indoor(ctx: SiteContext) -> Layers:
         u = (lx - bx) * np.cos(a) + (ly - by) * np.sin(a) - ox
         v = -(lx - bx) * np.sin(a) + (ly - by) * np.cos(a) - oy
         lab = (np.maximum(np.abs(u) - lw, np.abs(v) - ll) < 0).astype(np.float32)
-        bars = (np.sin(u * rng.uniform(150, 300) + 3 * np.sin(u * 37)) > 0.3) & (
-            np.abs(v) < 0.5 * ll
-        )
+        bars = (np.sin(u * rng.uniform(150, 300) + 3 * np.sin(u * 37)) > 0.3) & (np.abs(v) < 0.5 * ll)
         ink = np.where(bars, 0.05, 0.9).astype(np.float32)
         _blend(albedo, rs, cs, lab, ink[:, :, None] * np.ones(3, np.float32))
     # Ceiling lamps on a grid: a static pattern of light pools.
@@ -615,13 +537,7 @@ def _shadows(heights: F64, grid: GridSpec, light: Lighting) -> F32:
     for k in range(1, steps + 1):
         dist = k * step_cells
         shift = np.array([[1.0, 0.0, dist * np.cos(az)], [0.0, 1.0, dist * np.sin(az)]])
-        ahead = cv2.warpAffine(
-            h,
-            shift,
-            (grid.shape[1], grid.shape[0]),
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        ahead = cv2.warpAffine(h, shift, (grid.shape[1], grid.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         rise = np.float32(dist * grid.cell * np.tan(elev))
         np.maximum(shadow, np.clip((ahead - h - rise) / 0.004, 0.0, 1.0), out=shadow)
     return shadow
@@ -630,9 +546,7 @@ def _shadows(heights: F64, grid: GridSpec, light: Lighting) -> F32:
 def _static_light(normals: F32, shadow: F32 | None, light: Lighting) -> F32:
     elev = np.radians(light.sun_elevation_deg)
     az = np.radians(light.sun_azimuth_deg)
-    sun = np.array(
-        [np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)], dtype=np.float32
-    )
+    sun = np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)], dtype=np.float32)
     lambert = np.clip(normals @ sun, 0.0, None)
     if shadow is not None:
         lambert = lambert * (1.0 - shadow)
@@ -708,12 +622,4 @@ def build_scene(
     )
 
 
-__all__ = [
-    "TERRAINS",
-    "Layers",
-    "Lighting",
-    "SiteContext",
-    "build_scene",
-    "linear_from_srgb",
-    "value_noise",
-]
+__all__ = ["TERRAINS", "Layers", "Lighting", "SiteContext", "build_scene", "linear_from_srgb", "value_noise"]

@@ -42,12 +42,7 @@ class Wobble:
     phase: tuple[float, ...] = ()
 
     @staticmethod
-    def random(
-        base: float,
-        amplitude: float,
-        rng: np.random.Generator,
-        periods_s: tuple[float, float] = (4.0, 15.0),
-    ) -> Wobble:
+    def random(base: float, amplitude: float, rng: np.random.Generator, periods_s: tuple[float, float] = (4.0, 15.0)) -> Wobble:
         """Three sinusoids of total amplitude ~``amplitude`` with periods in ``periods_s``."""
         k = 3
         amps = tuple(float(a) for a in amplitude * rng.dirichlet(np.ones(k)))
@@ -68,36 +63,25 @@ class Wobble:
         return out
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "base": self.base,
-            "amp": list(self.amp),
-            "freq": list(self.freq),
-            "phase": list(self.phase),
-        }
+        return {"base": self.base, "amp": list(self.amp), "freq": list(self.freq), "phase": list(self.phase)}
 
 
 def _rz(a: F64) -> F64:
     c, s = np.cos(a), np.sin(a)
     o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2
-    )
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
 
 
 def _ry(a: F64) -> F64:
     c, s = np.cos(a), np.sin(a)
     o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2
-    )
+    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
 
 
 def _rx(a: F64) -> F64:
     c, s = np.cos(a), np.sin(a)
     o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2
-    )
+    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
 
 
 @dataclass(frozen=True)

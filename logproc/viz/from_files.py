@@ -67,9 +67,7 @@ def load_map(map_dir: str | Path) -> MapContent:
     cameras (``map.json`` frames, else the reconstruction's images)."""
     root = Path(map_dir)
     if not root.is_dir():
-        raise MapError(
-            "map directory does not exist", path=root, hint="give the MAP_DIR of `logproc map`"
-        )
+        raise MapError("map directory does not exist", path=root, hint="give the MAP_DIR of `logproc map`")
     points = np.zeros((0, 3))
     colors = np.zeros((0, 3), dtype=np.uint8)
     poses: list[Pose] = []
@@ -103,9 +101,7 @@ def load_map(map_dir: str | Path) -> MapContent:
                 stamps.append(int(frame["stamp_ns"]))
         except (ValueError, KeyError, TypeError, LogprocError) as err:
             raise MapError(
-                f"invalid map.json: {err!r}",
-                path=map_json,
-                hint="rebuild the map with `logproc map`",
+                f"invalid map.json: {err!r}", path=map_json, hint="rebuild the map with `logproc map`"
             ) from err
     elif reconstruction is not None:
         images = sorted(reconstruction.images.values(), key=lambda im: im.name)
@@ -172,9 +168,7 @@ def build_recording(
     counts = dict(map_points=0, map_cameras=0, imu_samples=0, gt_poses=0, frames_with_image=0)
     if map_dir is not None:
         content = load_map(map_dir)
-        logger.log_map(
-            content.points_xyz, content.colors_rgb, content.world_from_cams, content.stamps_ns
-        )
+        logger.log_map(content.points_xyz, content.colors_rgb, content.world_from_cams, content.stamps_ns)
         counts["map_points"] = len(content.points_xyz)
         counts["map_cameras"] = len(content.world_from_cams)
     if gt_path is not None:

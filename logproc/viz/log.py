@@ -101,19 +101,14 @@ class RerunLogger:
         import rerun as rr
 
         if image_every < 1:
-            raise VizError(
-                f"image_every must be >= 1, got {image_every}", hint="use 1 for every image"
-            )
+            raise VizError(f"image_every must be >= 1, got {image_every}", hint="use 1 for every image")
         if jpeg_quality is not None and not 1 <= jpeg_quality <= 100:
             raise VizError(f"jpeg_quality must be in 1..100, got {jpeg_quality}")
         if world_up is not None and world_up not in ent.UP_AXES:
-            raise VizError(
-                f"unknown up axis {world_up!r}", hint=f"use one of {', '.join(ent.UP_AXES)}"
-            )
+            raise VizError(f"unknown up axis {world_up!r}", hint=f"use one of {', '.join(ent.UP_AXES)}")
         if rrd_path is None and not spawn and connect is None:
             raise VizError(
-                "the Rerun logger has no sink",
-                hint="give an .rrd path, spawn=True or connect=ADDRESS",
+                "the Rerun logger has no sink", hint="give an .rrd path, spawn=True or connect=ADDRESS"
             )
         self.image_every = image_every
         self.jpeg_quality = jpeg_quality
@@ -152,7 +147,9 @@ class RerunLogger:
         if spawn:
             port = 9876
             try:
-                self.rec.spawn(port=port, connect=False, memory_limit=self.memory_limit or "75%")
+                self.rec.spawn(
+                    port=port, connect=False, memory_limit=self.memory_limit or "75%"
+                )
             except Exception as err:  # rerun raises plain exceptions (no viewer binary, ...)
                 raise VizError(
                     f"cannot spawn the Rerun viewer: {err}",
@@ -190,9 +187,7 @@ class RerunLogger:
     def _log_world_up(self, up: str) -> None:
         import rerun as rr
 
-        self.rec.log(
-            ent.WORLD, getattr(rr.ViewCoordinates, ent.UP_VIEW_COORDINATES[up]), static=True
-        )
+        self.rec.log(ent.WORLD, getattr(rr.ViewCoordinates, ent.UP_VIEW_COORDINATES[up]), static=True)
 
     def _style_series(self, path: str, names: Sequence[str], colors: Sequence[ent.RGB]) -> None:
         import rerun as rr
@@ -314,9 +309,7 @@ class RerunLogger:
             )
             self.rec.log(
                 ent.MAP_PATH,
-                rr.LineStrips3D(
-                    [centres], colors=ent.MAP_PATH_COLOR, radii=rr.Radius.ui_points(1.0)
-                ),
+                rr.LineStrips3D([centres], colors=ent.MAP_PATH_COLOR, radii=rr.Radius.ui_points(1.0)),
                 static=True,
             )
         if self.world_up is None:
@@ -353,9 +346,7 @@ class RerunLogger:
         if camera is None:
             # Display only: a nominal ~53° field of view when the recording has no intrinsics.
             f = float(max(size_wh))
-            camera = Camera(
-                size_wh[0], size_wh[1], f, f, (size_wh[0] - 1) / 2, (size_wh[1] - 1) / 2
-            )
+            camera = Camera(size_wh[0], size_wh[1], f, f, (size_wh[0] - 1) / 2, (size_wh[1] - 1) / 2)
         self._pinhole(camera, size_wh, self._status_color(result))
 
         if frame.index % self.image_every == 0:
@@ -444,9 +435,7 @@ class RerunLogger:
         import rerun as rr
 
         ordered = sorted(results, key=lambda r: r.frame_index)
-        positions = [
-            None if r.world_from_cam is None else r.world_from_cam.translation for r in ordered
-        ]
+        positions = [None if r.world_from_cam is None else r.world_from_cam.translation for r in ordered]
         localized = [r for r in ordered if r.world_from_cam is not None]
         if localized:
             xyz = np.stack([r.world_from_cam.translation for r in localized if r.world_from_cam])
@@ -469,9 +458,7 @@ class RerunLogger:
         ]
         self.rec.log(
             ent.TRAJECTORY_PATH,
-            rr.LineStrips3D(
-                strips, colors=ent.TRAJECTORY_PATH_COLOR, radii=rr.Radius.ui_points(1.5)
-            ),
+            rr.LineStrips3D(strips, colors=ent.TRAJECTORY_PATH_COLOR, radii=rr.Radius.ui_points(1.5)),
             static=True,
         )
         failed = [r for r in ordered if r.world_from_cam is None]
@@ -550,11 +537,8 @@ class RerunLogger:
         series = (
             (ent.STATS_INLIERS, "inliers", [r.num_inliers for r in ordered]),
             (ent.STATS_MATCHES, "matches", [r.num_matches for r in ordered]),
-            (
-                ent.STATS_STATUS,
-                "status (0 failed, 1 anchor, 2 temporal, 3 refined)",
-                [r.status.code for r in ordered],
-            ),
+            (ent.STATS_STATUS, "status (0 failed, 1 anchor, 2 temporal, 3 refined)",
+             [r.status.code for r in ordered]),
         )
         for path, name, values in series:
             if path == ent.STATS_STATUS and path not in self._styled:

@@ -43,9 +43,7 @@ def add_viewer_arguments(parser: argparse.ArgumentParser, *, rerun_flag: bool = 
     group.add_argument("--rrd", metavar="FILE", help="save the Rerun recording to FILE (.rrd)")
     group.add_argument("--spawn", action="store_true", help="spawn a Rerun viewer and stream to it")
     group.add_argument(
-        "--connect",
-        metavar="ADDR",
-        help="stream to a running Rerun viewer at ADDR (host:port or URL)",
+        "--connect", metavar="ADDR", help="stream to a running Rerun viewer at ADDR (host:port or URL)"
     )
     group.add_argument(
         "--image-every",

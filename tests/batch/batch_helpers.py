@@ -21,22 +21,12 @@ def write_campaign(
     extra: str = "",
 ) -> Path:
     """A campaign TOML (absolute paths, so it can live anywhere)."""
-    lines = [
-        f'name = "{path.stem}"',
-        f'recipe = "{recipe}"',
-        f'out_dir = "{out_dir}"',
-        extra,
-        "[map]",
-    ]
-    lines.append(
-        f'recording = "{map_recording}"' if map_recording else f'directory = "{map_directory}"'
-    )
+    lines = [f'name = "{path.stem}"', f'recipe = "{recipe}"', f'out_dir = "{out_dir}"', extra, "[map]"]
+    lines.append(f'recording = "{map_recording}"' if map_recording else f'directory = "{map_directory}"')
     for m in missions:
         lines.append("[[missions]]")
         for key, value in m.items():
-            lines.append(
-                f"{key} = {json.dumps(value if not isinstance(value, Path) else str(value))}"
-            )
+            lines.append(f"{key} = {json.dumps(value if not isinstance(value, Path) else str(value))}")
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -58,12 +48,8 @@ def assert_same_results(a: Path, b: Path, tol: float = 1e-9) -> int:
             assert y.world_from_cam is None
             continue
         assert y.world_from_cam is not None
-        np.testing.assert_allclose(
-            x.world_from_cam.rotation, y.world_from_cam.rotation, rtol=0, atol=tol
-        )
-        np.testing.assert_allclose(
-            x.world_from_cam.translation, y.world_from_cam.translation, rtol=0, atol=tol
-        )
+        np.testing.assert_allclose(x.world_from_cam.rotation, y.world_from_cam.rotation, rtol=0, atol=tol)
+        np.testing.assert_allclose(x.world_from_cam.translation, y.world_from_cam.translation, rtol=0, atol=tol)
     return len(ra)
 
 

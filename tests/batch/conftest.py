@@ -52,15 +52,7 @@ def missions(tmp_path_factory: pytest.TempPathFactory) -> list[Any]:
     root = tmp_path_factory.mktemp("batch_sim")
     return [
         simulate(
-            SynthConfig(
-                env="underwater",
-                frames=8,
-                width=320,
-                height=240,
-                seed=3,
-                strength=s,
-                map_strength=0.5,
-            ),
+            SynthConfig(env="underwater", frames=8, width=320, height=240, seed=3, strength=s, map_strength=0.5),
             root / f"m{i}",
         )
         for i, s in enumerate(STRENGTHS)
@@ -80,22 +72,14 @@ def ray_instance() -> Iterator[Any]:
     """One local Ray instance for the session (starting one costs ~10 s)."""
     import ray  # a test dependency (make setup installs '.[dev,ray]'): never skipped
 
-    ray.init(
-        num_cpus=2,
-        include_dashboard=False,
-        object_store_memory=200 * 1024 * 1024,
-        logging_level="WARNING",
-    )
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=200 * 1024 * 1024, logging_level="WARNING")
     yield ray
     ray.shutdown()
 
 
 @pytest.fixture(scope="session")
 def local_run(
-    tmp_path_factory: pytest.TempPathFactory,
-    missions: list[Any],
-    corrupt_mission: Path,
-    recipe_file: Path,
+    tmp_path_factory: pytest.TempPathFactory, missions: list[Any], corrupt_mission: Path, recipe_file: Path
 ) -> dict[str, Any]:
     """`logproc batch` (local executor) on a campaign that builds its map from the map
     recording: three good missions (two with ground truth), a corrupt one and a missing one."""
@@ -113,16 +97,8 @@ def local_run(
         out_dir=root / "out",
         map_recording=missions[0].map_path,
         missions=[
-            {
-                "name": "m0",
-                "recording": missions[0].mission_path,
-                "ground_truth": missions[0].mission_gt_tum,
-            },
-            {
-                "name": "m1",
-                "recording": missions[1].mission_path,
-                "ground_truth": missions[1].mission_gt_path,
-            },
+            {"name": "m0", "recording": missions[0].mission_path, "ground_truth": missions[0].mission_gt_tum},
+            {"name": "m1", "recording": missions[1].mission_path, "ground_truth": missions[1].mission_gt_path},
             {"name": "m2", "recording": missions[2].mission_path},
             {"name": "bad", "recording": corrupt_mission},
             {"name": "missing", "recording": root / "no-such-mission.mcap"},
@@ -131,10 +107,4 @@ def local_run(
     stdout = io.StringIO()
     with contextlib.redirect_stdout(stdout):
         rc = main(["batch", str(campaign), "--quiet"])
-    return {
-        "rc": rc,
-        "stdout": stdout.getvalue(),
-        "campaign": campaign,
-        "out": root / "out",
-        "root": root,
-    }
+    return {"rc": rc, "stdout": stdout.getvalue(), "campaign": campaign, "out": root / "out", "root": root}

@@ -48,13 +48,8 @@ def test_minimal_campaign_defaults_and_relative_paths(tmp_path: Path) -> None:
 
 
 def test_full_campaign(tmp_path: Path) -> None:
-    (tmp_path / "mine.toml").write_text(
-        'extends = "default"\nname = "mine"\n[retrieval]\ntop_k = 3\n'
-    )
-    c = load_campaign(
-        _write(
-            tmp_path,
-            """
+    (tmp_path / "mine.toml").write_text('extends = "default"\nname = "mine"\n[retrieval]\ntop_k = 3\n')
+    c = load_campaign(_write(tmp_path, """
 name = "reef"
 recipe = "mine.toml"
 out_dir = "results"
@@ -75,30 +70,14 @@ recording = "b.mcap"
 recipe = "default"
 chunk_frames = 0
 max_rate_hz = 2
-""",
-        )
-    )
+"""))
     assert c.name == "reef" and c.recipe.name == "mine" and c.out_dir == tmp_path / "results"
-    assert (
-        c.map.directory == tmp_path / "maps" / "reef"
-        and c.cpus_per_task == 2
-        and c.gpus_per_task == 0.5
-    )
+    assert c.map.directory == tmp_path / "maps" / "reef" and c.cpus_per_task == 2 and c.gpus_per_task == 0.5
     a, b = c.missions
     assert a.recipe.retrieval.top_k == 3 and a.ground_truth == tmp_path / "a.tum"
-    assert (
-        a.options.start_ns == 1_700_000_000_500_000_000
-        and a.options.end_ns == 1_700_000_010_000_000_000
-    )
-    assert (
-        a.options.every_nth == 2 and a.options.camera_topic == "/cam/image" and a.chunk_frames == 50
-    )
-    assert (
-        b.name == "b"
-        and b.recipe.name == "default"
-        and b.chunk_frames == 0
-        and b.options.max_rate_hz == 2.0
-    )
+    assert a.options.start_ns == 1_700_000_000_500_000_000 and a.options.end_ns == 1_700_000_010_000_000_000
+    assert a.options.every_nth == 2 and a.options.camera_topic == "/cam/image" and a.chunk_frames == 50
+    assert b.name == "b" and b.recipe.name == "default" and b.chunk_frames == 0 and b.options.max_rate_hz == 2.0
 
 
 @pytest.mark.parametrize(
@@ -109,20 +88,11 @@ max_rate_hz = 2
         (MINIMAL + "speed = 1\n", ["unknown key 'speed' at [[missions]] #1"]),
         ('[[missions]]\nrecording = "a.mcap"\n', ["no [map] table"]),
         ('[map]\nrecording = "s.mcap"\n', ["no missions"]),
-        (
-            MINIMAL.replace('recording = "survey.mcap"', 'recording = "s.mcap"\ndirectory = "m"'),
-            ["exactly one of"],
-        ),
-        (
-            MINIMAL + '[[missions]]\nrecording = "other/dive-01.mcap"\n',
-            ["two missions are named 'dive-01'"],
-        ),
+        (MINIMAL.replace('recording = "survey.mcap"', 'recording = "s.mcap"\ndirectory = "m"'), ["exactly one of"]),
+        (MINIMAL + '[[missions]]\nrecording = "other/dive-01.mcap"\n', ["two missions are named 'dive-01'"]),
         (MINIMAL + '[[missions]]\nrecording = "x.mcap"\nname = "../up"\n', ["plain folder name"]),
         (MINIMAL + '[[missions]]\nrecording = "map.mcap"\n', ["plain folder name"]),
-        (
-            "chunk_frames = true\n" + MINIMAL,
-            ["'chunk_frames' at top level must be a int, got bool"],
-        ),
+        ("chunk_frames = true\n" + MINIMAL, ["'chunk_frames' at top level must be a int, got bool"]),
         ("chunk_frames = -1\n" + MINIMAL, ["must be >= 0"]),
         ("gpus_per_task = -1\n" + MINIMAL, ["'gpus_per_task' must be >= 0"]),
         (MINIMAL + 'every_nth = "2"\n', ["'every_nth'", "must be a int"]),
@@ -146,9 +116,7 @@ def test_unknown_recipe_is_reported(tmp_path: Path) -> None:
         load_campaign(_write(tmp_path, 'recipe = "nope"\n' + MINIMAL))
 
 
-def test_cli_bad_campaign_exit_1_one_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_cli_bad_campaign_exit_1_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = _write(tmp_path, MINIMAL + "colour = 3\n")
     assert main(["batch", str(path)]) == 1
     err = capsys.readouterr().err.strip()
@@ -175,16 +143,12 @@ def test_fingerprint_follows_inputs_and_config_not_chunking(tmp_path: Path) -> N
     (tmp_path / "dives" / "dive-01.mcap").write_bytes(b"x")
     (m,) = load_campaign(_write(tmp_path, MINIMAL)).missions
     fp = mission_fingerprint(m, "map1", copy_input=False)
-    assert fp == mission_fingerprint(
-        dataclasses.replace(m, chunk_frames=7), "map1", copy_input=False
-    )
+    assert fp == mission_fingerprint(dataclasses.replace(m, chunk_frames=7), "map1", copy_input=False)
     assert fp != mission_fingerprint(m, "map2", copy_input=False)
     assert fp != mission_fingerprint(m, "map1", copy_input=True)
     tuned = dataclasses.replace(m.recipe, seed=1)
     assert fp != mission_fingerprint(dataclasses.replace(m, recipe=tuned), "map1", copy_input=False)
-    assert fp != mission_fingerprint(
-        dataclasses.replace(m, options=RecordingOptions(every_nth=2)), "map1", copy_input=False
-    )
+    assert fp != mission_fingerprint(dataclasses.replace(m, options=RecordingOptions(every_nth=2)), "map1", copy_input=False)
     (tmp_path / "dives" / "dive-01.mcap").write_bytes(b"xy")  # the recording changed
     assert fp != mission_fingerprint(m, "map1", copy_input=False)
     assert file_identity(tmp_path / "nothing")["missing"] is True
@@ -195,11 +159,7 @@ def test_cut_chunks_time_ranges() -> None:
     chunks = cut_chunks(frames, 3, start_ns=None, end_ns=99)
     assert [len(c.frames) for c in chunks] == [3, 3, 1]
     assert [(c.start_ns, c.end_ns) for c in chunks] == [(None, 40), (40, 70), (70, 99)]
-    assert chunks[1].frames == ((40, 45), (50, 55), (60, 65)) and chunks[1].cameras == (
-        CAM,
-        CAM,
-        CAM,
-    )
+    assert chunks[1].frames == ((40, 45), (50, 55), (60, 65)) and chunks[1].cameras == (CAM, CAM, CAM)
     assert [c.index for c in chunks] == [0, 1, 2]
     # a range is on log_time: two frames at the same log_time stay in one chunk
     same = [(t, i, None) for i, t in enumerate((10, 20, 30, 30, 30, 40, 50))]
@@ -239,41 +199,16 @@ def test_summary_table_rows_and_mixed_thresholds(tmp_path: Path) -> None:
     from logproc.batch.summary import CampaignResult, summary_doc, summary_markdown
 
     counts = {"anchor": 5, "temporal": 2, "refined": 1, "failed": 2}
-    a = MissionOutcome(
-        "a",
-        "done",
-        10,
-        counts,
-        [{"translation_m": 0.1, "rotation_deg": 5.0, "recall": 0.75}],
-        3.25,
-        3.0,
-        2,
-    )
-    b = MissionOutcome(
-        "b", "skipped", 10, counts, [{"translation_m": 0.2, "rotation_deg": 2.0, "recall": 0.5}]
-    )
+    a = MissionOutcome("a", "done", 10, counts, [{"translation_m": 0.1, "rotation_deg": 5.0, "recall": 0.75}], 3.25, 3.0, 2)
+    b = MissionOutcome("b", "skipped", 10, counts, [{"translation_m": 0.2, "rotation_deg": 2.0, "recall": 0.5}])
     c = MissionOutcome("c", "failed", error="x.mcap: bad | worse\nline", trace="Traceback ...")
-    result = CampaignResult(
-        "camp", tmp_path / "c.toml", tmp_path, "ray", tmp_path / "map", True, [a, b, c], 9.5
-    )
+    result = CampaignResult("camp", tmp_path / "c.toml", tmp_path, "ray", tmp_path / "map", True, [a, b, c], 9.5)
     text = summary_markdown(result)
     assert "1 done, 1 skipped (done before), 1 failed; executor ray" in text
     assert "| a | done | 10 | 8 | 5 | 2 | 1 | 2 | 75.0 (0.1 m 5°) | 2 | 3.2 | 3.0 |  |" in text
     assert "| b | skipped | 10 | 8 |" in text and "50.0 (0.2 m 2°)" in text
-    assert (
-        "| c | failed | – | – | – | – | – | – | – | – | 0.0 | 0.0 | x.mcap: bad \\| worse line |"
-        in text
-    )
+    assert "| c | failed | – | – | – | – | – | – | – | – | 0.0 | 0.0 | x.mcap: bad \\| worse line |" in text
     doc = summary_doc(result)
-    assert doc["totals"] == {
-        "missions": 3,
-        "done": 1,
-        "skipped": 1,
-        "failed": 1,
-        "frames": 20,
-        "localized": 16,
-        "seconds": 3.25,
-        "cpu_seconds": 3.0,
-    }
+    assert doc["totals"] == {"missions": 3, "done": 1, "skipped": 1, "failed": 1, "frames": 20, "localized": 16, "seconds": 3.25, "cpu_seconds": 3.0}
     assert [m["output"] for m in doc["missions"]] == ["a/localized.mcap", "b/localized.mcap", None]
     assert "trace" not in doc["missions"][2] and doc["missions"][2]["error"].startswith("x.mcap")

@@ -15,18 +15,12 @@ from logproc.cli import main
 from logproc.records import LocalizationStatus
 
 
-def test_campaign_reports_every_mission_and_failures_do_not_stop_others(
-    local_run: dict[str, Any],
-) -> None:
+def test_campaign_reports_every_mission_and_failures_do_not_stop_others(local_run: dict[str, Any]) -> None:
     out = local_run["out"]
     assert local_run["rc"] == 1  # some missions failed
     missions = summary_of(out)
     assert [missions[n]["status"] for n in ("m0", "m1", "m2", "bad", "missing")] == [
-        "done",
-        "done",
-        "done",
-        "failed",
-        "failed",
+        "done", "done", "done", "failed", "failed",
     ]
     for name in ("m0", "m1", "m2"):
         m = missions[name]
@@ -50,11 +44,7 @@ def test_campaign_reports_every_mission_and_failures_do_not_stop_others(
     # the map was built once, into OUT_DIR/map
     doc = json.loads((out / "summary.json").read_text())
     assert doc["map"] == {"directory": str(out / "map"), "reused": False}
-    assert (
-        doc["totals"]["done"] == 3
-        and doc["totals"]["failed"] == 2
-        and doc["totals"]["frames"] == 24
-    )
+    assert doc["totals"]["done"] == 3 and doc["totals"]["failed"] == 2 and doc["totals"]["frames"] == 24
     table = (out / "summary.md").read_text()
     assert table in local_run["stdout"]
     rows = [line for line in table.splitlines() if line.startswith("| ")][1:]
@@ -62,9 +52,7 @@ def test_campaign_reports_every_mission_and_failures_do_not_stop_others(
     assert "recall % (0.1 m 5° / 0.5 m 15°)" in table
 
 
-def test_mission_output_equals_pipeline_localize(
-    local_run: dict[str, Any], missions: list[Any], recipe_file: Path
-) -> None:
+def test_mission_output_equals_pipeline_localize(local_run: dict[str, Any], missions: list[Any], recipe_file: Path) -> None:
     from logproc.batch.mission import torch_threads
     from logproc.pipeline import localize
     from logproc.recipes import load_recipe
@@ -72,9 +60,7 @@ def test_mission_output_equals_pipeline_localize(
     out = local_run["out"]
     reference = local_run["root"] / "reference.mcap"
     with torch_threads(1):
-        localize(
-            missions[1].mission_path, out / "map", reference, load_recipe(recipe_file), quiet=True
-        )
+        localize(missions[1].mission_path, out / "map", reference, load_recipe(recipe_file), quiet=True)
     assert assert_same_results(out / "m1" / "localized.mcap", reference) == 8
 
 
@@ -98,15 +84,10 @@ def test_rerun_skips_done_missions(local_run: dict[str, Any]) -> None:
     assert json.loads((out / "summary.json").read_text())["map"]["reused"] is True
 
 
-def test_chunked_equals_unchunked_local(
-    local_run: dict[str, Any], missions: list[Any], recipe_file: Path
-) -> None:
+def test_chunked_equals_unchunked_local(local_run: dict[str, Any], missions: list[Any], recipe_file: Path) -> None:
     root = local_run["root"]
     campaign = write_campaign(
-        root / "chunked.toml",
-        recipe=recipe_file,
-        out_dir=root / "chunked",
-        map_directory=local_run["out"] / "map",
+        root / "chunked.toml", recipe=recipe_file, out_dir=root / "chunked", map_directory=local_run["out"] / "map",
         missions=[{"name": "m1", "recording": missions[1].mission_path, "chunk_frames": 3}],
     )
     with contextlib.redirect_stdout(io.StringIO()):
@@ -117,9 +98,4 @@ def test_chunked_equals_unchunked_local(
     assert m1["counts"]["temporal"] + m1["counts"]["refined"] > 0
     chunk_files = sorted((root / "chunked" / "m1" / "cache" / "chunks-3").glob("*.h5"))
     assert [p.name[-12:] for p in chunk_files] == ["chunk0000.h5", "chunk0001.h5", "chunk0002.h5"]
-    assert (
-        assert_same_results(
-            root / "chunked" / "m1" / "localized.mcap", local_run["out"] / "m1" / "localized.mcap"
-        )
-        == 8
-    )
+    assert assert_same_results(root / "chunked" / "m1" / "localized.mcap", local_run["out"] / "m1" / "localized.mcap") == 8

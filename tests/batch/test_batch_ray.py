@@ -16,27 +16,14 @@ from logproc.cli import main
 from logproc.errors import BatchError
 
 
-def _campaign(
-    local_run: dict[str, Any], missions: list[Any], corrupt: Path, recipe: Path, name: str
-) -> Path:
+def _campaign(local_run: dict[str, Any], missions: list[Any], corrupt: Path, recipe: Path, name: str) -> Path:
     """The local run's missions again, against the local run's map."""
     root = local_run["root"]
     return write_campaign(
-        root / f"{name}.toml",
-        recipe=recipe,
-        out_dir=root / name,
-        map_directory=local_run["out"] / "map",
+        root / f"{name}.toml", recipe=recipe, out_dir=root / name, map_directory=local_run["out"] / "map",
         missions=[
-            {
-                "name": "m0",
-                "recording": missions[0].mission_path,
-                "ground_truth": missions[0].mission_gt_tum,
-            },
-            {
-                "name": "m1",
-                "recording": missions[1].mission_path,
-                "ground_truth": missions[1].mission_gt_path,
-            },
+            {"name": "m0", "recording": missions[0].mission_path, "ground_truth": missions[0].mission_gt_tum},
+            {"name": "m1", "recording": missions[1].mission_path, "ground_truth": missions[1].mission_gt_path},
             {"name": "m2", "recording": missions[2].mission_path},
             {"name": "bad", "recording": corrupt},
         ],
@@ -44,12 +31,8 @@ def _campaign(
 
 
 def test_ray_campaign_equals_local_and_ships_the_map_once(
-    ray_instance: Any,
-    local_run: dict[str, Any],
-    missions: list[Any],
-    corrupt_mission: Path,
-    recipe_file: Path,
-    monkeypatch: pytest.MonkeyPatch,
+    ray_instance: Any, local_run: dict[str, Any], missions: list[Any], corrupt_mission: Path,
+    recipe_file: Path, monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     puts: list[type] = []
     real_put = ray_instance.put
@@ -66,23 +49,13 @@ def test_ray_campaign_equals_local_and_ships_the_map_once(
     assert "truncated" in (result.outcomes[3].error or "")
     local = summary_of(local_run["out"])
     for o in result.outcomes[:3]:
-        assert (
-            assert_same_results(
-                campaign.out_dir / o.name / "localized.mcap",
-                local_run["out"] / o.name / "localized.mcap",
-            )
-            == 8
-        )
+        assert assert_same_results(campaign.out_dir / o.name / "localized.mcap", local_run["out"] / o.name / "localized.mcap") == 8
         assert o.counts == local[o.name]["counts"] and o.recall == local[o.name]["recall"]
     assert summary_of(campaign.out_dir)["m0"]["status"] == "done"
 
 
 def test_ray_chunked_equals_local_whole(
-    ray_instance: Any,
-    local_run: dict[str, Any],
-    missions: list[Any],
-    corrupt_mission: Path,
-    recipe_file: Path,
+    ray_instance: Any, local_run: dict[str, Any], missions: list[Any], corrupt_mission: Path, recipe_file: Path
 ) -> None:
     path = _campaign(local_run, missions, corrupt_mission, recipe_file, "ray-chunked")
     with contextlib.redirect_stdout(io.StringIO()) as stdout:
@@ -93,16 +66,8 @@ def test_ray_chunked_equals_local_whole(
     assert [chunked[n]["chunks"] for n in ("m0", "m1", "m2")] == [3, 3, 3]
     for name in ("m0", "m1", "m2"):
         assert chunked[name]["status"] == "done"
-        assert (
-            assert_same_results(
-                out / name / "localized.mcap", local_run["out"] / name / "localized.mcap"
-            )
-            == 8
-        )
-    moved = sum(
-        chunked[n]["counts"]["temporal"] + chunked[n]["counts"]["refined"]
-        for n in ("m0", "m1", "m2")
-    )
+        assert assert_same_results(out / name / "localized.mcap", local_run["out"] / name / "localized.mcap") == 8
+    moved = sum(chunked[n]["counts"]["temporal"] + chunked[n]["counts"]["refined"] for n in ("m0", "m1", "m2"))
     assert moved > 0  # frames localized by the sequential part, across chunk boundaries
 
 
@@ -122,10 +87,7 @@ def test_ray_retries_a_lost_worker_but_not_an_error(ray_instance: Any, tmp_path:
             f.write("x")
         raise BatchError("bad input")
 
-    assert (
-        ray_instance.get(executor.remote(dies_once).remote(str(tmp_path / "died")))
-        == "second attempt"
-    )
+    assert ray_instance.get(executor.remote(dies_once).remote(str(tmp_path / "died"))) == "second attempt"
     with pytest.raises(Exception, match="bad input"):
         ray_instance.get(executor.remote(raises).remote(str(tmp_path / "count")))
     assert (tmp_path / "count").read_text() == "x"  # one attempt only

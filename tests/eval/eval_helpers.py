@@ -41,9 +41,7 @@ def poses_of(traj: Trajectory) -> list[Pose]:
     return [traj.pose(i) for i in range(len(traj))]
 
 
-def write_tum(
-    path: Path, stamps_ns: Sequence[int], poses: Sequence[Pose], *, negate: bool = False
-) -> Path:
+def write_tum(path: Path, stamps_ns: Sequence[int], poses: Sequence[Pose], *, negate: bool = False) -> Path:
     """TUM text (``t tx ty tz qx qy qz qw``); ``negate`` writes -q (the same rotation)."""
     lines = ["# timestamp_s tx ty tz qx qy qz qw"]
     for stamp, pose in zip(stamps_ns, poses, strict=True):

@@ -70,14 +70,8 @@ def test_bench_gt_and_file_configurations(tmp_path: Path) -> None:
     manifest = load_manifest(_bench(tmp_path))
     pattern = _estimates(tmp_path)
     configs = ["gt", f"file:{pattern}", "file:/nonexistent/{case}.tum"]
-    res = run_bench(
-        manifest,
-        configs,
-        recipes_dir=tmp_path / "recipes",
-        work_dir=tmp_path / "work",
-        quiet=True,
-        timeout_s=120,
-    )
+    res = run_bench(manifest, configs, recipes_dir=tmp_path / "recipes",
+                    work_dir=tmp_path / "work", quiet=True, timeout_s=120)
     by = {(r.config, r.case): r for r in res.runs}
     assert all(by[("gt", c)].ok and by[("gt", c)].recall(0) == 1.0 for c in ("alpha", "beta"))
     alpha, beta = by[(configs[1], "alpha")], by[(configs[1], "beta")]
@@ -114,12 +108,8 @@ def test_recipes_are_configurations_as_they_appear(tmp_path: Path) -> None:
 
 
 def test_pipeline_total_does_not_count_stages_twice() -> None:
-    assert (
-        pipeline_total(
-            {"map_a": 1.0, "map_total": 1.5, "b": 2.0, "localize_total": 2.5, "eval": 9.0}
-        )
-        == 4.0
-    )
+    assert pipeline_total({"map_a": 1.0, "map_total": 1.5, "b": 2.0, "localize_total": 2.5,
+                           "eval": 9.0}) == 4.0
     assert pipeline_total({"a": 1.0, "total": 3.0}) == 3.0
     assert pipeline_total({"a": 1.0, "b": 2.0, "eval": 5.0}) == 3.0
 
@@ -130,24 +120,16 @@ class _CaseRun:
     timings_s: dict[str, float]
 
 
-def test_recipe_runs_through_the_pipeline_hook(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_recipe_runs_through_the_pipeline_hook(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
     bench = _bench(tmp_path)
     recipes = tmp_path / "recipes"
     recipes.mkdir()
     (recipes / "fake.toml").write_text('name = "fake"\n')
     calls = []
 
-    def run_case(
-        map_recording: Path,
-        query_recording: Path,
-        recipe: str,
-        work_dir: Path,
-        *,
-        quiet: bool,
-        map_root: Path | None = None,
-    ) -> _CaseRun:
+    def run_case(map_recording: Path, query_recording: Path, recipe: str, work_dir: Path, *,
+                 quiet: bool, map_root: Path | None = None) -> _CaseRun:
         calls.append((map_recording.name, query_recording.name, recipe, quiet))
         gt_file = query_recording.parent / "query_gt.tum"
         out = work_dir / "out.tum"
@@ -158,44 +140,20 @@ def test_recipe_runs_through_the_pipeline_hook(
     case = load_manifest(bench).case("alpha")
     work = tmp_path / "w"
     work.mkdir()
-    doc = run_spec(
-        {
-            "config": "fake",
-            "recipes_dir": str(recipes),
-            "case": case.to_dict() | {"dir": str(case.dir)},
-            "work_dir": str(work),
-            "result": str(work / "result.json"),
-            "quiet": True,
-        }
-    )
+    doc = run_spec({"config": "fake", "recipes_dir": str(recipes),
+                    "case": case.to_dict() | {"dir": str(case.dir)}, "work_dir": str(work),
+                    "result": str(work / "result.json"), "quiet": True})
     assert calls == [("map.mcap", "query.mcap", str(recipes / "fake.toml"), True)]
     assert doc["ok"] and doc["within"] == [20, 20]
     assert doc["timings_s"]["global_match"] == 2.0 and doc["timings_s"]["eval"] > 0
     assert (work / "eval.json").is_file()
 
 
-def test_bench_cli_writes_table_and_json(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_bench_cli_writes_table_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bench = _bench(tmp_path)
     out = tmp_path / "res" / "bench.json"
-    code = main(
-        [
-            "bench",
-            "--bench-dir",
-            str(bench),
-            "--configs",
-            "gt",
-            "--cases",
-            "beta",
-            "--work-dir",
-            str(tmp_path / "work"),
-            "--out",
-            str(out),
-            "--plots",
-            "--quiet",
-        ]
-    )
+    code = main(["bench", "--bench-dir", str(bench), "--configs", "gt", "--cases", "beta",
+                 "--work-dir", str(tmp_path / "work"), "--out", str(out), "--plots", "--quiet"])
     assert code == 0
     assert "| **gt** | all | 30 | 100.0 | 100.0 |" in capsys.readouterr().out
     doc = json.loads(out.read_text())
@@ -212,43 +170,11 @@ def test_bench_collect_rebuilds_the_table_from_run_folders(
 ) -> None:
     bench = _bench(tmp_path)
     work = tmp_path / "work"
-    assert (
-        main(
-            [
-                "bench",
-                "--bench-dir",
-                str(bench),
-                "--configs",
-                "gt",
-                "--cases",
-                "beta",
-                "--work-dir",
-                str(work),
-                "--out",
-                str(tmp_path / "a.json"),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    assert main(["bench", "--bench-dir", str(bench), "--configs", "gt", "--cases", "beta",
+                 "--work-dir", str(work), "--out", str(tmp_path / "a.json"), "--quiet"]) == 0
     ran = capsys.readouterr().out
-    code = main(
-        [
-            "bench",
-            "--bench-dir",
-            str(bench),
-            "--configs",
-            "gt",
-            "--cases",
-            "beta,alpha",
-            "--work-dir",
-            str(work),
-            "--out",
-            str(tmp_path / "b.json"),
-            "--quiet",
-            "--collect",
-        ]
-    )
+    code = main(["bench", "--bench-dir", str(bench), "--configs", "gt", "--cases", "beta,alpha",
+                 "--work-dir", str(work), "--out", str(tmp_path / "b.json"), "--quiet", "--collect"])
     assert code == 1  # alpha was never run
     collected = json.loads((tmp_path / "b.json").read_text())
     by_case = {r["case"]: r for r in collected["runs"]}

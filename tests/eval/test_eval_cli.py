@@ -13,30 +13,15 @@ from logproc.cli import main
 from logproc.eval.trajectory import Trajectory
 
 
-def test_eval_tum_against_tum(
-    tmp_path: Path, gt: Trajectory, gt_tum: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_eval_tum_against_tum(tmp_path: Path, gt: Trajectory, gt_tum: Path,
+                              capsys: pytest.CaptureFixture[str]) -> None:
     keep = [i for i in range(len(gt)) if i % 4 != 0]  # 30 of 40
-    est = write_tum(
-        tmp_path / "est.tum", gt.stamps_ns[keep].tolist(), poses_of(gt.subset(keep)), negate=True
-    )
+    est = write_tum(tmp_path / "est.tum", gt.stamps_ns[keep].tolist(), poses_of(gt.subset(keep)),
+                    negate=True)
     out = tmp_path / "r.json"
     md = tmp_path / "r.md"
-    code = main(
-        [
-            "eval",
-            str(est),
-            "--gt",
-            str(gt_tum),
-            "--json",
-            str(out),
-            "--markdown",
-            str(md),
-            "--plots",
-            str(tmp_path / "plots"),
-            "--quiet",
-        ]
-    )
+    code = main(["eval", str(est), "--gt", str(gt_tum), "--json", str(out),
+                 "--markdown", str(md), "--plots", str(tmp_path / "plots"), "--quiet"])
     assert code == 0
     doc = json.loads(out.read_text())
     # Negated quaternions are the same rotations: the 30 estimates are exact.
@@ -47,9 +32,8 @@ def test_eval_tum_against_tum(
     assert (tmp_path / "plots" / "cumulative_errors.png").is_file()
 
 
-def test_eval_thresholds_offset_and_alignment_options(
-    tmp_path: Path, gt: Trajectory, gt_tum: Path
-) -> None:
+def test_eval_thresholds_offset_and_alignment_options(tmp_path: Path, gt: Trajectory,
+                                                      gt_tum: Path) -> None:
     moved = gt.transformed(np.eye(3), np.array([0.0, 0.0, 0.3]))
     late = (gt.stamps_ns + 100_000_000_000).tolist()  # 100 s later: no overlap
     est = write_tum(tmp_path / "est.tum", late, poses_of(moved))
@@ -64,9 +48,8 @@ def test_eval_thresholds_offset_and_alignment_options(
     assert json.loads(out.read_text())["recall"][0]["recall"] == 1.0
 
 
-def test_eval_output_recording_with_status_breakdown(
-    tmp_path: Path, gt: Trajectory, gt_tum: Path
-) -> None:
+def test_eval_output_recording_with_status_breakdown(tmp_path: Path, gt: Trajectory,
+                                                     gt_tum: Path) -> None:
     rec = write_output_mcap(tmp_path / "out.mcap", make_results(gt))
     out = tmp_path / "r.json"
     assert main(["eval", str(rec), "--gt", str(gt_tum), "--json", str(out), "--quiet"]) == 0
@@ -78,9 +61,8 @@ def test_eval_output_recording_with_status_breakdown(
     assert doc["sources"]["estimate"]["topic"] == "/logproc/camera_pose"
 
 
-def test_eval_results_only_recording_uses_their_poses(
-    tmp_path: Path, gt: Trajectory, gt_tum: Path
-) -> None:
+def test_eval_results_only_recording_uses_their_poses(tmp_path: Path, gt: Trajectory,
+                                                      gt_tum: Path) -> None:
     rec = write_output_mcap(tmp_path / "out.mcap", make_results(gt), camera_pose=False)
     out = tmp_path / "r.json"
     assert main(["eval", str(rec), "--gt", str(gt_tum), "--json", str(out), "--quiet"]) == 0
@@ -91,15 +73,9 @@ def test_eval_picks_the_bench_case_thresholds(tmp_path: Path, gt: Trajectory) ->
     case = tmp_path / "bench" / "c1"
     case.mkdir(parents=True)
     gt_path = write_tum(case / "query_gt.tum", gt.stamps_ns.tolist(), poses_of(gt))
-    manifest = {
-        "cases": {
-            "c1": {
-                "files": {"map": "map.mcap", "query": "query.mcap", "query_gt": "query_gt.tum"},
-                "thresholds": {"tight": [0.02, 5.0], "loose": [0.1, 15.0]},
-                "n_query": 40,
-            }
-        }
-    }
+    manifest = {"cases": {"c1": {
+        "files": {"map": "map.mcap", "query": "query.mcap", "query_gt": "query_gt.tum"},
+        "thresholds": {"tight": [0.02, 5.0], "loose": [0.1, 15.0]}, "n_query": 40}}}
     (tmp_path / "bench" / "manifest.json").write_text(json.dumps(manifest))
     out = tmp_path / "r.json"
     assert main(["eval", str(gt_path), "--gt", str(gt_path), "--json", str(out), "--quiet"]) == 0
@@ -109,9 +85,8 @@ def test_eval_picks_the_bench_case_thresholds(tmp_path: Path, gt: Trajectory) ->
     assert [r["recall"] for r in doc["recall"]] == [1.0, 1.0]
 
 
-def test_eval_bad_inputs_give_one_line_and_exit_1(
-    tmp_path: Path, gt_tum: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_eval_bad_inputs_give_one_line_and_exit_1(tmp_path: Path, gt_tum: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["eval", str(tmp_path / "nope.tum"), "--gt", str(gt_tum)]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "nope.tum: estimate not found" in err
@@ -130,13 +105,11 @@ def test_eval_bad_inputs_give_one_line_and_exit_1(
     assert "positive" in capsys.readouterr().err
 
 
-def test_eval_warns_about_a_pose_direction_mixup(
-    tmp_path: Path, gt: Trajectory, gt_tum: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    est = write_tum(
-        tmp_path / "est.tum", gt.stamps_ns.tolist(), [p.inverse() for p in poses_of(gt)]
-    )
+def test_eval_warns_about_a_pose_direction_mixup(tmp_path: Path, gt: Trajectory, gt_tum: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    est = write_tum(tmp_path / "est.tum", gt.stamps_ns.tolist(), [p.inverse() for p in poses_of(gt)])
     assert main(["eval", str(est), "--gt", str(gt_tum), "--quiet"]) == 0
     captured = capsys.readouterr()
     assert "| 40 | 40 (100.0 %) | 0.0 % | 0.0 % |" in captured.out
     assert "look like cam_from_world" in captured.err
+

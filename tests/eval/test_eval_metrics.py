@@ -48,11 +48,8 @@ def test_translation_perturbation_gives_the_expected_error(gt: Trajectory) -> No
     assert res.translation.std == pytest.approx(0.0, abs=1e-12)
     assert res.recall == (1.0, 1.0)
     # Just over the bound: nothing is within it.
-    tight = evaluate(
-        gt,
-        _shifted(gt, np.array([0.03, 0.04, 0.0])),
-        EvalConfig(thresholds=(Threshold(0.049, 5.0),)),
-    )
+    tight = evaluate(gt, _shifted(gt, np.array([0.03, 0.04, 0.0])),
+                     EvalConfig(thresholds=(Threshold(0.049, 5.0),)))
     assert tight.recall == (0.0,)
     # A constant world offset leaves the relative motion intact: RPE 0, APE 0.05.
     assert res.ape.translation_part.mean == pytest.approx(0.05)

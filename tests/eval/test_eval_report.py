@@ -18,9 +18,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 def _result(gt: Trajectory):  # type: ignore[no-untyped-def]
     results = make_results(gt)
-    return evaluate(
-        gt, Trajectory.from_results(results), EvalConfig(), results=results, meta={"label": "test"}
-    )
+    return evaluate(gt, Trajectory.from_results(results), EvalConfig(), results=results,
+                    meta={"label": "test"})
 
 
 def test_json_report_is_strict_json_with_every_section(tmp_path: Path, gt: Trajectory) -> None:
@@ -51,9 +50,7 @@ def test_markdown_has_the_paper_table_and_breakdown(gt: Trajectory) -> None:
 def test_plots_are_written_as_png(tmp_path: Path, gt: Trajectory) -> None:
     paths = write_plots(_result(gt), tmp_path / "plots")
     assert [p.name for p in paths] == [
-        "trajectory_topdown.png",
-        "errors_over_time.png",
-        "cumulative_errors.png",
+        "trajectory_topdown.png", "errors_over_time.png", "cumulative_errors.png",
     ]
     for p in paths:
         data = p.read_bytes()

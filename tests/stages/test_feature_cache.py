@@ -31,9 +31,7 @@ class CountingExtractor:
         n = 5 + int(value) % 7
         kp = np.stack([np.arange(n), np.full(n, value)], axis=1).astype(np.float32)
         desc = np.full((n, self.descriptor_dim), value, np.float32)
-        return Features(
-            kp, np.linspace(1, 0, n, dtype=np.float32), desc, (image.shape[1], image.shape[0])
-        )
+        return Features(kp, np.linspace(1, 0, n, dtype=np.float32), desc, (image.shape[1], image.shape[0]))
 
     def extract_batch(self, images: Sequence[np.ndarray]) -> list[Features]:
         return [self.extract(i) for i in images]
@@ -143,8 +141,5 @@ def test_damaged_or_foreign_files_give_one_line_errors(tmp_path: Path) -> None:
         FeatureCache(foreign, "abc")
     with pytest.raises(FeatureError, match="no such feature cache"):
         FeatureCache(tmp_path / "missing.h5", None, mode="r")
-    with (
-        FeatureCache(tmp_path / "new.h5", "abc") as cache,
-        pytest.raises(FeatureError, match="no features"),
-    ):
+    with FeatureCache(tmp_path / "new.h5", "abc") as cache, pytest.raises(FeatureError, match="no features"):
         cache.get("123")

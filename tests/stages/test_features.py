@@ -37,9 +37,7 @@ def textured_image(seed: int, width: int = 320, height: int = 240) -> NDArray[np
     rng = np.random.default_rng(seed)
     img = np.zeros((height, width), np.float32)
     for sigma in (1.5, 4.0, 10.0):
-        img += (
-            cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), sigma) * sigma
-        )
+        img += cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), sigma) * sigma
     img = (img - img.min()) / (img.max() - img.min()) * 255
     for _ in range(60):
         color = float(rng.integers(0, 256))
@@ -112,9 +110,7 @@ def test_fingerprint_tracks_what_changes_features() -> None:
     assert config_fingerprint(base) == config_fingerprint(ExtractorConfig(device="cpu"))
     assert config_fingerprint(base) != config_fingerprint(ExtractorConfig(max_keypoints=1024))
     assert config_fingerprint(base) != config_fingerprint(ExtractorConfig(resize_max=None))
-    assert (
-        ExtractorConfig(name="sift", max_keypoints=1024, resize_max=960).label == "sift-1024-r960"
-    )
+    assert ExtractorConfig(name="sift", max_keypoints=1024, resize_max=960).label == "sift-1024-r960"
 
 
 def test_bad_image_is_refused() -> None:

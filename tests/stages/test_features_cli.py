@@ -32,9 +32,7 @@ def scene(width: int = 320, height: int = 240) -> NDArray[np.uint8]:
     rng = np.random.default_rng(11)
     img = np.zeros((height, width), np.float32)
     for sigma in (1.5, 4.0, 10.0):
-        img += (
-            cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), sigma) * sigma
-        )
+        img += cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), sigma) * sigma
     img = (img - img.min()) / (img.max() - img.min()) * 255
     for _ in range(50):
         x, y = int(rng.integers(0, width)), int(rng.integers(0, height))
@@ -52,13 +50,9 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     with RecordingWriter(path, "mcap-ros2") as writer:
         for i in range(4):
             stamp = 1_700_000_000_000_000_000 + i * 100_000_000
-            image = np.asarray(
-                cv2.warpPerspective(base, H, (320, 240), borderMode=cv2.BORDER_REFLECT), np.uint8
-            )
+            image = np.asarray(cv2.warpPerspective(base, H, (320, 240), borderMode=cv2.BORDER_REFLECT), np.uint8)
             writer.write_camera_info("/camera/camera_info", stamp, stamp, camera, "camera")
-            writer.write_image(
-                "/camera/image/compressed", stamp, stamp, image, "camera", encoding="png"
-            )
+            writer.write_image("/camera/image/compressed", stamp, stamp, image, "camera", encoding="png")
             H = H_STEP @ H
     return path
 
@@ -87,16 +81,10 @@ def test_features_command_extracts_resumes_and_refuses_other_configs(
 
 
 def test_features_command_default_output_is_named_after_the_config(
-    recording: Path,
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
+    recording: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    assert (
-        main(["features", str(recording), "--extractor", "sift", "--max-keypoints", "100", "-q"])
-        == 0
-    )
+    assert main(["features", str(recording), "--extractor", "sift", "--max-keypoints", "100", "-q"]) == 0
     assert (tmp_path / "walk.features-sift-100.h5").is_file()
     capsys.readouterr()
 
@@ -105,23 +93,7 @@ def test_match_command_reports_matches_and_inliers(
     recording: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "m.json"
-    assert (
-        main(
-            [
-                "match",
-                str(recording),
-                "--frames",
-                "0",
-                "1",
-                "--model",
-                "homography",
-                "--json",
-                str(out),
-                "-q",
-            ]
-        )
-        == 0
-    )
+    assert main(["match", str(recording), "--frames", "0", "1", "--model", "homography", "--json", str(out), "-q"]) == 0
     text = capsys.readouterr().out
     assert "0 1: keypoints" in text and "inliers" in text
     result = json.loads(out.read_text())
@@ -131,24 +103,8 @@ def test_match_command_reports_matches_and_inliers(
     # two recordings (here the same one twice) and a pairs file
     pairs = tmp_path / "pairs.txt"
     pairs.write_text("# frame of A, frame of B\n0 2\n3 3\n")
-    assert (
-        main(
-            [
-                "match",
-                str(recording),
-                str(recording),
-                "--pairs",
-                str(pairs),
-                "--extractor",
-                "sift",
-                "-q",
-            ]
-        )
-        == 0
-    )
-    lines = [
-        line for line in capsys.readouterr().out.splitlines() if line.startswith(("0 2:", "3 3:"))
-    ]
+    assert main(["match", str(recording), str(recording), "--pairs", str(pairs), "--extractor", "sift", "-q"]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith(("0 2:", "3 3:"))]
     assert len(lines) == 2
 
 

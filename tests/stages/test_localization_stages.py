@@ -13,20 +13,13 @@ from logproc.stages.query import FrameState
 
 
 @pytest.fixture(scope="module")
-def global_phase(
-    simulated: object,
-    simulated_map: object,
-    test_recipe: object,
-    tmp_path_factory: pytest.TempPathFactory,
-) -> tuple:
+def global_phase(simulated: object, simulated_map: object, test_recipe: object, tmp_path_factory: pytest.TempPathFactory) -> tuple:
     from logproc.io import open_recording
     from logproc.pipeline import Localizer, WindowedFeatures, feature_cache_name, localize_frames
 
     work = tmp_path_factory.mktemp("stages")
     mission = simulated.mission_path  # type: ignore[attr-defined]
-    loc = Localizer.load(
-        simulated_map.map_dir, test_recipe, mission=mission, cache_dir=work, quiet=True
-    )  # type: ignore[arg-type, attr-defined]
+    loc = Localizer.load(simulated_map.map_dir, test_recipe, mission=mission, cache_dir=work, quiet=True)  # type: ignore[arg-type, attr-defined]
     cache = loc.feature_cache(work / feature_cache_name(test_recipe), overwrite=False)  # type: ignore[arg-type]
     with open_recording(mission) as rec:
         phase = localize_frames(loc, rec.frames(), cache, mission=mission, quiet=True)
@@ -64,23 +57,10 @@ def test_temporal_and_refine_recover_frames_knocked_out(global_phase: tuple) -> 
     loc, phase, source, gt = global_phase
     frames = phase.frames
     knocked = [i for i in range(2, len(frames) - 2, 3) if phase.states[i].localized]
-    states = [
-        FrameState(stage="global_match") if i in knocked else dataclasses.replace(s)
-        for i, s in enumerate(phase.states)
-    ]
-    new = temporal_match(
-        frames,
-        states,
-        source,
-        loc.the_map,
-        loc.matcher,
-        loc.recipe.temporal,
-        loc.recipe.global_match,
-    )
+    states = [FrameState(stage="global_match") if i in knocked else dataclasses.replace(s) for i, s in enumerate(phase.states)]
+    new = temporal_match(frames, states, source, loc.the_map, loc.matcher, loc.recipe.temporal, loc.recipe.global_match)
     assert new >= 0.8 * len(knocked)
-    assert all(
-        states[i].status is LocalizationStatus.TEMPORAL for i in knocked if states[i].localized
-    )
+    assert all(states[i].status is LocalizationStatus.TEMPORAL for i in knocked if states[i].localized)
     assert _accurate(frames, states, gt, knocked) >= 0.8 * len(knocked)
 
     # A pose away from where the neighbours' motion puts it is not taken (aliasing on
@@ -88,44 +68,20 @@ def test_temporal_and_refine_recover_frames_knocked_out(global_phase: tuple) -> 
     # frame 2 m sideways, so the knocked frames' true poses look like jumps.
     shift = Pose(np.eye(3), np.array([2.0, 0.0, 0.0]))
     moved = [
-        FrameState(stage="global_match")
-        if i in knocked
-        else dataclasses.replace(s, cam_from_world=s.cam_from_world @ shift.inverse())
-        if s.localized and s.cam_from_world
+        FrameState(stage="global_match") if i in knocked
+        else dataclasses.replace(s, cam_from_world=s.cam_from_world @ shift.inverse()) if s.localized and s.cam_from_world
         else dataclasses.replace(s)
         for i, s in enumerate(phase.states)
     ]
-    assert (
-        temporal_match(
-            frames,
-            moved,
-            source,
-            loc.the_map,
-            loc.matcher,
-            loc.recipe.temporal,
-            loc.recipe.global_match,
-        )
-        == 0
-    )
+    assert temporal_match(frames, moved, source, loc.the_map, loc.matcher, loc.recipe.temporal, loc.recipe.global_match) == 0
 
     # Refinement with a strict temporal step out of the way: knock the same frames out again.
     strict = dataclasses.replace(loc.recipe.global_match, min_inliers=10_000)
     states = [FrameState(stage="temporal") if i in knocked else s for i, s in enumerate(states)]
-    report = refine(
-        frames,
-        states,
-        source,
-        loc.the_map,
-        loc.matcher,
-        loc.recipe.refine,
-        loc.recipe.temporal,
-        strict,
-    )
+    report = refine(frames, states, source, loc.the_map, loc.matcher, loc.recipe.refine, loc.recipe.temporal, strict)
     assert report.registered >= 0.8 * len(knocked)
     assert report.mission_points > 0 and report.bundle_adjusted
-    assert all(
-        states[i].status is LocalizationStatus.REFINED for i in knocked if states[i].localized
-    )
+    assert all(states[i].status is LocalizationStatus.REFINED for i in knocked if states[i].localized)
     assert _accurate(frames, states, gt, knocked) >= 0.8 * len(knocked)
 
 
@@ -162,9 +118,7 @@ def test_global_matching_with_covisibility_clustering_stays_accurate(global_phas
         if not state.localized:
             states.append(state)
             continue
-        scores = {
-            0: (np.asarray(sorted(state.map_support)), np.ones(len(state.map_support), np.float32))
-        }
+        scores = {0: (np.asarray(sorted(state.map_support)), np.ones(len(state.map_support), np.float32))}
         states.append(global_match(q, source, scores, loc.the_map, loc.matcher, config))
         anchors.append(q.index)
     assert sum(states[i].status is LocalizationStatus.ANCHOR for i in anchors) >= 0.9 * len(anchors)
@@ -219,16 +173,12 @@ def test_mission_points_only_where_lent_and_matched_once(global_phase: tuple) ->
     lender = next(i for i, s in enumerate(phase.states) if s.localized)
     cache: dict = {}
     states = fresh()
-    some = triangulate_mission_points(
-        phase.frames, states, source, counting, touching={lender}, cache=cache
-    )  # type: ignore[arg-type]
+    some = triangulate_mission_points(phase.frames, states, source, counting, touching={lender}, cache=cache)  # type: ignore[arg-type]
     assert 0 < some < all_points
     assert 0 < counting.pairs <= 6 < everywhere.pairs  # pairs up to 3 apart on either side
     assert len(states[lender].link_keypoint) > len(phase.states[lender].link_keypoint)
     before = counting.pairs
-    again = triangulate_mission_points(
-        phase.frames, fresh(), source, counting, touching={lender}, cache=cache
-    )  # type: ignore[arg-type]
+    again = triangulate_mission_points(phase.frames, fresh(), source, counting, touching={lender}, cache=cache)  # type: ignore[arg-type]
     assert again == some and counting.pairs == before
 
 
@@ -239,11 +189,7 @@ def test_weak_anchor_is_reinforced_by_its_window(global_phase: tuple) -> None:
 
     loc, phase, source, gt = global_phase
     frames = phase.frames
-    weak = next(
-        i
-        for i in range(2, len(frames) - 2)
-        if phase.states[i].localized and phase.states[i - 1].localized
-    )
+    weak = next(i for i in range(2, len(frames) - 2) if phase.states[i].localized and phase.states[i - 1].localized)
     states = [dataclasses.replace(s) for s in phase.states]
     s = states[weak]
     off = Pose(np.eye(3), np.array([0.08, 0.0, 0.0]))
@@ -252,16 +198,12 @@ def test_weak_anchor_is_reinforced_by_its_window(global_phase: tuple) -> None:
         s,
         cam_from_world=s.cam_from_world @ off.inverse(),  # type: ignore[operator]
         num_inliers=12,
-        link_keypoint=s.link_keypoint[keep],
-        link_point=s.link_point[keep],
-        link_xyz=s.link_xyz[keep],
-        link_xy=s.link_xy[keep],
+        link_keypoint=s.link_keypoint[keep], link_point=s.link_point[keep],
+        link_xyz=s.link_xyz[keep], link_xy=s.link_xy[keep],
     )
     assert _accurate(frames, states, gt, [weak]) == 0
     config = dataclasses.replace(loc.recipe.temporal, reinforce_below=13)
-    changed = reinforce_anchors(
-        frames, states, source, loc.the_map, loc.matcher, config, loc.recipe.global_match
-    )
+    changed = reinforce_anchors(frames, states, source, loc.the_map, loc.matcher, config, loc.recipe.global_match)
     assert changed == 1  # only the weak one is below 13 inliers
     assert states[weak].status is LocalizationStatus.ANCHOR and states[weak].num_inliers > 12
     assert _accurate(frames, states, gt, [weak]) == 1

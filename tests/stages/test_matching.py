@@ -38,9 +38,7 @@ def textured_image(seed: int, width: int = 320, height: int = 240) -> NDArray[np
     rng = np.random.default_rng(seed)
     img = np.zeros((height, width), np.float32)
     for sigma in (1.5, 4.0, 10.0):
-        img += (
-            cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), sigma) * sigma
-        )
+        img += cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), sigma) * sigma
     img = (img - img.min()) / (img.max() - img.min()) * 255
     for _ in range(60):
         color = float(rng.integers(0, 256))
@@ -70,9 +68,7 @@ def _recovered_homography(a: Features, b: Features, matches: Matches) -> tuple[f
     precision = float(np.mean(np.linalg.norm(proj - pb, axis=1) < 3.0))
     H, _ = cv2.findHomography(pa, pb, cv2.RANSAC, 3.0)
     assert H is not None
-    err = np.linalg.norm(
-        cv2.perspectiveTransform(CORNERS, H) - cv2.perspectiveTransform(CORNERS, H_TRUE), axis=2
-    )
+    err = np.linalg.norm(cv2.perspectiveTransform(CORNERS, H) - cv2.perspectiveTransform(CORNERS, H_TRUE), axis=2)
     return float(err.max()), precision
 
 
@@ -98,11 +94,7 @@ def test_nn_mutual_with_sift_recovers_the_homography() -> None:
     assert matcher.name == "nn-mutual"
     matches = matcher.match(a, b)
     # mutual: no index used twice on either side
-    assert (
-        len(np.unique(matches.indices[:, 0]))
-        == len(matches)
-        == len(np.unique(matches.indices[:, 1]))
-    )
+    assert len(np.unique(matches.indices[:, 0])) == len(matches) == len(np.unique(matches.indices[:, 1]))
     corner_error, precision = _recovered_homography(a, b, matches)
     assert corner_error < 3.0 and precision > 0.8
 
@@ -116,9 +108,7 @@ def test_nn_mutual_ratio_test_removes_ambiguous_matches() -> None:
     # b holds every descriptor of a twice (two equally far copies): all ambiguous for the ratio test
     offset = 1e-2 * rng.normal(size=d.shape).astype(np.float32)
     copies = [d + offset, d - offset]  # equally far: distance ratio 1
-    b = Features(
-        np.concatenate([kp, kp]), np.ones(100, np.float32), np.concatenate(copies), (100, 100)
-    )
+    b = Features(np.concatenate([kp, kp]), np.ones(100, np.float32), np.concatenate(copies), (100, 100))
     strict = make_matcher(MatcherConfig(name="nn-mutual", ratio_test=0.8), "xfeat")
     loose = make_matcher(MatcherConfig(name="nn-mutual", ratio_test=None), "xfeat")
     assert len(strict.match(a, b)) == 0
@@ -128,17 +118,9 @@ def test_nn_mutual_ratio_test_removes_ambiguous_matches() -> None:
 
 
 @pytest.mark.parametrize("name", ["lighterglue", "nn-mutual"])
-def test_match_many_equals_matching_each_pair(
-    name: str, xfeat_pair: tuple[Features, Features]
-) -> None:
+def test_match_many_equals_matching_each_pair(name: str, xfeat_pair: tuple[Features, Features]) -> None:
     a, b = xfeat_pair
-    others = [
-        b,
-        b.subset(np.arange(0, len(b), 2)),
-        a.subset(np.arange(300)),
-        Features.empty(64, b.image_size),
-        b,
-    ]
+    others = [b, b.subset(np.arange(0, len(b), 2)), a.subset(np.arange(300)), Features.empty(64, b.image_size), b]
     # pruning off: the per-pair reference (kornia's forward) then runs the same layers
     batched = make_matcher(MatcherConfig(name=name, batch_size=3, width_confidence=-1), "xfeat")
     single = make_matcher(MatcherConfig(name=name, batch_size=1, width_confidence=-1), "xfeat")
@@ -187,9 +169,7 @@ def test_descriptor_size_mismatch_is_refused(xfeat_pair: tuple[Features, Feature
         make_matcher(MatcherConfig(name="nn-mutual"), "xfeat").match(a, wrong)
 
 
-def test_keypoints_on_or_just_outside_the_border_are_accepted(
-    xfeat_pair: tuple[Features, Features],
-) -> None:
+def test_keypoints_on_or_just_outside_the_border_are_accepted(xfeat_pair: tuple[Features, Features]) -> None:
     a, b = xfeat_pair
     kp = a.keypoints.copy()
     kp[:5] = [[-0.4, 10.0], [319.4, 5.0], [10.0, -0.5], [50.0, 239.5], [-0.5, -0.5]]
@@ -199,9 +179,7 @@ def test_keypoints_on_or_just_outside_the_border_are_accepted(
         assert len(matcher.match_many(shifted, [b, b])[0]) > 50
 
 
-def test_nn_mutual_is_the_same_for_unit_and_scaled_descriptors(
-    xfeat_pair: tuple[Features, Features],
-) -> None:
+def test_nn_mutual_is_the_same_for_unit_and_scaled_descriptors(xfeat_pair: tuple[Features, Features]) -> None:
     """Unit descriptors take a shortcut; scaled ones (x3) the general distance path: same matches."""
     a, b = xfeat_pair
     matcher = make_matcher(MatcherConfig(name="nn-mutual", ratio_test=0.9), "xfeat")

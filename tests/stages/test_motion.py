@@ -17,11 +17,7 @@ def _states(centres: list[list[float] | None]) -> list[FrameState]:
             out.append(FrameState())
         else:
             world_from_cam = Pose(np.eye(3), np.asarray(c, dtype=np.float64))
-            out.append(
-                FrameState(
-                    status=LocalizationStatus.ANCHOR, cam_from_world=world_from_cam.inverse()
-                )
-            )
+            out.append(FrameState(status=LocalizationStatus.ANCHOR, cam_from_world=world_from_cam.inverse()))
     return out
 
 
@@ -42,9 +38,7 @@ def test_jumps_away_allows_steps_and_rejects_a_shifted_pose() -> None:
     assert jumps_away(2, states, np.array([0.2, 0.5, 0.0]), 4.0)  # 5 steps off
     # Farther from any localized frame, more slack: frame 5 is 2 frames beyond frame 3.
     assert not jumps_away(5, states + _states([None, None]), np.array([0.5, 0.6, 0.0]), 4.0)
-    assert not jumps_away(
-        1, _states([[0, 0, 0], None]), np.array([9.0, 9.0, 9.0]), 4.0
-    )  # no prediction
+    assert not jumps_away(1, _states([[0, 0, 0], None]), np.array([9.0, 9.0, 9.0]), 4.0)  # no prediction
 
 
 def test_checks_look_only_within_reach() -> None:

@@ -37,9 +37,7 @@ def texture() -> np.ndarray:
         tex += weight * noise / noise.std()
     for _ in range(600):
         c = rng.integers(0, size, 2)
-        cv2.circle(
-            tex, (int(c[0]), int(c[1])), int(rng.integers(4, 25)), rng.normal(size=3).tolist(), -1
-        )
+        cv2.circle(tex, (int(c[0]), int(c[1])), int(rng.integers(4, 25)), rng.normal(size=3).tolist(), -1)
     return np.clip(128 + 40 * tex, 0, 255).astype(np.uint8)
 
 
@@ -60,9 +58,7 @@ def render(texture: np.ndarray, world_from_cam: Pose, camera: Camera = CAMERA) -
     """Ray-cast the floor: each pixel's ray meets y = 0 at a texture sample."""
     import cv2
 
-    u, v = np.meshgrid(
-        np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64)
-    )
+    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
     rays = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u)], -1)
     rays = rays @ world_from_cam.rotation.T
     c = world_from_cam.translation
@@ -121,14 +117,10 @@ def up_in_camera(world_from_cam: Pose) -> np.ndarray:
 def test_fit_ground_plane_finds_the_floor_and_rejects_a_heap() -> None:
     rng = np.random.default_rng(0)
     tilt = exp_so3(np.array([0.05, 0.0, 0.02]))
-    floor = (
-        np.c_[rng.uniform(-2, 2, 700), rng.normal(0, 0.002, 700), rng.uniform(-2, 2, 700)] @ tilt.T
-    )
+    floor = np.c_[rng.uniform(-2, 2, 700), rng.normal(0, 0.002, 700), rng.uniform(-2, 2, 700)] @ tilt.T
     clutter = rng.uniform([-2, 0.05, -2], [2, 0.4, 2], (300, 3))
     centres = np.c_[rng.uniform(-1, 1, 30), np.full(30, 0.5), rng.uniform(-1, 1, 30)] @ tilt.T
-    plane = ps.fit_ground_plane(
-        np.vstack([floor, clutter]), centres, tolerance=0.03, min_fraction=0.35
-    )
+    plane = ps.fit_ground_plane(np.vstack([floor, clutter]), centres, tolerance=0.03, min_fraction=0.35)
     assert plane is not None
     assert np.degrees(np.arccos(plane.normal_xyz @ (tilt @ UP))) < 0.3
     assert 0.65 < plane.inlier_fraction < 0.75
@@ -174,9 +166,7 @@ def test_localize_refines_a_rough_guess_of_a_reversed_higher_view(
     assert rotation_error_deg(found, truth) < 0.5
 
 
-def test_search_finds_the_pose_from_gravity_alone(
-    texture: np.ndarray, localizer: ps.PlaneLocalizer
-) -> None:
+def test_search_finds_the_pose_from_gravity_alone(texture: np.ndarray, localizer: ps.PlaneLocalizer) -> None:
     truth = mission_pose(2)
     image = render(texture, truth)
     guesses = localizer.search(image, CAMERA, up_in_camera(truth))
@@ -200,9 +190,7 @@ def test_plane_localize_tracks_a_mission_and_reports_a_blank_frame_failed(
     truths = [mission_pose(k) for k in range(6)]
     images = [render(texture, t) for t in truths]
     images[4] = np.zeros_like(images[4])
-    frames = [
-        QueryFrame(k, str(k), k * 200_000_000, k * 200_000_000, "camera", CAMERA) for k in range(6)
-    ]
+    frames = [QueryFrame(k, str(k), k * 200_000_000, k * 200_000_000, "camera", CAMERA) for k in range(6)]
     states = [FrameState() for _ in frames]
     imu = ps.ImuAtFrames([up_in_camera(t) for t in truths], [t.rotation for t in truths])
     counts = ps.plane_localize(frames, states, lambda i: images[i], imu, localizer)
@@ -216,39 +204,26 @@ def test_plane_localize_tracks_a_mission_and_reports_a_blank_frame_failed(
         assert translation_error(st.cam_from_world.inverse(), truths[k]) < 0.01, k
 
 
-def test_tracking_without_gravity_needs_an_anchor(
-    texture: np.ndarray, localizer: ps.PlaneLocalizer
-) -> None:
+def test_tracking_without_gravity_needs_an_anchor(texture: np.ndarray, localizer: ps.PlaneLocalizer) -> None:
     truths = [mission_pose(k) for k in range(3)]
     images = [render(texture, t) for t in truths]
-    frames = [
-        QueryFrame(k, str(k), k * 200_000_000, k * 200_000_000, "camera", CAMERA) for k in range(3)
-    ]
+    frames = [QueryFrame(k, str(k), k * 200_000_000, k * 200_000_000, "camera", CAMERA) for k in range(3)]
     no_gravity = replace(localizer.config, gravity="none")
     loc = ps.PlaneLocalizer(
-        FLOOR,
-        localizer.map_poses,
-        localizer.map_cameras,
-        localizer.map_images,
-        localizer.extractor,
-        localizer.matcher,
-        no_gravity,
+        FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
+        localizer.extractor, localizer.matcher, no_gravity,
     )
     states = [FrameState() for _ in frames]
     ps.plane_localize(frames, states, lambda i: images[i], ps.ImuAtFrames.none(3), loc)
     assert not any(s.localized for s in states)  # nothing to start from
-    states[0] = FrameState(
-        status=LocalizationStatus.ANCHOR, stage="global", cam_from_world=truths[0].inverse()
-    )
+    states[0] = FrameState(status=LocalizationStatus.ANCHOR, stage="global", cam_from_world=truths[0].inverse())
     ps.plane_localize(frames, states, lambda i: images[i], ps.ImuAtFrames.none(3), loc)
     assert all(s.localized for s in states)
     assert translation_error(states[2].cam_from_world.inverse(), truths[2]) < 0.005  # type: ignore[union-attr]
 
 
 def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
-    texture: np.ndarray,
-    survey: tuple[list[Pose], list[np.ndarray]],
-    tmp_path: pytest.TempPathFactory,
+    texture: np.ndarray, survey: tuple[list[Pose], list[np.ndarray]], tmp_path: pytest.TempPathFactory
 ) -> None:
     """Recordings written with our writer; `logproc map` + `logproc localize` with a recipe
     that turns the plane stage on; the output says which frames the stage localized."""
@@ -273,15 +248,11 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
         for k in range(-10, 6 * 20 + 10):  # 100 Hz; the camera holds still between frames here
             t = t0 + k * 10_000_000
             truth = truths[min(max(k // 20, 0), 5)]
-            out.write_imu(
-                "/imu/data", ImuSample(t, t, "camera", np.zeros(3), 9.81 * up_in_camera(truth))
-            )
+            out.write_imu("/imu/data", ImuSample(t, t, "camera", np.zeros(3), 9.81 * up_in_camera(truth)))
         for k, truth in enumerate(truths):
             t = t0 + k * 200_000_000
             out.write_camera_info("/camera/camera_info", t, t, CAMERA, "camera")
-            out.write_image(
-                "/camera/image/compressed", t, t, render(texture, truth), "camera", jpeg_quality=95
-            )
+            out.write_image("/camera/image/compressed", t, t, render(texture, truth), "camera", jpeg_quality=95)
     recipe = work / "floor.toml"  # type: ignore[operator]
     recipe.write_text(
         'extends = "default"\nname = "floor"\n'
@@ -289,26 +260,13 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
         "[map]\nneighbours = 4\ncovisible_pairs = 0\nkeep_images = true\n"
         "[retrieval]\nnum_clusters = 8\ntop_k = 3\n"
         "[global_match]\nmin_inliers = 200\n"  # out of reach here: the plane stage must do it
-        '[plane]\nmode = "on"\nmin_inliers = 30\n'
+        "[plane]\nmode = \"on\"\nmin_inliers = 30\n"
     )
     common = ["--quiet", "--recipe", str(recipe)]
     assert main(["map", str(work / "map.mcap"), "-o", str(work / "map"), *common]) == 0  # type: ignore[operator]
     assert (work / "map" / "images").is_dir()  # type: ignore[operator]
     out_path = work / "out.mcap"  # type: ignore[operator]
-    assert (
-        main(
-            [
-                "localize",
-                "--map",
-                str(work / "map"),
-                str(work / "mission.mcap"),
-                "-o",
-                str(out_path),
-                *common,
-            ]
-        )
-        == 0
-    )  # type: ignore[operator]
+    assert main(["localize", "--map", str(work / "map"), str(work / "mission.mcap"), "-o", str(out_path), *common]) == 0  # type: ignore[operator]
     results = read_results(out_path)
     assert len(results) == 6
     by_plane = [r for r in results if r.stage == "plane"]

@@ -110,9 +110,7 @@ def test_retrieval_on_extracted_features_of_warped_images() -> None:
     H = np.array([[0.95, 0.05, 6.0], [-0.04, 0.97, 4.0], [5e-5, 0.0, 1.0]])
     extractor = make_extractor(ExtractorConfig(name="xfeat", max_keypoints=256))
     db = extractor.extract_batch(images)
-    queries = extractor.extract_batch(
-        [np.asarray(cv2.warpPerspective(i, H, (320, 240)), np.uint8) for i in images]
-    )
+    queries = extractor.extract_batch([np.asarray(cv2.warpPerspective(i, H, (320, 240)), np.uint8) for i in images])
     index = build_retrieval(db, [str(i) for i in range(6)], "vlad", seed=0, num_clusters=16)
     top, _ = index.query(queries, 1)
     assert np.all(top[:, 0] == np.arange(6))
@@ -143,9 +141,7 @@ def test_save_and_load_round_trip(tmp_path: Path) -> None:
         assert loaded.names == names and loaded.descriptor.name == name
         np.testing.assert_array_equal(loaded.descriptors, index.descriptors)
         for q in queries[:3]:
-            np.testing.assert_allclose(
-                loaded.descriptor.describe(q), index.descriptor.describe(q), atol=1e-6
-            )
+            np.testing.assert_allclose(loaded.descriptor.describe(q), index.descriptor.describe(q), atol=1e-6)
         with np.load(path, allow_pickle=False) as data:  # no pickled objects inside
             assert "db_descriptors" in data.files
     assert not list(tmp_path.glob("*.tmp"))
@@ -153,9 +149,7 @@ def test_save_and_load_round_trip(tmp_path: Path) -> None:
 
 def test_pca_whitening_reduces_dimensions_and_still_retrieves() -> None:
     db, queries = synthetic_places(12, seed=4)
-    index = build_retrieval(
-        db, [str(i) for i in range(12)], "vlad", seed=0, num_clusters=16, pca_dim=8
-    )
+    index = build_retrieval(db, [str(i) for i in range(12)], "vlad", seed=0, num_clusters=16, pca_dim=8)
     assert index.descriptors.shape == (12, 8)
     top, _ = index.query(queries, 3)
     assert np.mean(np.any(top == np.arange(12)[:, None], axis=1)) >= 0.9

@@ -9,51 +9,14 @@ import pytest
 from logproc.cli import main
 
 
-def test_synth_command_writes_the_outputs(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_synth_command_writes_the_outputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sim"
-    rc = main(
-        [
-            "synth",
-            "--env",
-            "planetary",
-            "--out",
-            str(out),
-            "--frames",
-            "3",
-            "--size",
-            "160x120",
-            "--format",
-            "bag2",
-            "-q",
-        ]
-    )
+    rc = main(["synth", "--env", "planetary", "--out", str(out), "--frames", "3", "--size", "160x120", "--format", "bag2", "-q"])
     assert rc == 0
-    assert (
-        (out / "map").is_dir() and (out / "mission").is_dir() and (out / "mission_gt.tum").is_file()
-    )
+    assert (out / "map").is_dir() and (out / "mission").is_dir() and (out / "mission_gt.tum").is_file()
     text = capsys.readouterr()
     assert "written" in text.out and text.err == ""  # quiet: no progress lines
-    assert (
-        main(
-            [
-                "synth",
-                "--env",
-                "planetary",
-                "--out",
-                str(out),
-                "--frames",
-                "3",
-                "--size",
-                "160x120",
-                "--format",
-                "bag2",
-                "-q",
-            ]
-        )
-        == 0
-    )
+    assert main(["synth", "--env", "planetary", "--out", str(out), "--frames", "3", "--size", "160x120", "--format", "bag2", "-q"]) == 0
     assert "up to date" in capsys.readouterr().out
 
 
@@ -65,9 +28,7 @@ def test_synth_command_writes_the_outputs(
         (["--texture", "/no/such.png"], "/no/such.png: texture image not found"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_1(
-    args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_bad_input_is_one_line_and_exit_1(args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["synth", "--out", str(tmp_path / "x"), *args])
     err = capsys.readouterr().err
     assert rc == 1

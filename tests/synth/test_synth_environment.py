@@ -14,9 +14,7 @@ from logproc.synth.render import render
 
 def _ctx(plan: SynthPlan, t: float, seed: int = 0) -> FrameContext:
     traj = plan.map_traj
-    return FrameContext(
-        0, t, plan.camera, traj.pose(t), lambda dt: traj.pose(t + dt), np.random.default_rng(seed)
-    )
+    return FrameContext(0, t, plan.camera, traj.pose(t), lambda dt: traj.pose(t + dt), np.random.default_rng(seed))
 
 
 @pytest.fixture(scope="module")
@@ -25,18 +23,14 @@ def frame(small_plan: SynthPlan, small_scene: Scene) -> RenderOutput:
 
 
 @pytest.mark.parametrize("env", ["underwater", "planetary", "indoor", "clear"])
-def test_strength_zero_is_the_clean_render(
-    env: str, frame: RenderOutput, small_plan: SynthPlan
-) -> None:
+def test_strength_zero_is_the_clean_render(env: str, frame: RenderOutput, small_plan: SynthPlan) -> None:
     out = ENVIRONMENTS[env].model.apply(frame, _ctx(small_plan, 1.0), 0.0)
     scale = out.mean() / frame.radiance.mean()  # planetary keeps its exposure
     np.testing.assert_allclose(out, frame.radiance * scale, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("env", ["underwater", "planetary", "indoor", "clear"])
-def test_seeded_and_different_per_frame(
-    env: str, frame: RenderOutput, small_plan: SynthPlan
-) -> None:
+def test_seeded_and_different_per_frame(env: str, frame: RenderOutput, small_plan: SynthPlan) -> None:
     model = ENVIRONMENTS[env].model
     a = model.apply(frame, _ctx(small_plan, 1.0, seed=1), 1.0)
     b = model.apply(frame, _ctx(small_plan, 1.0, seed=1), 1.0)
@@ -50,9 +44,7 @@ def _contrast(img: np.ndarray) -> float:
     return float(gray.std() / max(gray.mean(), 1e-6))
 
 
-def test_underwater_attenuates_red_and_loses_contrast_with_strength(
-    frame: RenderOutput, small_plan: SynthPlan
-) -> None:
+def test_underwater_attenuates_red_and_loses_contrast_with_strength(frame: RenderOutput, small_plan: SynthPlan) -> None:
     model = ENVIRONMENTS["underwater"].model
     reds = []
     for s in (0.0, 0.5, 1.0, 2.0):
@@ -64,27 +56,18 @@ def test_underwater_attenuates_red_and_loses_contrast_with_strength(
     # less and less of the clean one.
     clean = frame.radiance.mean(axis=2).ravel()
     corr = [
-        float(
-            np.corrcoef(clean, model.apply(frame, _ctx(small_plan, 1.0), s).mean(axis=2).ravel())[
-                0, 1
-            ]
-        )
+        float(np.corrcoef(clean, model.apply(frame, _ctx(small_plan, 1.0), s).mean(axis=2).ravel())[0, 1])
         for s in (0.5, 1.0, 2.0)
     ]
     assert corr[0] > corr[1] > corr[2]
 
 
-def test_planetary_haze_tends_to_the_dust_colour(
-    frame: RenderOutput, small_plan: SynthPlan
-) -> None:
+def test_planetary_haze_tends_to_the_dust_colour(frame: RenderOutput, small_plan: SynthPlan) -> None:
     model = ENVIRONMENTS["planetary"].model
     clean = model.apply(frame, _ctx(small_plan, 1.0), 0.0)
     hazy = model.apply(frame, _ctx(small_plan, 1.0), 4.0)
     airlight = np.asarray(model.airlight)  # type: ignore[attr-defined]
-    assert (
-        np.abs(hazy.mean(axis=(0, 1)) - airlight).sum()
-        < np.abs(clean.mean(axis=(0, 1)) - airlight).sum()
-    )
+    assert np.abs(hazy.mean(axis=(0, 1)) - airlight).sum() < np.abs(clean.mean(axis=(0, 1)) - airlight).sum()
     assert _contrast(hazy) < _contrast(clean)
 
 
@@ -109,6 +92,4 @@ def test_srgb_encoding_is_monotone_and_clipped() -> None:
     assert out.dtype == np.uint8
     assert out[0, 0, 0] == 0 and out[0, -1, 0] == 255
     assert (np.diff(out[0, :, 0].astype(int)) >= 0).all()
-    assert srgb8_from_linear(np.full((1, 1, 3), 0.214, np.float32))[0, 0, 0] == pytest.approx(
-        128, abs=1
-    )
+    assert srgb8_from_linear(np.full((1, 1, 3), 0.214, np.float32))[0, 0, 0] == pytest.approx(128, abs=1)

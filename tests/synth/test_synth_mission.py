@@ -33,19 +33,10 @@ TINY = SynthConfig(env="underwater", frames=4, width=160, height=120, seed=11)
 
 def test_outputs_have_the_fixed_names(small_sim: SynthOutput) -> None:
     names = sorted(p.name for p in small_sim.out_dir.iterdir())
-    assert names == [
-        "map.mcap",
-        "map_gt.tum",
-        "mission.mcap",
-        "mission_gt.mcap",
-        "mission_gt.tum",
-        "scene.json",
-    ]
+    assert names == ["map.mcap", "map_gt.tum", "mission.mcap", "mission_gt.mcap", "mission_gt.tum", "scene.json"]
 
 
-def test_map_recording_holds_images_intrinsics_and_gt(
-    small_sim: SynthOutput, small_plan: SynthPlan
-) -> None:
+def test_map_recording_holds_images_intrinsics_and_gt(small_sim: SynthOutput, small_plan: SynthPlan) -> None:
     with open_recording(small_sim.map_path) as rec:
         topics = {t.name: t for t in rec.topics()}
         assert set(topics) == {"/camera/image/compressed", "/camera/camera_info", "/gt/camera_pose"}
@@ -66,9 +57,7 @@ def test_map_recording_holds_images_intrinsics_and_gt(
     assert frames[3].rgb().shape == (240, 320, 3)
 
 
-def test_mission_recording_has_imu_and_no_poses(
-    small_sim: SynthOutput, small_plan: SynthPlan
-) -> None:
+def test_mission_recording_has_imu_and_no_poses(small_sim: SynthOutput, small_plan: SynthPlan) -> None:
     with open_recording(small_sim.mission_path) as rec:
         topics = {t.name for t in rec.topics()}
         frames = list(rec.frames())
@@ -86,10 +75,7 @@ def test_mission_recording_has_imu_and_no_poses(
 
 
 def test_tum_files_and_gt_recording_agree(small_sim: SynthOutput) -> None:
-    for tum, samples in (
-        (small_sim.map_gt_tum, small_sim.map_gt),
-        (small_sim.mission_gt_tum, small_sim.mission_gt),
-    ):
+    for tum, samples in ((small_sim.map_gt_tum, small_sim.map_gt), (small_sim.mission_gt_tum, small_sim.mission_gt)):
         rows = read_tum(tum)
         assert [r.stamp_ns for r in rows] == [s.stamp_ns for s in samples]
         for r, s in zip(rows, samples, strict=True):
@@ -105,9 +91,7 @@ def test_scene_json_records_config_and_no_clock(small_sim: SynthOutput) -> None:
     assert record["seed"] == 3 and record["strength"] == 1.0
     assert record["camera"]["fx"] == pytest.approx(small_sim.camera.fx)
     assert {"logproc", "numpy", "opencv", "numba"} <= set(record["versions"])
-    assert load_config(small_sim.out_dir) == SynthConfig(
-        env="underwater", frames=20, width=320, height=240, seed=3
-    )
+    assert load_config(small_sim.out_dir) == SynthConfig(env="underwater", frames=20, width=320, height=240, seed=3)
     text = small_sim.scene_json.read_text()
     assert "time.time" not in text and "date" not in text.lower()
 
@@ -163,16 +147,10 @@ def test_work_already_done_is_skipped(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
-def test_every_format_is_readable(
-    fmt: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_every_format_is_readable(fmt: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = simulate(dataclasses.replace(TINY, fmt=fmt), tmp_path)
     # `logproc info --check` (the io helper's) reads all three recordings cleanly.
-    for path, stream in (
-        (out.map_path, "poses"),
-        (out.mission_path, "imu"),
-        (out.mission_gt_path, "poses"),
-    ):
+    for path, stream in ((out.map_path, "poses"), (out.mission_path, "imu"), (out.mission_gt_path, "poses")):
         capsys.readouterr()
         check = ["--check"] if path != out.mission_gt_path else []  # --check decodes camera frames
         assert main(["info", str(path), *check, "--json", "-q"]) == 0
@@ -182,11 +160,7 @@ def test_every_format_is_readable(
         if path != out.mission_gt_path:
             assert info["detected"]["camera"] == TOPICS[fmt].image and info["decoded_frames"] == 4
     ext = {"mcap-ros2": ".mcap", "mcap-protobuf": ".mcap", "bag1": ".bag", "bag2": ""}[fmt]
-    assert (
-        out.map_path.name == f"map{ext}"
-        and out.mission_path.exists()
-        and out.mission_gt_path.exists()
-    )
+    assert out.map_path.name == f"map{ext}" and out.mission_path.exists() and out.mission_gt_path.exists()
     topics = TOPICS[fmt]
     with open_recording(out.map_path) as rec:
         names = {t.name for t in rec.topics()}
@@ -203,12 +177,7 @@ def test_every_format_is_readable(
 
 def test_load_scene_rebuilds_the_geometry(small_sim: SynthOutput) -> None:
     scene = load_scene(small_sim.out_dir)
-    pts = np.array(
-        [
-            [p.parent_from_child.translation[0], p.parent_from_child.translation[1]]
-            for p in small_sim.map_gt
-        ]
-    )
+    pts = np.array([[p.parent_from_child.translation[0], p.parent_from_child.translation[1]] for p in small_sim.map_gt])
     h = scene.height_at(pts)
     assert np.isfinite(h).all()
     # The cameras fly at the planned altitude above the terrain's mean level.
@@ -241,9 +210,7 @@ def test_texture_photo_replaces_the_albedo(tmp_path: Path) -> None:
         ({"texture": "/nonexistent/photo.png"}, "texture image not found"),
     ],
 )
-def test_bad_config_is_a_synth_error(
-    change: dict[str, object], message: str, tmp_path: Path
-) -> None:
+def test_bad_config_is_a_synth_error(change: dict[str, object], message: str, tmp_path: Path) -> None:
     with pytest.raises(SynthError, match=message):
         simulate(dataclasses.replace(TINY, **change), tmp_path)  # type: ignore[arg-type]
     assert not any(tmp_path.iterdir())  # nothing written

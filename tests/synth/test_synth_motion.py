@@ -15,10 +15,7 @@ from logproc.synth.trajectory import PassPlan, Trajectory, Wobble, path_trajecto
 def test_frames_move_smoothly_at_the_planned_speed(small_plan: SynthPlan) -> None:
     cfg = small_plan.config
     step = cfg.speed_mps / cfg.rate_hz
-    for traj, times in (
-        (small_plan.map_traj, small_plan.map_times_s),
-        (small_plan.mission_traj, small_plan.mission_times_s),
-    ):
+    for traj, times in ((small_plan.map_traj, small_plan.map_times_s), (small_plan.mission_traj, small_plan.mission_times_s)):
         pos = traj.positions_xyz(times)
         steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
         assert steps.max() < 1.1 * step  # no teleports
@@ -35,7 +32,6 @@ def test_mission_differs_from_the_survey(small_plan: SynthPlan) -> None:
     assert np.median(mis_pos[:, 2]) - np.median(map_pos[:, 2]) == pytest.approx(
         cfg.mission_altitude_m - cfg.map_altitude_m, abs=0.1
     )
-
     # Headings: the camera's image-up direction (-y axis) in the horizontal plane.
     def heading_deg(traj: Trajectory, t: np.ndarray) -> np.ndarray:
         up = -traj.world_from_cam_rotations(t)[:, :, 1]
@@ -59,9 +55,7 @@ def test_gyro_is_the_derivative_of_the_attitude(small_plan: SynthPlan) -> None:
     for t in (0.3, 1.7, 3.1):
         r0 = traj.world_from_cam_rotations(t - h)[0]
         r1 = traj.world_from_cam_rotations(t + h)[0]
-        np.testing.assert_allclose(
-            traj.angular_velocities_cam(t)[0], log_so3(r0.T @ r1) / (2 * h), atol=1e-7
-        )
+        np.testing.assert_allclose(traj.angular_velocities_cam(t)[0], log_so3(r0.T @ r1) / (2 * h), atol=1e-7)
 
 
 def _window(plan: SynthPlan, t0: float, seconds: float) -> np.ndarray:
@@ -74,12 +68,7 @@ def test_ideal_imu_integrates_back_to_the_trajectory(small_plan: SynthPlan) -> N
     t = _window(small_plan, 0.5, 1.0)
     gyro, accel = ideal_imu(traj, t)
     rots, pos, _ = integrate_imu(
-        t,
-        gyro,
-        accel,
-        traj.world_from_cam_rotations(t[0])[0],
-        traj.positions_xyz(t[0])[0],
-        traj.velocities_xyz(t[0])[0],
+        t, gyro, accel, traj.world_from_cam_rotations(t[0])[0], traj.positions_xyz(t[0])[0], traj.velocities_xyz(t[0])[0]
     )
     assert np.linalg.norm(pos[-1] - traj.positions_xyz(t[-1])[0]) < 1e-3
     assert rotation_angle_deg(rots[-1].T @ traj.world_from_cam_rotations(t[-1])[0]) < 0.01
@@ -91,23 +80,15 @@ def test_noisy_imu_drifts_within_its_noise_budget(small_plan: SynthPlan) -> None
     data = simulate_imu(traj, t, ImuNoise(), np.random.default_rng(0))
     # Known biases removed, the white noise alone: ~mm and ~0.01 deg over a second.
     rots, pos, _ = integrate_imu(
-        t,
-        data.gyro - data.gyro_bias,
-        data.accel - data.accel_bias,
-        traj.world_from_cam_rotations(t[0])[0],
-        traj.positions_xyz(t[0])[0],
-        traj.velocities_xyz(t[0])[0],
+        t, data.gyro - data.gyro_bias, data.accel - data.accel_bias,
+        traj.world_from_cam_rotations(t[0])[0], traj.positions_xyz(t[0])[0], traj.velocities_xyz(t[0])[0],
     )
     assert np.linalg.norm(pos[-1] - traj.positions_xyz(t[-1])[0]) < 0.01
     assert rotation_angle_deg(rots[-1].T @ traj.world_from_cam_rotations(t[-1])[0]) < 0.1
     # With the biases left in, the error grows (the biases are really there).
     _, pos_b, _ = integrate_imu(
-        t,
-        data.gyro,
-        data.accel,
-        traj.world_from_cam_rotations(t[0])[0],
-        traj.positions_xyz(t[0])[0],
-        traj.velocities_xyz(t[0])[0],
+        t, data.gyro, data.accel,
+        traj.world_from_cam_rotations(t[0])[0], traj.positions_xyz(t[0])[0], traj.velocities_xyz(t[0])[0],
     )
     assert np.linalg.norm(data.accel_bias) > 0
     assert np.linalg.norm(pos_b[-1] - pos[-1]) > 1e-4
@@ -121,9 +102,7 @@ def test_accelerometer_reads_gravity_at_rest_in_the_optical_frame() -> None:
     np.testing.assert_allclose(gyro[0], 0.0, atol=1e-12)
     # Tilted 90 deg forward (looking ahead): the upward specific force is along -y (y is down).
     ahead = Trajectory(still, 1.0, Wobble(0.0), Wobble(0.0), Wobble(0.0), np.pi / 2)
-    np.testing.assert_allclose(
-        ideal_imu(ahead, np.array([0.5]))[1][0], [0.0, -9.81, 0.0], atol=1e-9
-    )
+    np.testing.assert_allclose(ideal_imu(ahead, np.array([0.5]))[1][0], [0.0, -9.81, 0.0], atol=1e-9)
 
 
 def test_too_slow_a_pass_is_refused() -> None:

@@ -20,9 +20,7 @@ def test_depth_maps_of_two_frames_agree(small_plan: SynthPlan, small_scene: Scen
     # points) or lies behind it (occluded) — never in front.
     pts = a.points.reshape(-1, 3)[::7]
     uv, z = cam.project(pose_b.inverse(), pts)
-    inside = (
-        (uv[:, 0] > 1) & (uv[:, 1] > 1) & (uv[:, 0] < cam.width - 2) & (uv[:, 1] < cam.height - 2)
-    )
+    inside = (uv[:, 0] > 1) & (uv[:, 1] > 1) & (uv[:, 0] < cam.width - 2) & (uv[:, 1] < cam.height - 2)
     assert inside.sum() > 1000
     uv, z = uv[inside], z[inside]
     map_x = uv[:, 0].astype(np.float32).reshape(-1, 1)
@@ -76,16 +74,12 @@ def _triangulate(
     return X, np.maximum(err[0], err[1])
 
 
-def test_sift_matches_triangulate_subpixel_with_gt(
-    small_plan: SynthPlan, small_scene: Scene
-) -> None:
+def test_sift_matches_triangulate_subpixel_with_gt(small_plan: SynthPlan, small_scene: Scene) -> None:
     cam = small_plan.camera
     ta, tb = float(small_plan.map_times_s[4]), float(small_plan.map_times_s[5])
     img_a = render_frame(small_scene, small_plan, small_plan.map_traj, ta, 4, 1, 0.0)
     img_b = render_frame(small_scene, small_plan, small_plan.map_traj, tb, 5, 1, 0.0)
-    X, err = _triangulate(
-        img_a, img_b, small_plan.map_traj.pose(ta), small_plan.map_traj.pose(tb), cam.K
-    )
+    X, err = _triangulate(img_a, img_b, small_plan.map_traj.pose(ta), small_plan.map_traj.pose(tb), cam.K)
     assert len(err) > 80
     assert np.median(err) < 0.3
     assert (err < 1.0).mean() > 0.9

@@ -29,9 +29,7 @@ def _scene(hf: HeightField) -> Scene:
 def test_height_at_interpolates_nodes_bilinearly() -> None:
     hf = _bumpy()
     x, y = hf.grid.node_xy()
-    nodes = np.column_stack(
-        [np.broadcast_to(x, hf.grid.shape).ravel(), np.broadcast_to(y, hf.grid.shape).ravel()]
-    )
+    nodes = np.column_stack([np.broadcast_to(x, hf.grid.shape).ravel(), np.broadcast_to(y, hf.grid.shape).ravel()])
     np.testing.assert_allclose(hf.height_at(nodes), hf.heights.ravel(), atol=1e-12)
     # Midpoint of a cell is the mean of its four corners.
     c = hf.grid.cell
@@ -66,17 +64,13 @@ def test_rays_hit_the_first_crossing_exactly() -> None:
     # Brute force: dense sampling along each ray finds no earlier crossing.
     ts = np.linspace(0, 1, 4001)[None, :] * t[:, None]
     samples = origins[:, None, :] + ts[:, :, None] * dirs[:, None, :]
-    clearance = samples[..., 2] - hf.height_at(samples[..., :2].reshape(-1, 2)).reshape(
-        samples.shape[:2]
-    )
+    clearance = samples[..., 2] - hf.height_at(samples[..., :2].reshape(-1, 2)).reshape(samples.shape[:2])
     assert (clearance[:, :-1] > -1e-9).all()
 
 
 def test_rays_pointing_up_miss() -> None:
     scene = _scene(_bumpy())
-    t, hit = scene.surface_point(
-        np.array([0.0, 0.0, 1.0]), np.array([[0.1, 0.0, 1.0], [0.0, 0.0, -1.0]])
-    )
+    t, hit = scene.surface_point(np.array([0.0, 0.0, 1.0]), np.array([[0.1, 0.0, 1.0], [0.0, 0.0, -1.0]]))
     assert not hit[0] and np.isinf(t[0])
     assert hit[1]
 

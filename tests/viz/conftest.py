@@ -52,9 +52,7 @@ class Mission:
 def camera_pose(i: int) -> Pose:
     """world_from_cam of frame i: moving along +x over a z-up floor, looking down (-z)."""
     look_down = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # RDF -> z down
-    return Pose(
-        exp_so3(np.array([0.0, 0.0, 0.4 * i])) @ look_down, np.array([0.1 * i, 0.02 * i, 1.5])
-    )
+    return Pose(exp_so3(np.array([0.0, 0.0, 0.4 * i])) @ look_down, np.array([0.1 * i, 0.02 * i, 1.5]))
 
 
 def make_mission(num_imu: int = 97) -> Mission:
@@ -105,9 +103,7 @@ def mission() -> Mission:
     return make_mission()
 
 
-def write_reconstruction(
-    map_dir: Path, num_points: int = 50, num_images: int = 6
-) -> tuple[np.ndarray, np.ndarray]:
+def write_reconstruction(map_dir: Path, num_points: int = 50, num_images: int = 6) -> tuple[np.ndarray, np.ndarray]:
     """A small COLMAP model in ``map_dir/reconstruction`` (z-up floor seen from above);
     returns the points (P, 3) and their colours (P, 3)."""
     import pycolmap
@@ -116,17 +112,9 @@ def write_reconstruction(
     rec = pycolmap.Reconstruction()
     rec.add_camera_with_trivial_rig(CAM.to_pycolmap(camera_id=1))
     for k in range(num_images):
-        image = pycolmap.Image(
-            name=f"map_{k:03d}.png", keypoints=np.zeros((0, 2)), camera_id=1, image_id=k + 1
-        )
+        image = pycolmap.Image(name=f"map_{k:03d}.png", keypoints=np.zeros((0, 2)), camera_id=1, image_id=k + 1)
         rec.add_image_with_trivial_frame(image, camera_pose(k).inverse().to_pycolmap())
-    points = np.column_stack(
-        [
-            rng.uniform(-0.5, 1.5, num_points),
-            rng.uniform(-0.5, 0.5, num_points),
-            np.zeros(num_points),
-        ]
-    )
+    points = np.column_stack([rng.uniform(-0.5, 1.5, num_points), rng.uniform(-0.5, 0.5, num_points), np.zeros(num_points)])
     colors = rng.integers(0, 256, (num_points, 3)).astype(np.uint8)
     for xyz, rgb in zip(points, colors, strict=True):
         rec.add_point3D(xyz, pycolmap.Track(), rgb)

@@ -22,8 +22,7 @@ def test_enhanced_view_sits_beside_the_raw_image() -> None:
     row = next(
         c
         for c in _containers(layout)
-        if c.kind == "horizontal"
-        and {getattr(v, "origin", None) for v in c.children} == {ent.IMAGE, ent.ENHANCED}
+        if c.kind == "horizontal" and {getattr(v, "origin", None) for v in c.children} == {ent.IMAGE, ent.ENHANCED}
     )
     assert len(row.children) == 2
     no_imu = default_layout(show_imu=False)

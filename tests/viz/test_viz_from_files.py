@@ -86,17 +86,13 @@ class _Recording:
         yield from self.imu_
 
 
-def _fake_io(
-    monkeypatch: pytest.MonkeyPatch, mission: Mission, results_file: Path, mission_file: Path
-) -> None:
+def _fake_io(monkeypatch: pytest.MonkeyPatch, mission: Mission, results_file: Path, mission_file: Path) -> None:
     """Stand-in for logproc.io's readers (read_results, open_recording, pose_files.read_tum)."""
     recordings = {
         str(results_file): _Recording([], []),  # results only: no input channels copied
         str(mission_file): _Recording(mission.frames, mission.imu),
     }
-    monkeypatch.setattr(
-        from_files, "read_result_messages", lambda path: list(reversed(mission.results))
-    )
+    monkeypatch.setattr(from_files, "read_result_messages", lambda path: list(reversed(mission.results)))
     monkeypatch.setattr(from_files, "open_recording", lambda path: recordings[str(path)])
     monkeypatch.setattr(from_files, "read_tum", lambda path: list(mission.gt))
 
@@ -113,19 +109,11 @@ def test_build_recording_matches_frames_to_results_by_stamp(
     rrd = tmp_path / "view.rrd"
     with RerunLogger(rrd_path=rrd) as logger:
         counts = build_recording(
-            logger,
-            results_file,
-            map_dir=tmp_path / "map",
-            gt_path=tmp_path / "gt.tum",
-            imu_from=mission_file,
-            quiet=True,
+            logger, results_file, map_dir=tmp_path / "map", gt_path=tmp_path / "gt.tum",
+            imu_from=mission_file, quiet=True,
         )
     assert counts.results == len(mission.results) == counts.frames_with_image
-    assert (counts.map_points, counts.imu_samples, counts.gt_poses) == (
-        30,
-        len(mission.imu),
-        len(mission.gt),
-    )
+    assert (counts.map_points, counts.imu_samples, counts.gt_poses) == (30, len(mission.imu), len(mission.gt))
     summary = read_rrd(rrd)
     assert summary.times(ent.IMAGE, ent.FRAME, "EncodedImage:blob") == [0, 2, 4, 6]
     assert summary.entities[ent.STATS_INLIERS].temporal_rows == len(mission.results)
@@ -150,27 +138,14 @@ def test_build_recording_without_images_still_moves_the_camera(
     assert summary.entities[ent.STATUS_LOG].temporal_rows == len(mission.results)
 
 
-def test_view_command_writes_an_rrd(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_view_command_writes_an_rrd(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     mission = make_mission()
     results_file, mission_file = tmp_path / "out.mcap", tmp_path / "mission.mcap"
     results_file.write_bytes(b"")
     mission_file.write_bytes(b"")
     _fake_io(monkeypatch, mission, results_file, mission_file)
     rrd = tmp_path / "out.rrd"
-    code = main(
-        [
-            "view",
-            str(results_file),
-            "--imu-from",
-            str(mission_file),
-            "--rrd",
-            str(rrd),
-            "--image-every",
-            "2",
-        ]
-    )
+    code = main(["view", str(results_file), "--imu-from", str(mission_file), "--rrd", str(rrd), "--image-every", "2"])
     assert code == 0
     assert "8 results (8 with image)" in capsys.readouterr().err
     summary = read_rrd(rrd)
@@ -178,9 +153,7 @@ def test_view_command_writes_an_rrd(
     assert summary.entities[ent.CAMERA].temporal_rows == 6
 
 
-def test_view_command_errors_are_one_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_view_command_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["view", str(tmp_path / "missing.mcap"), "--rrd", str(tmp_path / "x.rrd")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith("logproc: error: ") and "missing.mcap" in err and "\n" not in err
@@ -241,19 +214,14 @@ def test_read_results_from_an_output_mcap(tmp_path: Path) -> None:
             np.testing.assert_allclose(got.world_from_cam.matrix, want.world_from_cam.matrix)
         assert (got.world_from_cam is None) == (want.world_from_cam is None)
         assert (got.status, got.num_inliers, got.num_matches, got.stage) == (
-            want.status,
-            want.num_inliers,
-            want.num_matches,
-            want.stage,
+            want.status, want.num_inliers, want.num_matches, want.stage
         )
         assert (got.stamp_ns, got.log_time_ns) == (want.stamp_ns, want.log_time_ns)
         if want.world_from_cam is None:
             assert got.world_from_cam is None
         else:
             assert got.world_from_cam is not None
-            np.testing.assert_allclose(
-                got.world_from_cam.matrix, want.world_from_cam.matrix, atol=1e-9
-            )
+            np.testing.assert_allclose(got.world_from_cam.matrix, want.world_from_cam.matrix, atol=1e-9)
     empty = tmp_path / "empty.mcap"
     from logproc.io import RecordingWriter
 

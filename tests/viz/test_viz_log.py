@@ -20,9 +20,7 @@ def _translations(results: list[LocalizationResult]) -> np.ndarray:
     return np.stack([r.world_from_cam.translation for r in results if r.world_from_cam])
 
 
-def _log_mission(
-    path: Path, mission: Mission, *, image_every: int = 1, **kwargs: object
-) -> RrdSummary:
+def _log_mission(path: Path, mission: Mission, *, image_every: int = 1, **kwargs: object) -> RrdSummary:
     map_points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     map_colors = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255]], dtype=np.uint8)
     map_poses = [camera_pose(k) for k in range(4)]
@@ -199,10 +197,7 @@ def test_bad_options_are_viz_errors(tmp_path: Path) -> None:
     assert check_memory_limit("2GB") == "2GB"
     assert check_memory_limit("50%") == "50%"
     assert check_memory_limit("512 MiB") == "512MiB"
-    with (
-        pytest.raises(VizError, match="colours"),
-        RerunLogger(rrd_path=tmp_path / "y.rrd") as logger,
-    ):
+    with pytest.raises(VizError, match="colours"), RerunLogger(rrd_path=tmp_path / "y.rrd") as logger:
         logger.log_map(np.zeros((3, 3)), np.zeros((2, 3), np.uint8), [])
 
 
