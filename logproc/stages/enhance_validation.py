@@ -142,14 +142,11 @@ class ValidationScore:
 
     def relative_to(self, reference: ValidationScore) -> float:
         """Mean of the two figures as fractions of ``reference``'s (1.0: as good)."""
-        ratios = [
-            mine / max(theirs, 1e-9)
-            for mine, theirs, present in (
-                (self.real_inliers, reference.real_inliers, reference.real_inliers > 0),
-                (self.view_correct, reference.view_correct, reference.view_correct > 0),
-            )
-            if present
-        ]
+        figures = (
+            (self.real_inliers, reference.real_inliers),
+            (self.view_correct, reference.view_correct),
+        )
+        ratios = [mine / theirs for mine, theirs in figures if theirs > 0]
         return float(np.mean(ratios)) if ratios else 1.0
 
     def to_dict(self) -> dict[str, float]:
