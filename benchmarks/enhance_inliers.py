@@ -10,7 +10,7 @@ true map). Cases: ``temple_murky``, ``subvo_murky``, the turbid mission of
 (``logproc.synth``, strengths 1 and 2).
 
     python benchmarks/enhance_inliers.py [--cases temple_murky,subvo_murky,pool_survey,sim1,sim2]
-        [--clamp --validation-pairs 12]
+        [--clamp] [--validation-pairs N] [--no-resample-noise]
 """
 
 from __future__ import annotations
@@ -75,7 +75,15 @@ def main() -> int:
     )
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--clamp", action="store_true", help="train on the clamped image")
-    ap.add_argument("--validation-pairs", type=int, default=0, help="e.g. 12; 0: last epoch")
+    ap.add_argument(
+        "--resample-noise",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="each training view gets its own noise (default: TrainConfig's)",
+    )
+    ap.add_argument(
+        "--validation-pairs", type=int, default=None, help="default: TrainConfig's; 0: last epoch"
+    )
     ap.add_argument("--pairs", type=int, default=24, help="pairs per kind and case (at most)")
     ap.add_argument("--max-keypoints", type=int, default=1024, help="inference keypoints")
     args = ap.parse_args()
@@ -93,12 +101,16 @@ def main() -> int:
     bench = bench_dir(args.bench_dir)
     args.work_dir.mkdir(parents=True, exist_ok=True)
     front = make_front_end(args.max_keypoints)
+    given = {
+        "resample_noise": args.resample_noise,
+        "validation_pairs": args.validation_pairs,
+    }
     config = dataclasses.replace(
         TrainConfig(),
         epochs=args.epochs,
         device="auto",
         clamp=args.clamp,
-        validation_pairs=args.validation_pairs,
+        **{k: v for k, v in given.items() if v is not None},
     )
     results: dict[str, Any] = {}
     for case in args.cases.split(","):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import sys
 import time
@@ -599,6 +600,10 @@ class Localizer:
             ground_missing_why=why,
         )
 
+    def feature_cache_name(self, chunk: int | None = None) -> str:
+        """The mission feature cache's file name for this recipe and enhancer."""
+        return feature_cache_name(self.recipe, chunk, enhancer=self.enhancer)
+
     def feature_cache(self, path: Path, *, overwrite: bool) -> FeatureCache:
         config = extractor_config(self.recipe)
         return FeatureCache(
@@ -606,9 +611,17 @@ class Localizer:
         )
 
 
-def feature_cache_name(recipe: Recipe, chunk: int | None = None) -> str:
-    """The mission feature cache's file name, after its configuration (and chunk)."""
+def feature_cache_name(recipe: Recipe, chunk: int | None = None, *, enhancer: FrameEnhancer | None = None) -> str:
+    """The mission feature cache's file name, after its configuration (and chunk).
+
+    A learned ``enhancer``'s description (its model file's hash included) is part of the name:
+    the recipe names no model when the map trains its own, and a map rebuilt with another
+    model must not reuse features of images the old one enhanced.
+    """
     stem = f"features-{recipe.fingerprint('features', 'enhance')}"
+    if enhancer is not None and recipe.enhance.method == "learned":
+        described = json.dumps(enhancer.describe(), sort_keys=True).encode()
+        stem += f"-enhancer{hashlib.sha256(described).hexdigest()[:8]}"
     return f"{stem}.h5" if chunk is None else f"{stem}-chunk{chunk:04d}.h5"
 
 
@@ -884,7 +897,7 @@ def localize(
         m = loc.the_map
         observer.log_map(m.points_xyz, m.points_rgb, [f.world_from_cam for f in m.frames], [f.stamp_ns for f in m.frames])
     imu: list[ImuSample] = []
-    with options.open(mission) as rec, loc.feature_cache(cache_dir / feature_cache_name(recipe), overwrite=overwrite) as cache:
+    with options.open(mission) as rec, loc.feature_cache(cache_dir / loc.feature_cache_name(), overwrite=overwrite) as cache:
         phase = localize_frames(loc, rec.frames(), cache, mission=mission, quiet=quiet, observer=observer)
         if not phase.frames:
             raise LocalizationError("the mission recording has no camera frames", path=mission)

@@ -137,3 +137,28 @@ def test_map_by_sfm_recovers_the_survey_path_up_to_similarity(
     aligned = (est - mu_e) @ rot.T * scale + mu_r
     extent = np.linalg.norm(ref.max(0) - ref.min(0))
     assert np.median(np.linalg.norm(aligned - ref, axis=1)) < 0.02 * extent
+
+
+class _Described:
+    def __init__(self, **description: str) -> None:
+        self.description = description
+
+    def enhance(self, image: np.ndarray) -> np.ndarray:
+        return image
+
+    def describe(self) -> dict[str, str]:
+        return self.description
+
+
+def test_the_mission_feature_cache_is_named_after_a_learned_enhancer() -> None:
+    from logproc.pipeline import feature_cache_name
+    from logproc.recipes import load_recipe
+
+    learned = load_recipe("default", {"enhance": {"method": "learned"}})
+    one, other = _Described(method="learned", sha256="a"), _Described(method="learned", sha256="b")
+    names = {feature_cache_name(learned, enhancer=e) for e in (one, other, None)}
+    assert len(names) == 3  # another model file: other features
+    assert feature_cache_name(learned, 3, enhancer=one).endswith("-chunk0003.h5")
+    clahe = load_recipe("default", {"enhance": {"method": "clahe"}})
+    # the recipe already names a classical enhancer: the name stays as before
+    assert feature_cache_name(clahe, enhancer=one) == feature_cache_name(clahe)

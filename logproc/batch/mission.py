@@ -36,7 +36,6 @@ from logproc.pipeline import (
     Timings,
     WindowedFeatures,
     check_compatible,
-    feature_cache_name,
     finish_localization,
     localize_frames,
     merge_phases,
@@ -311,7 +310,7 @@ def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> Mission
             job.cache_dir.mkdir(parents=True, exist_ok=True)
             loc = localizer(job, parts)
             timings = Timings()
-            cache_path = job.cache_dir / feature_cache_name(job.recipe)
+            cache_path = job.cache_dir / loc.feature_cache_name()
             with job.options.open(job.mission) as rec, loc.feature_cache(cache_path, overwrite=job.overwrite) as cache:
                 phase = localize_frames(loc, rec.frames(), cache, mission=job.mission, quiet=quiet)
                 if not phase.frames:
@@ -356,7 +355,7 @@ def localize_chunk(job: MissionJob, parts: MapParts, chunk: ChunkSpec) -> ChunkD
         with torch_threads(job.threads):
             job.chunk_cache_dir.mkdir(parents=True, exist_ok=True)
             loc = localizer(job, parts)
-            cache_path = job.chunk_cache_dir / feature_cache_name(job.recipe, chunk=chunk.index)
+            cache_path = job.chunk_cache_dir / loc.feature_cache_name(chunk=chunk.index)
             with chunk_options(job.options, chunk).open(job.mission) as rec, loc.feature_cache(
                 cache_path, overwrite=job.overwrite
             ) as cache:

@@ -44,7 +44,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--max-frames", type=int, default=500, help="frames used, evenly spaced (default 500)"
     )
     train.add_argument(
-        "--size", type=int, default=480, help="longest side frames are resized to (default 480)"
+        "--size",
+        type=int,
+        default=1280,
+        help="longest side frames are resized to, at most (default 1280: train at the scale "
+        "the enhancer is applied at, the frames' own)",
     )
     train.add_argument(
         "--crop", type=int, default=256, help="training crop side, multiple of 32 (default 256)"
@@ -59,14 +63,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
     train.add_argument(
         "--validation-pairs",
         type=int,
-        default=0,
+        default=12,
         help="real and view pairs scored after every epoch; the best epoch (the identity "
-        "included) is the one used (e.g. 12; default 0: no validation, the last epoch is used)",
+        "included) is the one used (default 12; 0: no validation, the last epoch is used)",
     )
     train.add_argument(
         "--clamp",
         action="store_true",
         help="the detector sees the enhanced image clamped to [0, 1], as inference writes it",
+    )
+    train.add_argument(
+        "--resample-noise",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="each view of a pair gets its own noise, of the frame's estimated level, on the "
+        "smoothed frame (default; --no-resample-noise: the views share the frame's noise)",
     )
     train.add_argument("--extractor", choices=("xfeat", "aliked"), default="xfeat")
     train.add_argument("--seed", type=int, default=0)
@@ -75,6 +86,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=4,
         help="the CNN runs pixel-unshuffled by this factor (1: full resolution, the paper's)",
+    )
+    train.add_argument(
+        "--residual-form",
+        choices=("filter", "affine", "pixels"),  # models.enhancer.OUTPUTS, without torch
+        default="filter",
+        help="f's output: per-cell colour transform + weights of smoothed copies of the input "
+        "(filter, default), the colour transform only (affine), or the pixels themselves",
     )
     train.add_argument(
         "--detection-weight",
@@ -129,7 +147,10 @@ def run(args: argparse.Namespace) -> int:
         max_keypoints=args.max_keypoints,
         validation_pairs=args.validation_pairs,
         clamp=args.clamp,
-        model=dataclasses.replace(EnhancerConfig(), downscale=args.downscale),
+        resample_noise=args.resample_noise,
+        model=dataclasses.replace(
+            EnhancerConfig(), downscale=args.downscale, output=args.residual_form
+        ),
         device=args.device,
     )
     out = train_enhancer(

@@ -6,9 +6,11 @@ runs it on a pixel-unshuffled image (space-to-depth by ``r``): the same blocks a
 ``r**2`` times fewer positions and an ``r`` times wider receptive field; at ``r = 4`` a
 training step is ~20x cheaper (95 % of a full-resolution step was this CNN), which is what
 makes training fit the CPU budget (``benchmarks/enhance_train_speed.py``). Its output is, by
-default, a local affine colour transform per cell (3x3 matrix + offset, bilinearly
-upsampled): ``f(I') = M I' + b``; ``output="pixels", downscale=1`` is the paper's network
-writing the residual pixels directly (see :class:`EnhancerConfig` for why not by default).
+default, a local filter per cell (bilinearly upsampled): a colour transform (3x3 matrix +
+offset) and a weight for each of a few Gaussian-smoothed copies of the input,
+``f(I') = M I' + b + sum_k a_k (G_k * I' - I')``; ``output="affine"`` is the colour transform
+alone, ``output="pixels", downscale=1`` the paper's network writing the residual pixels
+directly (see :class:`EnhancerConfig` for why not by default).
 
 A checkpoint (``torch.save`` of plain types and tensors, loadable with ``weights_only=True``)
 records the model configuration, the training configuration, the training data's identity
@@ -43,6 +45,7 @@ __all__ = [
     "ResidualEnhancer",
     "content_hash",
     "enhance_array",
+    "gaussian_blur",
     "load_checkpoint",
     "load_enhancer",
     "resolve_device",
@@ -53,6 +56,10 @@ __all__ = [
 #: Written into every checkpoint; a file without it is not an enhancer checkpoint.
 CHECKPOINT_FORMAT = "logproc-enhancer"
 CHECKPOINT_VERSION = 2  # 2: validation, best_epoch, best_state_dict
+
+
+#: f's output parameterisations (see :class:`EnhancerConfig`).
+OUTPUTS = ("affine", "filter", "pixels")
 
 
 @dataclass(frozen=True)
@@ -72,11 +79,26 @@ class EnhancerConfig:
     # coordinates; the matcher then finds "matches" between identical pixels of two frames
     # (measured: homography-pair correct matches fell from 330 to 150 while RANSAC inliers on
     # real pairs rose, fake static matches). The affine output cannot add texture of its own.
-    output: str = "affine"
+    output: str = "filter"
+    # "filter": the affine transform plus, per cell, a weight for each of the Gaussian-smoothed
+    # copies of the input (sigmas ``smoothing_sigmas`` px): f(I') = M I' + b + sum_k a_k (G_k * I'
+    # - I'). Positive weights denoise, negative ones sharpen; like "affine" it only reweights
+    # the input's own content, so it cannot print texture either. The frames' white noise is
+    # what starves the matcher (a 1-1.5 px Gaussian blur raised real-pair inliers on every murky
+    # case: benchmarks/results/enhance_classical.json), and a colour transform cannot smooth.
+    smoothing_sigmas: tuple[float, ...] = (0.7, 1.5, 3.0)
 
     def __post_init__(self) -> None:
-        if self.output not in ("affine", "pixels"):
-            raise EnhanceError(f"unknown enhancer output {self.output!r}", hint="affine or pixels")
+        if self.output not in OUTPUTS:
+            raise EnhanceError(
+                f"unknown enhancer output {self.output!r}", hint=f"one of {', '.join(OUTPUTS)}"
+            )
+        if self.output == "filter" and (
+            not self.smoothing_sigmas or min(self.smoothing_sigmas) <= 0
+        ):
+            raise EnhanceError(
+                f"the filter output needs positive smoothing sigmas, got {self.smoothing_sigmas}"
+            )
         if self.channels < 1 or self.num_blocks < 0 or self.downscale < 1:
             raise EnhanceError(
                 f"invalid enhancer architecture {self}",
@@ -101,7 +123,8 @@ class ResidualEnhancer(nn.Module):
     """``I = I' + f(I')`` on RGB images (B, 3, H, W) in [0, 1]; any H, W; not clamped.
 
     ``f`` = head conv -> residual blocks -> tail conv, on the pixel-unshuffled image; its output
-    is a local affine colour transform (``output="affine"``) or the pixels themselves.
+    is a local filter (``output="filter"``: colour transform + smoothing weights), a local
+    colour transform (``"affine"``) or the pixels themselves (``"pixels"``).
 
     The tail is zero-initialised, so a fresh model is the identity and training starts from
     the input images (the regulariser's optimum).
@@ -114,7 +137,11 @@ class ResidualEnhancer(nn.Module):
         c = self.config.channels
         self.head = nn.Conv2d(3 * r2, c, 3, padding=1)
         self.blocks = nn.Sequential(*[_ResidualBlock(c) for _ in range(self.config.num_blocks)])
-        outputs = 12 if self.config.output == "affine" else 3 * r2
+        outputs = {
+            "affine": 12,
+            "filter": 12 + len(self.config.smoothing_sigmas),
+            "pixels": 3 * r2,
+        }[self.config.output]
         self.tail = nn.Conv2d(c, outputs, 3, padding=1)
         with torch.no_grad():
             for param in self.tail.parameters():
@@ -131,12 +158,16 @@ class ResidualEnhancer(nn.Module):
             x = F.pad(x, (0, pad_w, 0, pad_h), mode=mode)
         y = F.pixel_unshuffle(x, r) if r > 1 else x
         y = self.tail(self.blocks(F.relu(self.head(y)))) * self.config.residual_scale
-        if self.config.output == "affine":
+        if self.config.output in ("affine", "filter"):
             if r > 1:  # cell centres land on block centres (align_corners=False)
                 y = F.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
             b, _, hh, ww = y.shape
             matrix = y[:, :9].reshape(b, 3, 3, hh, ww)
-            y = torch.einsum("bijhw,bjhw->bihw", matrix, x) + y[:, 9:12]
+            out_affine = torch.einsum("bijhw,bjhw->bihw", matrix, x) + y[:, 9:12]
+            if self.config.output == "filter":
+                for k, sigma in enumerate(self.config.smoothing_sigmas):
+                    out_affine = out_affine + y[:, 12 + k : 13 + k] * (gaussian_blur(x, sigma) - x)
+            y = out_affine
         elif r > 1:
             y = F.pixel_shuffle(y, r)
         out: torch.Tensor = y[..., :h, :w]
@@ -147,6 +178,20 @@ class ResidualEnhancer(nn.Module):
             raise EnhanceError(f"the enhancer takes (B, 3, H, W) images, got {tuple(x.shape)}")
         out: torch.Tensor = x + self.residual(x)
         return out
+
+
+def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable Gaussian blur of (B, C, H, W), radius ceil(3 sigma), reflected borders."""
+    radius = max(1, int(np.ceil(3.0 * sigma)))
+    taps = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
+    kernel = torch.exp(-0.5 * (taps / sigma) ** 2)
+    kernel = kernel / kernel.sum()
+    c = x.shape[1]
+    mode = "reflect" if min(x.shape[-2:]) > radius else "replicate"
+    out = F.pad(x, (radius, radius, radius, radius), mode=mode)
+    out = F.conv2d(out, kernel.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
+    out = F.conv2d(out, kernel.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)
+    return out
 
 
 def resolve_device(device: str = "auto") -> torch.device:

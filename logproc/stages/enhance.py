@@ -10,12 +10,15 @@ homography, enhance the frame crop and its warp, detect + match both with the fr
 detector and matcher (gradients flow to the image through
 :mod:`logproc.models.differentiable`), take the true matches and unmatched keypoints from the
 homography, and minimise the matcher's assignment NLL (matches + dustbins) plus
-``lambda_change`` times the mean squared change from the input; Adam. Options (off by
-default, see :class:`TrainConfig`): ``clamp`` shows the detector the enhanced image clamped to
-[0, 1], as inference writes it; ``validation_pairs`` scores the model after every epoch on real
-and view pairs of the training frames with the inference front end
-(:mod:`logproc.stages.enhance_validation`), and inference then uses the best epoch, or the
-identity (epoch 0) when no epoch matched better than the raw images.
+``lambda_change`` times the mean squared change from the input; Adam. Two departures, on by
+default (see :class:`TrainConfig`): ``resample_noise`` gives each view its own noise, as two
+real frames have (two warps of one frame share its noise, and matching the noise then pays);
+``validation_pairs`` scores the model after every epoch on real and view pairs of the training
+frames with the inference front end (:mod:`logproc.stages.enhance_validation`), and inference
+uses the best epoch, or the identity (epoch 0) when no epoch matched better than the raw
+images. ``clamp`` (off) shows the detector the enhanced image clamped to [0, 1], as inference
+writes it. Frames are trained at their own scale (``size`` = 1280 at most), the one the pipeline
+enhances them at.
 
 CPU budget choices (see ``benchmarks/enhance_train_speed.py``; ~500 frames at <= 480 px must
 train in <= 10 min on a 2-core CPU): the network's residual branch runs pixel-unshuffled by
@@ -73,12 +76,14 @@ __all__ = [
     "NoEnhancer",
     "TrainConfig",
     "enhance_frames",
+    "estimate_noise_std",
     "load_training_frames",
     "make_enhancer",
     "prepare_enhancer",
     "random_homography_pair",
     "train_enhancer",
     "train_enhancer_on_images",
+    "training_source",
 ]
 
 Image = NDArray[np.uint8]
@@ -170,6 +175,7 @@ class LearnedEnhancer:
         self.model_path = Path(model_path)
         self.device = resolve_device(device)
         self.checkpoint = load_checkpoint(self.model_path)
+        self.sha256 = content_hash(self.model_path)
         try:
             self.model = self.checkpoint.model(self.device)
         except RuntimeError as err:
@@ -186,6 +192,7 @@ class LearnedEnhancer:
             "model": str(self.model_path),
             "epoch": str(self.checkpoint.epoch),
             "inference_epoch": str(self.checkpoint.inference_epoch),  # 0: the identity
+            "sha256": self.sha256,
             "trained_on": ",".join(r.sha256[:12] for r in self.checkpoint.data.recordings),
         }
 
@@ -280,7 +287,11 @@ class TrainConfig:
     lr: float = 1e-4
     lambda_change: float = 1.0  # weight of the mean squared change from the input
     seed: int = 0
-    size: int = 480  # frames are resized so their longest side is at most this
+    # frames are resized so their longest side is at most this. The enhancer must learn at the
+    # scale it is applied at, the frames' own (the pipeline enhances native frames): the noise
+    # it removes is per native pixel. A model trained at 480 px gave pool_survey +18 % real-pair
+    # inliers on 480 px frames and +0.7 % on its native 640 px ones.
+    size: int = 1280
     crop: int = 256  # training crop side (a multiple of 32: XFeat's resize is then exact)
     max_frames: int | None = 500  # frames kept from the recordings, evenly spaced
     # pairs per epoch; frames are drawn in seeded permutations, repeated for small sets (each
@@ -297,6 +308,14 @@ class TrainConfig:
     # std of independent Gaussian noise added to each view ([0, 1] intensities); 0: the frames'
     # own noise only (0.01 is a third of a murky frame's contrast and drowned the signal)
     view_noise: float = 0.0
+    # independent noise per view (Noise2Noise-like): both views are drawn from the frame
+    # smoothed by a Gaussian of std ``resample_blur`` px, and each gets its own Gaussian noise
+    # of the frame's estimated noise std (:func:`estimate_noise_std`). Without it the two views
+    # of a homography pair share the frame's noise, so matching the noise pays and denoising is
+    # never learned, although real neighbouring frames have independent noise (a Gaussian blur
+    # of 1 px raised real-pair inliers on every murky case: benchmarks/results/enhance_classical.json).
+    resample_noise: bool = True
+    resample_blur: float = 1.0
     min_keypoints: int = 16  # a pair with fewer keypoints in either view is skipped
     # weight of -log(detection score) of the true matches' keypoints (0: the paper's loss)
     detection_weight: float = 0.0
@@ -307,8 +326,9 @@ class TrainConfig:
     clamp: bool = False
     # real and view pairs of the training frames scored after every epoch with the inference
     # front end at validation_keypoints (logproc.stages.enhance_validation); inference uses
-    # the best epoch, the identity included. 0 (default): no validation, the last epoch is used.
-    validation_pairs: int = 0
+    # the best epoch, the identity included (training is not monotone: on pool_survey one epoch
+    # validated 1.21 x raw and two later ones 0.95 and 0.76). 0: the last epoch is used.
+    validation_pairs: int = 12
     validation_keypoints: int = 1024
     model: EnhancerConfig = field(default_factory=EnhancerConfig)
     device: str = "auto"
@@ -320,6 +340,11 @@ class TrainConfig:
             raise EnhanceError(
                 "epochs >= 0, lr > 0 and lambda >= 0 are required",
                 hint=f"got epochs={self.epochs}, lr={self.lr}, lambda={self.lambda_change}",
+            )
+        if self.resample_blur <= 0 or self.view_noise < 0:
+            raise EnhanceError(
+                "resample_blur > 0 and view_noise >= 0 are required",
+                hint=f"got {self.resample_blur} and {self.view_noise}",
             )
         if self.size < 64:
             raise EnhanceError(f"size must be at least 64 px, got {self.size}")
@@ -432,6 +457,35 @@ def random_homography_pair(
     src_from_0 = np.array([[1, 0, origin[0]], [0, 1, origin[1]], [0, 0, 1]], dtype=np.float64)
     h_1_from_0 = np.linalg.inv(src_from_1) @ src_from_0
     return view0, np.asarray(view1, dtype=np.uint8), h_1_from_0 / h_1_from_0[2, 2]
+
+
+def estimate_noise_std(image: Image) -> NDArray[np.float64]:
+    """Per-channel std (C,) of the image's white noise, in [0, 1] units.
+
+    Immerkaer's estimator (1996): the mean absolute response to a Laplacian-difference kernel
+    that cancels locally linear signal, times sqrt(pi / 2) / 6. Texture inflates it a little.
+    """
+    kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float64)
+    pixels = image.astype(np.float64).reshape(*image.shape[:2], -1) / 255.0
+    stds = []
+    for channel in np.moveaxis(pixels, -1, 0):
+        response = cv2.filter2D(channel, -1, kernel)[1:-1, 1:-1]  # valid part only
+        stds.append(math.sqrt(math.pi / 2.0) * float(np.abs(response).mean()) / 6.0)
+    return np.asarray(stds, np.float64)
+
+
+def training_source(image: Image, config: TrainConfig) -> tuple[Image, NDArray[np.float64]]:
+    """What a frame's views are drawn from, and the std (C,) of the noise each view gets.
+
+    Without ``resample_noise``: the frame itself and no noise beyond ``view_noise``. With it:
+    the frame smoothed (``resample_blur``) and its estimated noise std, so each view's noise is
+    its own, as between real neighbouring frames.
+    """
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if not config.resample_noise:
+        return image, np.full(channels, config.view_noise)
+    smoothed = np.asarray(cv2.GaussianBlur(image, (0, 0), config.resample_blur), np.uint8)
+    return smoothed, np.hypot(estimate_noise_std(image), config.view_noise)
 
 
 def _to_tensor(image: Image, device: torch.device) -> torch.Tensor:
@@ -551,6 +605,7 @@ def train_enhancer_on_images(
             ),
         )
 
+    sources = [training_source(image, config) for image in images]
     if start_epoch == 0:
         selection.score(model, 0)  # the identity: what the raw images give
 
@@ -563,8 +618,9 @@ def train_enhancer_on_images(
             order = order[:steps_per_epoch]
             losses = []
             for index in order:
+                source, noise_std = sources[int(index)]
                 stats = training_step(
-                    model, front_end, optimizer, images[int(index)], crop, rng, config, device
+                    model, front_end, optimizer, source, crop, rng, config, device, noise_std
                 )
                 step += 1
                 if stats is not None:
@@ -644,9 +700,10 @@ def training_step(
     rng: np.random.Generator,
     config: TrainConfig,
     device: torch.device,
+    noise_std: NDArray[np.float64] | None = None,
 ) -> dict[str, float] | None:
     """One homography pair: forward, loss, backward, Adam step. None when skipped."""
-    loss, stats = pair_loss(model, front_end, image, crop, rng, config, device)
+    loss, stats = pair_loss(model, front_end, image, crop, rng, config, device, noise_std)
     if loss is None:
         return None
     optimizer.zero_grad(set_to_none=True)
@@ -663,15 +720,21 @@ def pair_loss(
     rng: np.random.Generator,
     config: TrainConfig,
     device: torch.device,
+    noise_std: NDArray[np.float64] | None = None,
 ) -> tuple[torch.Tensor | None, dict[str, float]]:
-    """The training loss of one random homography pair of ``image`` (with gradients)."""
+    """The training loss of one random homography pair of ``image`` (with gradients).
+
+    ``noise_std`` (C,): std of the independent Gaussian noise each view gets, per channel
+    (:func:`training_source`); None: ``config.view_noise`` in every channel.
+    """
     from logproc.models.differentiable import assignment_nll, homography_ground_truth
 
     view0, view1, h_1_from_0 = random_homography_pair(image, crop, rng, config)
     x = torch.stack([_to_tensor(view0, device), _to_tensor(view1, device)])
-    if config.view_noise > 0:
-        noise = rng.normal(0.0, config.view_noise, size=tuple(x.shape)).astype(np.float32)
-        x = (x + torch.from_numpy(noise).to(device)).clamp(0.0, 1.0)
+    std = np.full(x.shape[1], config.view_noise) if noise_std is None else noise_std
+    if np.any(std > 0):
+        noise = rng.normal(0.0, 1.0, size=tuple(x.shape)) * std.reshape(1, -1, 1, 1)
+        x = (x + torch.from_numpy(noise.astype(np.float32)).to(device)).clamp(0.0, 1.0)
     raw = model(x)
     # with `clamp` the detector sees what inference writes: enhance_array clamps to [0, 1].
     # Unclamped, the instance norm of XFeat undoes any offset, and a model trained so on

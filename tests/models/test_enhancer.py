@@ -17,6 +17,7 @@ from logproc.models.enhancer import (
     ResidualEnhancer,
     content_hash,
     enhance_array,
+    gaussian_blur,
     load_checkpoint,
     load_enhancer,
     save_checkpoint,
@@ -31,10 +32,13 @@ def _perturbed(config: EnhancerConfig, seed: int = 1) -> ResidualEnhancer:
     return model
 
 
+@pytest.mark.parametrize("output", ["affine", "filter"])
 @pytest.mark.parametrize("downscale", [1, 2, 4])
 @pytest.mark.parametrize("size", [(37, 51), (64, 96)])
-def test_fresh_model_is_identity_on_any_size(downscale: int, size: tuple[int, int]) -> None:
-    model = ResidualEnhancer(EnhancerConfig(channels=8, downscale=downscale))
+def test_fresh_model_is_identity_on_any_size(
+    downscale: int, size: tuple[int, int], output: str
+) -> None:
+    model = ResidualEnhancer(EnhancerConfig(channels=8, downscale=downscale, output=output))
     x = torch.rand(2, 3, *size)
     y = model(x)
     assert y.shape == x.shape
@@ -66,6 +70,24 @@ def test_enhance_array_keeps_shape_and_mono(murky_image: np.ndarray) -> None:
     assert mono.shape == murky_image.shape[:2]
     identity = enhance_array(ResidualEnhancer(EnhancerConfig(channels=8)), murky_image)
     assert np.array_equal(identity, murky_image)
+
+
+def test_the_filter_output_can_smooth_and_sharpen_but_not_add_texture() -> None:
+    config = EnhancerConfig(channels=8, output="filter", smoothing_sigmas=(1.0, 2.0))
+    model = ResidualEnhancer(config)
+    x = torch.rand(1, 3, 64, 96)
+    with torch.no_grad():  # a weight of 1 on the first smoothed copy everywhere: its blur
+        model.tail.bias[12] = 1.0 / config.residual_scale
+    inner = (..., slice(8, -8), slice(8, -8))  # away from the padded borders
+    assert torch.allclose(model(x)[inner], gaussian_blur(x, 1.0)[inner], atol=1e-5)
+    assert float(model(x).detach().std()) < 0.6 * float(x.std())  # white noise smoothed
+    with torch.no_grad():  # a negative weight: unsharp masking
+        model.tail.bias[12] = -1.0 / config.residual_scale
+    assert float(model(x).detach().std()) > 1.2 * float(x.std())
+    flat = torch.full((1, 3, 64, 96), 0.4)
+    assert torch.allclose(model(flat), flat, atol=1e-6)  # nothing printed on a flat image
+    with pytest.raises(EnhanceError, match="smoothing sigmas"):
+        EnhancerConfig(output="filter", smoothing_sigmas=())
 
 
 def test_rejects_wrong_channel_count() -> None:

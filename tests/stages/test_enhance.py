@@ -33,10 +33,12 @@ from logproc.stages.enhance import (
     TrainConfig,
     _EpochSelection,
     enhance_frames,
+    estimate_noise_std,
     make_enhancer,
     pair_loss,
     random_homography_pair,
     train_enhancer_on_images,
+    training_source,
     training_step,
 )
 
@@ -277,6 +279,50 @@ def test_the_detector_sees_the_clamped_image_inference_writes(front_end: torch.n
     assert float(unclamped.min()) < -0.3  # the model does push pixels out of range
     assert len(seen) == 1 and float(seen[0].min()) >= 0.0 and float(seen[0].max()) <= 1.0
     assert int(enhance_array(model, image).min()) == 0  # and inference writes them black
+
+
+def test_the_noise_estimate_recovers_white_noise() -> None:
+    image = _murky(240, 320)  # noise of std 0.015 added after the blur
+    estimate = estimate_noise_std(image)
+    assert estimate.shape == (3,)
+    assert np.all(np.abs(estimate - 0.015) < 0.004)
+    smooth = cv2.GaussianBlur(image, (0, 0), 2.0)
+    assert np.all(estimate_noise_std(smooth) < 0.004)
+    assert estimate_noise_std(image[..., 1]).shape == (1,)
+
+
+def _views_misfit(front_end: torch.nn.Module, config: TrainConfig) -> float:
+    """Median |view1 - view0 warped by the true homography| of one pair the detector sees."""
+    image = _murky(224, 288)
+    model = ResidualEnhancer(EnhancerConfig(channels=16, downscale=4))  # the identity at init
+    seen: list[torch.Tensor] = []
+
+    def recording_front_end(images: torch.Tensor) -> object:
+        seen.append(images.detach())
+        return front_end(images)
+
+    recording_front_end.log_assignment = front_end.log_assignment  # type: ignore[attr-defined]
+    source, noise_std = training_source(image, config)
+    rng = np.random.default_rng(5)
+    pair_loss(model, recording_front_end, source, 128, rng, config, torch.device("cpu"), noise_std)
+    view0, view1 = (v.permute(1, 2, 0).numpy() for v in seen[0])
+    _, _, h_1_from_0 = random_homography_pair(source, 128, np.random.default_rng(5), config)
+    warped = cv2.warpPerspective(view0, h_1_from_0, (128, 128), flags=cv2.INTER_LINEAR)
+    valid = cv2.warpPerspective(np.ones((128, 128), np.uint8), h_1_from_0, (128, 128)) > 0
+    valid = cv2.erode(valid.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    return float(np.median(np.abs(warped - view1)[valid]))
+
+
+def test_resampled_noise_gives_each_view_its_own(front_end: torch.nn.Module) -> None:
+    shared = _views_misfit(front_end, _small_config(resample_noise=False))
+    own = _views_misfit(front_end, _small_config(resample_noise=True))
+    # two draws of std 0.015 differ by |N(0, 0.021)|, median ~0.014; a shared draw only by
+    # the interpolation of the warp
+    assert own > 0.01 and own > 2 * shared
+    source, noise_std = training_source(_murky(224, 288), _small_config(resample_noise=True))
+    assert np.all(estimate_noise_std(source) < 0.5 * noise_std)
+    with pytest.raises(EnhanceError, match="resample_blur"):
+        TrainConfig(resample_blur=0.0)
 
 
 def test_validation_keeps_the_identity_when_training_made_it_worse(tmp_path: Path) -> None:
