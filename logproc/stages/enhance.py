@@ -474,18 +474,21 @@ def estimate_noise_std(image: Image) -> NDArray[np.float64]:
     return np.asarray(stds, np.float64)
 
 
-def training_source(image: Image, config: TrainConfig) -> tuple[Image, NDArray[np.float64]]:
+def training_source(
+    image: Image, config: TrainConfig, noise_std: NDArray[np.float64] | None = None
+) -> tuple[Image, NDArray[np.float64]]:
     """What a frame's views are drawn from, and the std (C,) of the noise each view gets.
 
     Without ``resample_noise``: the frame itself and no noise beyond ``view_noise``. With it:
-    the frame smoothed (``resample_blur``) and its estimated noise std, so each view's noise is
-    its own, as between real neighbouring frames.
+    the frame smoothed (``resample_blur``) and its estimated noise std (``noise_std`` when
+    already estimated), so each view's noise is its own, as between real neighbouring frames.
     """
     channels = 1 if image.ndim == 2 else image.shape[2]
     if not config.resample_noise:
         return image, np.full(channels, config.view_noise)
     smoothed = np.asarray(cv2.GaussianBlur(image, (0, 0), config.resample_blur), np.uint8)
-    return smoothed, np.hypot(estimate_noise_std(image), config.view_noise)
+    own = estimate_noise_std(image) if noise_std is None else noise_std
+    return smoothed, np.hypot(own, config.view_noise)
 
 
 def _to_tensor(image: Image, device: torch.device) -> torch.Tensor:
@@ -605,7 +608,9 @@ def train_enhancer_on_images(
             ),
         )
 
-    sources = [training_source(image, config) for image in images]
+    # estimated once; the smoothed copies are made per step (a blur costs ~1 % of a step) so
+    # that the frames are not held twice
+    noise_stds = [estimate_noise_std(image) if config.resample_noise else None for image in images]
     if start_epoch == 0:
         selection.score(model, 0)  # the identity: what the raw images give
 
@@ -618,7 +623,8 @@ def train_enhancer_on_images(
             order = order[:steps_per_epoch]
             losses = []
             for index in order:
-                source, noise_std = sources[int(index)]
+                frame = int(index)
+                source, noise_std = training_source(images[frame], config, noise_stds[frame])
                 stats = training_step(
                     model, front_end, optimizer, source, crop, rng, config, device, noise_std
                 )

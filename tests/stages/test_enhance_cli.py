@@ -53,14 +53,21 @@ def test_train_info_and_enhance_end_to_end(
     model = tmp_path / "enh.pt"
     argv = ["enhancer", "train", str(rec), "-o", str(model), "--epochs", "1", "--crop", "128"]
     argv += ["--steps-per-epoch", "2", "--max-keypoints", "64", "--device", "cpu", "--quiet"]
-    argv += ["--validation-pairs", "3", "--clamp", "--resample-noise"]
+    argv += [
+        "--validation-pairs",
+        "3",
+        "--clamp",
+        "--no-resample-noise",
+        "--residual-form",
+        "affine",
+    ]
     assert main(argv) == 0
     ck = load_checkpoint(model)
     assert ck.epoch == 1 and ck.data.frame_count == 4
     assert ck.data.recordings[0].path == str(rec) and len(ck.data.recordings[0].sha256) == 64
     assert ck.train_config["crop"] == 128 and ck.train_config["max_keypoints"] == 64
     assert ck.train_config["clamp"] is True and ck.train_config["validation_pairs"] == 3
-    assert ck.train_config["resample_noise"] is True
+    assert ck.train_config["resample_noise"] is False and ck.model_config.output == "affine"
     assert [int(row["epoch"]) for row in ck.validation] == [0, 1]  # the identity, then epoch 1
     assert ck.best_epoch in (0, 1)
     assert main(argv) == 0  # finished: resumes to nothing
