@@ -163,11 +163,11 @@ class ResidualEnhancer(nn.Module):
                 y = F.interpolate(y, size=x.shape[-2:], mode="bilinear", align_corners=False)
             b, _, hh, ww = y.shape
             matrix = y[:, :9].reshape(b, 3, 3, hh, ww)
-            out_affine = torch.einsum("bijhw,bjhw->bihw", matrix, x) + y[:, 9:12]
+            change = torch.einsum("bijhw,bjhw->bihw", matrix, x) + y[:, 9:12]
             if self.config.output == "filter":
                 for k, sigma in enumerate(self.config.smoothing_sigmas):
-                    out_affine = out_affine + y[:, 12 + k : 13 + k] * (gaussian_blur(x, sigma) - x)
-            y = out_affine
+                    change = change + y[:, 12 + k : 13 + k] * (gaussian_blur(x, sigma) - x)
+            y = change
         elif r > 1:
             y = F.pixel_shuffle(y, r)
         out: torch.Tensor = y[..., :h, :w]
