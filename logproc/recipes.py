@@ -43,7 +43,7 @@ class MatchingConfig:
 
 @dataclass(frozen=True)
 class EnhanceConfig:
-    method: str = "none"  # none | clahe | grayworld | learned
+    method: str = "none"  # none | clahe | grayworld | blur | learned
     model: str = ""  # a model file for "learned"; empty: train on the map recording
     train_epochs: int = 10
     train_max_frames: int = 500

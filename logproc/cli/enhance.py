@@ -1,4 +1,4 @@
-"""``logproc enhance REC -o OUT.mcap --model ENHANCER.pt | --method clahe|grayworld|none``.
+"""``logproc enhance REC -o OUT.mcap --model ENHANCER.pt | --method clahe|grayworld|blur|none``.
 
 Writes an MCAP with every input channel copied through unchanged and the enhanced images as a
 new image channel beside the originals (default: the camera topic without ``/compressed``,
@@ -27,7 +27,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     how = parser.add_mutually_exclusive_group(required=True)
     how.add_argument("--model", type=Path, metavar="ENHANCER.pt", help="a trained enhancer")
     how.add_argument(
-        "--method", choices=("clahe", "grayworld", "none"), help="a classical method instead"
+        "--method",
+        choices=("clahe", "grayworld", "blur", "none"),
+        help="a classical method instead (blur: a 1 px Gaussian)",
     )
     parser.add_argument(
         "--output-topic",

@@ -3,7 +3,7 @@
 Applying: ``enhancer = make_enhancer(EnhanceConfig(method="clahe"))`` then
 ``enhance_frames(frames, enhancer)`` yields the frames with enhanced images (same stamps,
 topic, camera). Methods are an explicit registry (:data:`ENHANCERS`): ``none``, ``clahe``,
-``grayworld`` and ``learned`` (a model file from :func:`train_enhancer`).
+``grayworld``, ``blur`` and ``learned`` (a model file from :func:`train_enhancer`).
 
 Training (the paper's method, no clean images needed): for each frame, draw a seeded random
 homography, enhance the frame crop and its warp, detect + match both with the frozen
@@ -71,6 +71,7 @@ __all__ = [
     "ClaheEnhancer",
     "EnhanceConfig",
     "Enhancer",
+    "GaussianBlurEnhancer",
     "GrayWorldEnhancer",
     "LearnedEnhancer",
     "NoEnhancer",
@@ -108,10 +109,11 @@ class Enhancer(Protocol):
 class EnhanceConfig:
     """Which enhancer to apply. ``model`` is the file for ``method="learned"``."""
 
-    method: str = "none"  # none | clahe | grayworld | learned
+    method: str = "none"  # none | clahe | grayworld | blur | learned
     model: str | None = None
     clahe_clip_limit: float = 2.0
     clahe_tiles: int = 8
+    blur_sigma: float = 1.0
     device: str = "auto"
 
 
@@ -166,6 +168,27 @@ class GrayWorldEnhancer:
         return {"method": self.name}
 
 
+class GaussianBlurEnhancer:
+    """A Gaussian blur of std ``sigma`` px: suppresses the white noise that starves the matcher.
+
+    On the murky benchmark cases a 1-1.5 px blur raised XFeat + LighterGlue inliers on real and
+    homography pairs more than the learned enhancer (benchmarks/results/enhance_classical.json).
+    """
+
+    name = "blur"
+
+    def __init__(self, sigma: float = 1.0) -> None:
+        if not sigma > 0:
+            raise EnhanceError(f"the blur's sigma must be > 0, got {sigma}")
+        self.sigma = sigma
+
+    def enhance(self, image: Image) -> Image:
+        return np.asarray(cv2.GaussianBlur(image, (0, 0), self.sigma), dtype=np.uint8)
+
+    def describe(self) -> dict[str, str]:
+        return {"method": self.name, "sigma": str(self.sigma)}
+
+
 class LearnedEnhancer:
     """The trained residual CNN of an enhancer file (CUDA when available)."""
 
@@ -209,6 +232,10 @@ def _grayworld(config: EnhanceConfig) -> Enhancer:
     return GrayWorldEnhancer()
 
 
+def _blur(config: EnhanceConfig) -> Enhancer:
+    return GaussianBlurEnhancer(config.blur_sigma)
+
+
 def _learned(config: EnhanceConfig) -> Enhancer:
     if not config.model:
         raise EnhanceError(
@@ -223,6 +250,7 @@ ENHANCERS: Mapping[str, Callable[[EnhanceConfig], Enhancer]] = {
     "none": _none,
     "clahe": _clahe,
     "grayworld": _grayworld,
+    "blur": _blur,
     "learned": _learned,
 }
 

@@ -89,7 +89,7 @@ def front_end() -> torch.nn.Module:
 
 
 def test_registry_names_the_methods() -> None:
-    assert list(ENHANCERS) == ["none", "clahe", "grayworld", "learned"]
+    assert list(ENHANCERS) == ["none", "clahe", "grayworld", "blur", "learned"]
     image = _murky()
     assert make_enhancer(EnhanceConfig()).enhance(image) is image
     with pytest.raises(EnhanceError, match="unknown enhancement method"):
@@ -118,6 +118,16 @@ def test_grayworld_balances_channel_means() -> None:
     assert np.ptp(means_out) < 3
     mono = image[..., 0]
     assert GrayWorldEnhancer().enhance(mono) is mono
+
+
+def test_blur_lowers_the_noise_and_keeps_the_shape() -> None:
+    image = _murky()
+    out = make_enhancer(EnhanceConfig(method="blur")).enhance(image)
+    assert out.shape == image.shape and out.dtype == np.uint8
+    assert np.all(estimate_noise_std(out) < 0.5 * estimate_noise_std(image))
+    assert make_enhancer(EnhanceConfig(method="blur")).describe()["sigma"] == "1.0"
+    with pytest.raises(EnhanceError, match="sigma"):
+        make_enhancer(EnhanceConfig(method="blur", blur_sigma=0.0))
 
 
 def test_enhance_frames_keeps_every_other_field() -> None:
