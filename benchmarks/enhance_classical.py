@@ -1,9 +1,10 @@
 """Matcher inliers of the raw images against classical filters: CLAHE and Gaussian blurs.
 
-Why this exists: the murky frames are noisy (1.4-6 grey levels of white noise, see
-``logproc.stages.enhance.estimate_noise_std``), and a plain Gaussian blur raises XFeat +
-LighterGlue inliers on real pairs and on homography pairs of every case, where CLAHE, which
-raises the noise with the contrast, lowers them. It is the evidence behind the enhancer's
+Why this exists: the murky frames are noisy (0.9-13 grey levels of white noise at their own
+scale, see ``logproc.stages.enhance.estimate_noise_std``), and a plain Gaussian blur raises
+XFeat + LighterGlue inliers on real pairs and on homography pairs of every case, where CLAHE,
+which raises the noise with the contrast, lowers homography-pair inliers in every case and
+real-pair inliers in three of five. It is the evidence behind the enhancer's
 ``resample_noise`` training option. Same cases and counting as ``enhance_inliers.py``; no
 training.
 
@@ -19,34 +20,25 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from enhance_common import bench_dir, evaluate, load_posed_frames, make_front_end, write_result
-from enhance_inliers import case_paths
+from enhance_inliers import case_arguments, case_paths
 
 KEYS = ("real_inliers", "real_correct", "homography_inliers", "homography_correct")
-
-
-def _blur(sigma: float) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda image: np.asarray(cv2.GaussianBlur(image, (0, 0), sigma), np.uint8)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--bench-dir")
-    ap.add_argument("--cases", default="temple_murky,subvo_murky,pool_survey,sim1,sim2")
-    ap.add_argument("--work-dir", type=Path, default=Path("/tmp/logproc-enhance-bench"))
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--pairs", type=int, default=24, help="pairs per kind and case (at most)")
+    case_arguments(ap, threads=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    from logproc.stages.enhance import ClaheEnhancer, estimate_noise_std
+    from logproc.stages.enhance import ClaheEnhancer, GaussianBlurEnhancer, estimate_noise_std
 
     bench = bench_dir(args.bench_dir)
     args.work_dir.mkdir(parents=True, exist_ok=True)
@@ -54,7 +46,7 @@ def main() -> int:
     methods: dict[str, Callable[[Any], Any]] = {
         "raw": lambda image: image,
         "clahe": ClaheEnhancer().enhance,
-        **{f"blur{s:g}": _blur(s) for s in (0.5, 0.7, 1.0, 1.5)},
+        **{f"blur{s:g}": GaussianBlurEnhancer(s).enhance for s in (0.5, 0.7, 1.0, 1.5)},
     }
     results: dict[str, Any] = {}
     for case in args.cases.split(","):

@@ -63,16 +63,23 @@ def case_paths(case: str, bench: Path, work: Path) -> tuple[list[Path], Path, Pa
     return [sim.mission_path], sim.mission_path, sim.mission_gt_tum
 
 
+def case_arguments(ap: argparse.ArgumentParser, threads: int) -> None:
+    """The options of a benchmark over these cases: bench and work folders, cases, threads,
+    pairs per kind."""
+    ap.add_argument("--bench-dir")
+    ap.add_argument("--cases", default=",".join([*BENCH_CASES, *SIM_CASES]))
+    ap.add_argument("--work-dir", type=Path, default=Path("/tmp/logproc-enhance-bench"))
+    ap.add_argument(
+        "--threads", type=int, default=threads, help="torch threads (1: fastest on a busy CPU)"
+    )
+    ap.add_argument("--pairs", type=int, default=24, help="pairs per kind and case (at most)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--bench-dir")
-    ap.add_argument("--cases", default="temple_murky,subvo_murky,pool_survey,sim1,sim2")
-    ap.add_argument("--work-dir", type=Path, default=Path("/tmp/logproc-enhance-bench"))
-    ap.add_argument(
-        "--threads", type=int, default=1, help="torch threads (1: fastest on a busy CPU)"
-    )
+    case_arguments(ap, threads=1)
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--clamp", action="store_true", help="train on the clamped image")
     ap.add_argument(
@@ -84,7 +91,6 @@ def main() -> int:
     ap.add_argument(
         "--validation-pairs", type=int, default=None, help="default: TrainConfig's; 0: last epoch"
     )
-    ap.add_argument("--pairs", type=int, default=24, help="pairs per kind and case (at most)")
     ap.add_argument("--max-keypoints", type=int, default=1024, help="inference keypoints")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
