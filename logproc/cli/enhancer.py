@@ -79,6 +79,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="each view of a pair gets its own noise, of the frame's estimated level, on the "
         "smoothed frame (default; --no-resample-noise: the views share the frame's noise)",
     )
+    train.add_argument(
+        "--select-initial-filter",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="start from the identity or the Gaussian blur of one of the smoothing sigmas, "
+        "whichever validates best (default; filter form and validation pairs only)",
+    )
     train.add_argument("--extractor", choices=("xfeat", "aliked"), default="xfeat")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument(
@@ -148,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         validation_pairs=args.validation_pairs,
         clamp=args.clamp,
         resample_noise=args.resample_noise,
+        select_initial_filter=args.select_initial_filter,
         model=dataclasses.replace(
             EnhancerConfig(), downscale=args.downscale, output=args.residual_form
         ),
@@ -171,10 +179,24 @@ def run(args: argparse.Namespace) -> int:
 def _inference_note(checkpoint: Checkpoint) -> str:
     if checkpoint.best_epoch is None:
         return "not validated: the last epoch is used"
+    start = (
+        f"the {checkpoint.initial_sigma:g} px blur it started from"
+        if checkpoint.initial_sigma > 0
+        else "the identity"
+    )
+    rows = [r for r in checkpoint.validation if int(r["epoch"]) == checkpoint.best_epoch]
+    best = max(rows, key=lambda row: row["relative"])
     if checkpoint.best_epoch == 0:
-        return "no epoch matched better than the raw images: the identity is used"
-    best = next(r for r in checkpoint.validation if int(r["epoch"]) == checkpoint.best_epoch)
-    return f"epoch {checkpoint.best_epoch} is used, validation {best['relative']:.3f} x raw"
+        return f"no epoch matched better than {start}: it is used, {best['relative']:.3f} x raw"
+    return (
+        f"epoch {checkpoint.best_epoch} is used, validation {best['relative']:.3f} x raw "
+        f"(started from {start})"
+    )
+
+
+def _candidate(row: dict[str, float]) -> str:
+    sigma = row.get("initial_sigma", 0.0)
+    return f" (blur {sigma:g} px)" if sigma > 0 else ""
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -190,7 +212,7 @@ def _info(args: argparse.Namespace) -> int:
         print(
             "  validation per epoch (x raw; real inliers, view matches): "
             + ", ".join(
-                f"{int(r['epoch'])}: {r['relative']:.3f} ({r['real_inliers']:.0f}, "
+                f"{int(r['epoch'])}{_candidate(r)}: {r['relative']:.3f} ({r['real_inliers']:.0f}, "
                 f"{r['view_correct']:.0f})"
                 for r in ck.validation
             )

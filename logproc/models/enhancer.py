@@ -16,7 +16,8 @@ A checkpoint (``torch.save`` of plain types and tensors, loadable with ``weights
 records the model configuration, the training configuration, the training data's identity
 (recording paths, content hashes, frame count), the seed, versions, epoch/step, the model
 weights and the optimizer state for resume, and the validation of every epoch with the
-weights of the best one (``best_epoch``; 0 is the identity), which inference uses.
+weights of the best one (``best_epoch``; 0 is the initial filter, the identity or the blur
+chosen before training), which inference uses.
 """
 
 from __future__ import annotations
@@ -146,6 +147,26 @@ class ResidualEnhancer(nn.Module):
         with torch.no_grad():
             for param in self.tail.parameters():
                 param.zero_()
+
+    def smooth_uniformly(self, weights: tuple[float, ...]) -> None:
+        """Set ``f`` to ``sum_k weights[k] (G_k * I' - I')`` everywhere (``output="filter"``).
+
+        ``weights`` (one per smoothing sigma): all zero is the identity, a one-hot the Gaussian
+        blur of that sigma. Only the tail changes (its bias; its weights are zeroed).
+        """
+        sigmas = self.config.smoothing_sigmas
+        if self.config.output != "filter" or len(weights) != len(sigmas):
+            raise EnhanceError(
+                f"uniform smoothing needs the filter output and {len(sigmas)} weights, "
+                f"got {self.config.output!r} and {len(weights)}"
+            )
+        bias = self.tail.bias
+        assert bias is not None  # nn.Conv2d's default
+        with torch.no_grad():
+            for param in self.tail.parameters():
+                param.zero_()
+            for k, weight in enumerate(weights):
+                bias[12 + k] = weight / self.config.residual_scale
 
     def residual(self, x: torch.Tensor) -> torch.Tensor:
         """``f(x)``: (B, 3, H, W) -> (B, 3, H, W)."""
@@ -293,7 +314,8 @@ class Checkpoint:
 
     ``state_dict`` is the last epoch's weights (training resumes from them); ``best_state_dict``
     those of ``best_epoch``, the epoch that scored best on the validation pairs (``validation``:
-    one dict per scored epoch, epoch 0 the identity), or None when that is the last epoch.
+    one dict per scored epoch, epoch 0 the identity and the candidate initial filters), or None
+    when that is the last epoch.
     """
 
     model_config: EnhancerConfig
@@ -314,6 +336,14 @@ class Checkpoint:
     def inference_epoch(self) -> int:
         """The epoch whose weights :meth:`model` returns."""
         return self.epoch if self.best_epoch is None else self.best_epoch
+
+    @property
+    def initial_sigma(self) -> float:
+        """The Gaussian blur (std, px) training started from; 0: the identity."""
+        rows = [row for row in self.validation if int(row["epoch"]) == 0]
+        if not rows:
+            return 0.0
+        return float(max(rows, key=lambda row: row["relative"]).get("initial_sigma", 0.0))
 
     def model(self, device: torch.device | str = "cpu") -> ResidualEnhancer:
         """The network inference uses (the best validated weights), in eval mode, frozen."""

@@ -15,8 +15,9 @@ default (see :class:`TrainConfig`): ``resample_noise`` gives each view its own n
 real frames have (two warps of one frame share its noise, and matching the noise then pays);
 ``validation_pairs`` scores the model after every epoch on real and view pairs of the training
 frames with the inference front end (:mod:`logproc.stages.enhance_validation`), and inference
-uses the best epoch, or the identity (epoch 0) when no epoch matched better than the raw
-images. ``clamp`` (off) shows the detector the enhanced image clamped to [0, 1], as inference
+uses the best epoch, or the initial filter (epoch 0) when no epoch matched better. A third,
+``select_initial_filter``: training starts from the identity or a Gaussian blur, whichever
+validates best, since the matcher's loss does not reward the smoothing its inliers gain from. ``clamp`` (off) shows the detector the enhanced image clamped to [0, 1], as inference
 writes it. Frames are trained at their own scale (``size`` = 1280 at most), the one the pipeline
 enhances them at.
 
@@ -214,7 +215,8 @@ class LearnedEnhancer:
             "method": self.name,
             "model": str(self.model_path),
             "epoch": str(self.checkpoint.epoch),
-            "inference_epoch": str(self.checkpoint.inference_epoch),  # 0: the identity
+            "inference_epoch": str(self.checkpoint.inference_epoch),  # 0: the initial filter
+            "initial_sigma": str(self.checkpoint.initial_sigma),  # 0: the identity
             "sha256": self.sha256,
             "trained_on": ",".join(r.sha256[:12] for r in self.checkpoint.data.recordings),
         }
@@ -358,6 +360,13 @@ class TrainConfig:
     # validated 1.21 x raw and two later ones 0.95 and 0.76). 0: the last epoch is used.
     validation_pairs: int = 12
     validation_keypoints: int = 1024
+    # the "filter" output starts as the candidate that validates best, the identity or the
+    # Gaussian blur of one of the smoothing sigmas (EnhancerConfig.smoothing_sigmas), instead of
+    # the identity. The training loss does not reward the smoothing the inference matcher gains
+    # from: on temple_murky a 1.5 px blur raised homography-pair inliers from 410 to 607
+    # (benchmarks/results/enhance_classical.json) while it raised the training NLL from 0.23 to
+    # 0.40, so from the identity training never found it. Needs validation_pairs > 0.
+    select_initial_filter: bool = True
     model: EnhancerConfig = field(default_factory=EnhancerConfig)
     device: str = "auto"
 
@@ -640,7 +649,9 @@ def train_enhancer_on_images(
     # that the frames are not held twice
     noise_stds = [estimate_noise_std(image) if config.resample_noise else None for image in images]
     if start_epoch == 0:
-        selection.score(model, 0)  # the identity: what the raw images give
+        selection.score(model, 0)  # the identity: what the raw images give, the reference
+        if config.select_initial_filter and config.model.output == "filter":
+            selection.select_initial_filter(model)
 
     total_steps = (config.epochs - start_epoch) * steps_per_epoch
     with Progress("enhancer: train", total=total_steps, quiet=quiet, unit="steps") as progress:
@@ -691,8 +702,21 @@ class _EpochSelection:
         best = checkpoint.best_state_dict
         self._best = dict(best if best is not None else checkpoint.state_dict)
 
-    def score(self, model: ResidualEnhancer, epoch: int) -> None:
-        """Score ``model`` as epoch ``epoch`` (0: the identity, the reference of the others)."""
+    def select_initial_filter(self, model: ResidualEnhancer) -> None:
+        """Score a Gaussian blur of each smoothing sigma as epoch 0 and start ``model`` from the
+        best of them and the identity (scored before)."""
+        if not len(self.pairs):
+            return
+        sigmas = model.config.smoothing_sigmas
+        for k, sigma in enumerate(sigmas):
+            model.smooth_uniformly(tuple(float(i == k) for i in range(len(sigmas))))
+            self.score(model, 0, initial_sigma=sigma)
+        if self._best is not None:
+            model.load_state_dict(self._best)
+
+    def score(self, model: ResidualEnhancer, epoch: int, initial_sigma: float = 0.0) -> None:
+        """Score ``model`` as epoch ``epoch``; the first score (the identity) is the reference
+        of the others. ``initial_sigma``: the blur of a candidate initial filter (0: none)."""
         if not len(self.pairs):
             return
         if self._front_end is None:
@@ -708,9 +732,12 @@ class _EpochSelection:
             else score
         )
         relative = score.relative_to(reference)
-        self.scored.append({"epoch": float(epoch), **score.to_dict(), "relative": relative})
+        row = {"epoch": float(epoch), **score.to_dict(), "relative": relative}
+        if epoch == 0:
+            row["initial_sigma"] = initial_sigma
+        self.scored.append(row)
         best = max(self.scored, key=lambda row: row["relative"])  # the earliest of equals
-        if int(best["epoch"]) == epoch:
+        if best is row:
             self.best_epoch = epoch
             self._best = {k: v.detach().clone() for k, v in model.state_dict().items()}
 

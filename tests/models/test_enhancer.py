@@ -90,6 +90,26 @@ def test_the_filter_output_can_smooth_and_sharpen_but_not_add_texture() -> None:
         EnhancerConfig(output="filter", smoothing_sigmas=())
 
 
+def test_uniform_smoothing_is_the_identity_or_a_blur_whatever_the_tail_held() -> None:
+    config = EnhancerConfig(channels=8, output="filter", smoothing_sigmas=(1.0, 2.0))
+    model = ResidualEnhancer(config)
+    x = torch.rand(1, 3, 64, 96)
+    with torch.no_grad():  # a trained tail: the uniform filter must replace it, not add to it
+        for param in model.tail.parameters():
+            param.normal_(0.0, 0.1)
+    model.smooth_uniformly((0.0, 1.0))
+    inner = (..., slice(8, -8), slice(8, -8))
+    assert torch.allclose(model(x)[inner], gaussian_blur(x, 2.0)[inner], atol=1e-5)
+    model.smooth_uniformly((0.0, 0.0))
+    assert torch.allclose(model(x), x, atol=1e-6)
+    with pytest.raises(EnhanceError, match="2 weights"):
+        model.smooth_uniformly((1.0,))
+    with pytest.raises(EnhanceError, match="filter output"):
+        ResidualEnhancer(EnhancerConfig(channels=8, output="affine")).smooth_uniformly(
+            (1.0, 0.0, 0.0)
+        )
+
+
 def test_rejects_wrong_channel_count() -> None:
     with pytest.raises(EnhanceError):
         ResidualEnhancer()(torch.rand(1, 1, 16, 16))

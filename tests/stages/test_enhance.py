@@ -20,6 +20,7 @@ from logproc.models.enhancer import (
     RecordingIdentity,
     ResidualEnhancer,
     enhance_array,
+    gaussian_blur,
     load_checkpoint,
     save_checkpoint,
 )
@@ -377,7 +378,7 @@ def test_training_validates_every_epoch_and_resume_keeps_the_record(
     tmp_path: Path, front_end: torch.nn.Module
 ) -> None:
     images = [_murky(160, 224, seed=s) for s in range(3)]
-    two = _small_config(epochs=2, validation_pairs=2)
+    two = _small_config(epochs=2, validation_pairs=2, select_initial_filter=False)
     straight = load_checkpoint(
         train_enhancer_on_images(images, two, tmp_path / "s.pt", quiet=True, front_end=front_end)
     )
@@ -395,3 +396,43 @@ def test_training_validates_every_epoch_and_resume_keeps_the_record(
         train_enhancer_on_images(images, two, resumed, quiet=True, front_end=front_end)
     )
     assert again.validation == straight.validation and again.best_epoch == straight.best_epoch
+
+
+def test_training_starts_from_the_blur_that_validates_best_on_noisy_frames(
+    tmp_path: Path, front_end: torch.nn.Module
+) -> None:
+    rng = np.random.default_rng(3)
+    images = [  # much noisier than the murky frames: a blur must match better
+        np.clip(_murky(160, 224, seed=s) + rng.normal(0, 14, (160, 224, 3)), 0, 255).astype(
+            np.uint8
+        )
+        for s in range(3)
+    ]
+    config = _small_config(epochs=0, validation_pairs=2, model=EnhancerConfig(channels=8))
+    checkpoint = load_checkpoint(
+        train_enhancer_on_images(images, config, tmp_path / "e.pt", quiet=True, front_end=front_end)
+    )
+    sigmas = config.model.smoothing_sigmas
+    rows = checkpoint.validation
+    assert [row["initial_sigma"] for row in rows] == [0.0, *sigmas]  # the identity first
+    assert rows[0]["relative"] == 1.0
+    best = max(rows, key=lambda row: row["relative"])
+    assert best["relative"] > 1.0 and checkpoint.initial_sigma == best["initial_sigma"] > 0
+    assert checkpoint.inference_epoch == 0
+    # the model written is that blur
+    learned = LearnedEnhancer(tmp_path / "e.pt", device="cpu").enhance(images[0])
+    blurred = gaussian_blur(
+        torch.from_numpy(images[0]).permute(2, 0, 1)[None].float() / 255.0, best["initial_sigma"]
+    )
+    expected = (blurred[0].permute(1, 2, 0) * 255.0 + 0.5).to(torch.uint8).numpy()
+    assert np.abs(learned.astype(int) - expected).max() <= 1
+
+    without = _small_config(epochs=0, validation_pairs=2, select_initial_filter=False)
+    plain = load_checkpoint(
+        train_enhancer_on_images(
+            images, without, tmp_path / "i.pt", quiet=True, front_end=front_end
+        )
+    )
+    assert len(plain.validation) == 1 and plain.initial_sigma == 0.0
+    identity = LearnedEnhancer(tmp_path / "i.pt", device="cpu").enhance(images[0])
+    assert np.array_equal(identity, images[0])
