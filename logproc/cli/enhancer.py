@@ -180,14 +180,17 @@ def _inference_note(checkpoint: Checkpoint) -> str:
     if checkpoint.best_epoch is None:
         return "not validated: the last epoch is used"
     start = (
-        f"the {checkpoint.initial_sigma:g} px blur it started from"
+        f"the {checkpoint.initial_sigma:g} px blur"
         if checkpoint.initial_sigma > 0
         else "the identity"
     )
     rows = [r for r in checkpoint.validation if int(r["epoch"]) == checkpoint.best_epoch]
     best = max(rows, key=lambda row: row["relative"])
     if checkpoint.best_epoch == 0:
-        return f"no epoch matched better than {start}: it is used, {best['relative']:.3f} x raw"
+        return (
+            f"no epoch matched better than {start} training started from: it is used, "
+            f"{best['relative']:.3f} x raw"
+        )
     return (
         f"epoch {checkpoint.best_epoch} is used, validation {best['relative']:.3f} x raw "
         f"(started from {start})"

@@ -78,6 +78,18 @@ def test_train_info_and_enhance_end_to_end(
     assert "epoch 1" in shown and "4 frames" in shown
     assert "validation per epoch" in shown and "inference: " in shown
 
+    # the default filter form starts from the identity or a blur, whichever validates best
+    argv = ["enhancer", "train", str(rec), "--epochs", "0", "--validation-pairs", "2", "-q"]
+    assert main([*argv, "-o", str(tmp_path / "f.pt")]) == 0
+    chosen = load_checkpoint(tmp_path / "f.pt")
+    assert [row["initial_sigma"] for row in chosen.validation] == [0.0, 0.7, 1.5, 3.0]
+    assert main([*argv, "-o", str(tmp_path / "n.pt"), "--no-select-initial-filter"]) == 0
+    plain = load_checkpoint(tmp_path / "n.pt")
+    assert plain.train_config["select_initial_filter"] is False and len(plain.validation) == 1
+    capsys.readouterr()
+    assert main(["enhancer", "info", str(tmp_path / "f.pt")]) == 0
+    assert "training started from: it is used" in capsys.readouterr().out
+
     out = tmp_path / "enhanced.mcap"
     assert main(["enhance", str(rec), "-o", str(out), "--model", str(model), "-q"]) == 0
     with open_recording(out, camera_topic="/camera/image/enhanced") as result:
