@@ -64,8 +64,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--validation-pairs",
         type=int,
         default=12,
-        help="real and view pairs scored after every epoch; the best epoch (the identity "
-        "included) is the one used (default 12; 0: no validation, the last epoch is used)",
+        help="real and view pairs scored after every epoch; the best epoch (the initial "
+        "filter included) is the one used (default 12; 0: no validation, the last epoch is used)",
     )
     train.add_argument(
         "--clamp",

@@ -127,8 +127,8 @@ class ResidualEnhancer(nn.Module):
     is a local filter (``output="filter"``: colour transform + smoothing weights), a local
     colour transform (``"affine"``) or the pixels themselves (``"pixels"``).
 
-    The tail is zero-initialised, so a fresh model is the identity and training starts from
-    the input images (the regulariser's optimum).
+    The tail is zero-initialised, so a fresh model is the identity (the regulariser's
+    optimum); training may start from a uniform blur instead (:meth:`smooth_uniformly`).
     """
 
     def __init__(self, config: EnhancerConfig | None = None) -> None:

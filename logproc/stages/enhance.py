@@ -173,7 +173,8 @@ class GaussianBlurEnhancer:
     """A Gaussian blur of std ``sigma`` px: suppresses the white noise that starves the matcher.
 
     On the murky benchmark cases a 1-1.5 px blur raised XFeat + LighterGlue inliers on real and
-    homography pairs more than the learned enhancer (benchmarks/results/enhance_classical.json).
+    homography pairs (benchmarks/results/enhance_classical.json); the learned enhancer's
+    training starts from such a blur when it validates better than the identity.
     """
 
     name = "blur"
