@@ -17,8 +17,9 @@ real frames have (two warps of one frame share its noise, and matching the noise
 frames with the inference front end (:mod:`logproc.stages.enhance_validation`), and inference
 uses the best epoch, or the initial filter (epoch 0) when no epoch matched better. A third,
 ``select_initial_filter``: training starts from the identity or a Gaussian blur, whichever
-validates best, since the matcher's loss does not reward the smoothing its inliers gain from. ``clamp`` (off) shows the detector the enhanced image clamped to [0, 1], as inference
-writes it. Frames are trained at their own scale (``size`` = 1280 at most), the one the pipeline
+validates best, since the matcher's loss does not reward the smoothing its inliers gain from.
+``clamp`` (off) shows the detector the enhanced image clamped to [0, 1], as inference writes
+it. Frames are trained at their own scale (``size`` = 1280 at most), the one the pipeline
 enhances them at.
 
 CPU budget choices (see ``benchmarks/enhance_train_speed.py``; ~500 frames at <= 480 px must
