@@ -5,8 +5,8 @@ scale, see ``logproc.stages.enhance.estimate_noise_std``), and a plain Gaussian 
 XFeat + LighterGlue inliers on real pairs and on homography pairs of every case, where CLAHE,
 which raises the noise with the contrast, lowers homography-pair inliers in every case and
 real-pair inliers in three of five. It is the evidence behind the enhancer's
-``resample_noise`` and ``select_initial_filter`` training options. Same cases and counting as ``enhance_inliers.py``; no
-training.
+``resample_noise`` and ``select_initial_filter`` training options. Same cases and counting as
+``enhance_inliers.py``; no training.
 
     python benchmarks/enhance_classical.py [--cases temple_murky,subvo_murky,pool_survey,sim1,sim2]
 """

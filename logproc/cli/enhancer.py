@@ -184,8 +184,8 @@ def _inference_note(checkpoint: Checkpoint) -> str:
         if checkpoint.initial_sigma > 0
         else "the identity"
     )
-    rows = [r for r in checkpoint.validation if int(r["epoch"]) == checkpoint.best_epoch]
-    best = max(rows, key=lambda row: row["relative"])
+    best = checkpoint.validation_row(checkpoint.best_epoch)
+    assert best is not None  # a best epoch is one that was scored
     if checkpoint.best_epoch == 0:
         return (
             f"no epoch matched better than {start} training started from: it is used, "

@@ -337,13 +337,17 @@ class Checkpoint:
         """The epoch whose weights :meth:`model` returns."""
         return self.epoch if self.best_epoch is None else self.best_epoch
 
+    def validation_row(self, epoch: int) -> dict[str, float] | None:
+        """The best-scoring validation row of ``epoch`` (epoch 0 has one per candidate start,
+        the earliest of equals wins, as in training); None when that epoch was not scored."""
+        rows = [row for row in self.validation if int(row["epoch"]) == epoch]
+        return max(rows, key=lambda row: row["relative"]) if rows else None
+
     @property
     def initial_sigma(self) -> float:
         """The Gaussian blur (std, px) training started from; 0: the identity."""
-        rows = [row for row in self.validation if int(row["epoch"]) == 0]
-        if not rows:
-            return 0.0
-        return float(max(rows, key=lambda row: row["relative"]).get("initial_sigma", 0.0))
+        row = self.validation_row(0)
+        return 0.0 if row is None else float(row.get("initial_sigma", 0.0))
 
     def model(self, device: torch.device | str = "cpu") -> ResidualEnhancer:
         """The network inference uses (the best validated weights), in eval mode, frozen."""
