@@ -34,7 +34,7 @@ import numpy as np
 from logproc.batch import load_campaign, run_campaign
 from logproc.batch.mission import torch_threads
 from logproc.io import read_results
-from logproc.pipeline import build_map
+from logproc.mapping.build import build_map
 from logproc.provenance import versions
 from logproc.recipes import load_recipe
 from logproc.synth.mission import SynthConfig, simulate

@@ -1,7 +1,7 @@
 """Matcher inliers of the raw images against classical filters: CLAHE and Gaussian blurs.
 
 Why this exists: the murky frames are noisy (0.9-13 grey levels of white noise at their own
-scale, see ``logproc.stages.enhance.estimate_noise_std``), and a plain Gaussian blur raises
+scale, see ``logproc.frontend.enhance.apply.estimate_noise_std``), and a plain Gaussian blur raises
 XFeat + LighterGlue inliers on real pairs and on homography pairs of every case, where CLAHE,
 which raises the noise with the contrast, lowers homography-pair inliers in every case and
 real-pair inliers in three of five. It is the evidence behind the enhancer's
@@ -38,7 +38,8 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    from logproc.stages.enhance import ClaheEnhancer, GaussianBlurEnhancer, estimate_noise_std
+    from logproc.frontend.enhance.apply import ClaheEnhancer, GaussianBlurEnhancer
+    from logproc.frontend.enhance.train import estimate_noise_std
 
     bench = bench_dir(args.bench_dir)
     args.work_dir.mkdir(parents=True, exist_ok=True)

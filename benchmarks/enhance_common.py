@@ -1,12 +1,12 @@
 """Shared parts of the enhance benchmarks: bench paths, frame loading, inlier evaluation.
 
-Inliers are counted with the pipeline's own inference front end (``logproc.stages.features``
-XFeat, ``logproc.stages.matching`` LighterGlue, the same for every method):
+Inliers are counted with the pipeline's own inference front end (``logproc.frontend.features``
+XFeat, ``logproc.frontend.matching`` LighterGlue, the same for every method):
 
 - real pairs: neighbouring frames (i, i + gap) of a recording; inliers of a fundamental-matrix
   RANSAC (OpenCV USAC_MAGSAC, 1.5 px);
 - homography pairs: two seeded views of a frame related by a known homography, without black
-  borders (``logproc.stages.enhance_validation.random_view_pair``); inliers of a homography RANSAC (3 px) and ``correct`` =
+  borders (``logproc.frontend.enhance.validation.random_view_pair``); inliers of a homography RANSAC (3 px) and ``correct`` =
   matches within 3 px of the true homography.
 
 Both images of a pair go through the same enhancer.
@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.stages.enhance_validation import (
+from logproc.frontend.enhance.validation import (
     InferenceFrontEnd,
     fundamental_inliers,
     homography_correct,

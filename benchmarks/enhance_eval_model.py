@@ -32,8 +32,8 @@ def main() -> int:
     ap.add_argument("--name", default="model", help="result file enhance_eval_NAME.json")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    from logproc.frontend.enhance.apply import ClaheEnhancer, GrayWorldEnhancer, LearnedEnhancer
     from logproc.models.enhancer import load_checkpoint
-    from logproc.stages.enhance import ClaheEnhancer, GrayWorldEnhancer, LearnedEnhancer
 
     frames, poses, camera = load_posed_frames(args.recording, args.gt, args.max_frames)
     front = make_front_end(1024)

@@ -1,6 +1,6 @@
 """Matcher inliers raw vs CLAHE vs gray-world vs learned enhancer, on murky real and simulated data.
 
-For each case an enhancer is trained (default :class:`~logproc.stages.enhance.TrainConfig`,
+For each case an enhancer is trained (default :class:`~logproc.frontend.enhance.apply.TrainConfig`,
 self-supervised on the case's own recordings: no clean images) and every method is scored with
 the pipeline's XFeat + LighterGlue (see ``enhance_common``): inliers on real neighbouring frame
 pairs (fundamental RANSAC; ``real_correct`` = matches within 2 px Sampson distance of the GT
@@ -95,14 +95,9 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
+    from logproc.frontend.enhance.apply import ClaheEnhancer, GrayWorldEnhancer, LearnedEnhancer
+    from logproc.frontend.enhance.train import TrainConfig, train_enhancer
     from logproc.models.enhancer import load_checkpoint
-    from logproc.stages.enhance import (
-        ClaheEnhancer,
-        GrayWorldEnhancer,
-        LearnedEnhancer,
-        TrainConfig,
-        train_enhancer,
-    )
 
     bench = bench_dir(args.bench_dir)
     args.work_dir.mkdir(parents=True, exist_ok=True)

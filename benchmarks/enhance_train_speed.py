@@ -3,7 +3,7 @@
 Target: <= 10 min on the 2-core CPU. The data: a simulated underwater mission of ``--frames``
 frames at 480x360 (``logproc.synth``, cached in ``--work-dir``), trained end to end with
 ``train_enhancer`` (frame loading, hashing, training, a checkpoint per epoch) and the default
-:class:`~logproc.stages.enhance.TrainConfig`. Also prints the cost split of one training step
+:class:`~logproc.frontend.enhance.apply.TrainConfig`. Also prints the cost split of one training step
 (enhancer forward, front end forward, backward + Adam) measured in the same run.
 
     python benchmarks/enhance_train_speed.py [--frames 500] [--threads 2] [--epochs 10]
@@ -27,6 +27,7 @@ from enhance_common import write_result
 
 def step_split(config: object, image: np.ndarray, repeats: int = 8) -> dict[str, float]:
     """Median seconds of the parts of one training step (default config)."""
+    from logproc.frontend.enhance.train import TrainConfig, _to_tensor, random_homography_pair
     from logproc.models.differentiable import (
         FrontEndConfig,
         assignment_nll,
@@ -34,7 +35,6 @@ def step_split(config: object, image: np.ndarray, repeats: int = 8) -> dict[str,
         make_front_end,
     )
     from logproc.models.enhancer import ResidualEnhancer
-    from logproc.stages.enhance import TrainConfig, _to_tensor, random_homography_pair
 
     assert isinstance(config, TrainConfig)
     device = torch.device("cpu")
@@ -83,7 +83,7 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    from logproc.stages.enhance import TrainConfig, load_training_frames, train_enhancer
+    from logproc.frontend.enhance.train import TrainConfig, load_training_frames, train_enhancer
     from logproc.synth.mission import SynthConfig, simulate
 
     sim_dir = args.work_dir / f"underwater-{args.frames}"

@@ -32,8 +32,9 @@ from features_common import (
 )
 from numpy.typing import NDArray
 
-from logproc.stages.features import ExtractorConfig, make_extractor
-from logproc.stages.matching import MatcherConfig, make_matcher, matched_keypoints
+from logproc.frontend.config import FeaturesConfig, MatchingConfig
+from logproc.frontend.features import make_extractor
+from logproc.frontend.matching import make_matcher, matched_keypoints
 
 EXTRACTORS = ("xfeat", "aliked", "aliked-n16rot", "disk", "sift")
 
@@ -104,8 +105,8 @@ def main() -> None:
     results: list[dict[str, Any]] = []
     rows = []
     for name in args.extractors:
-        extractor = make_extractor(ExtractorConfig(name=name, max_keypoints=args.max_keypoints))
-        matcher = make_matcher(MatcherConfig(), name)
+        extractor = make_extractor(FeaturesConfig(extractor=name, max_keypoints=args.max_keypoints))
+        matcher = make_matcher(MatchingConfig(), name)
         for case in args.cases:
             per_pair = []
             for index, image, warped, H in pairs[case]:

@@ -32,10 +32,10 @@ from features_common import (
 )
 from numpy.typing import NDArray
 
+from logproc.frontend.feature_cache import extract_features
+from logproc.frontend.features import PRESETS, Features, config_fingerprint, make_extractor
+from logproc.frontend.retrieve import build_retrieval
 from logproc.geometry import Pose
-from logproc.stages.feature_cache import extract_features
-from logproc.stages.features import PRESETS, Features, config_fingerprint, make_extractor
-from logproc.stages.retrieve import build_retrieval
 
 KS = (1, 5, 30)
 

@@ -33,8 +33,9 @@ from features_common import (
     write_results,
 )
 
-from logproc.stages.features import ExtractorConfig, Features, make_extractor
-from logproc.stages.matching import GlueMatcher, MatcherConfig, MutualNearestNeighbour, make_matcher
+from logproc.frontend.config import FeaturesConfig, MatchingConfig
+from logproc.frontend.features import Features, make_extractor
+from logproc.frontend.matching import GlueMatcher, MutualNearestNeighbour, make_matcher
 
 EXTRACTORS = ("xfeat", "aliked", "aliked-n16rot", "disk", "sift")
 
@@ -125,7 +126,7 @@ def measure(
     name: str, n: int, images: list[np.ndarray], repeats: int
 ) -> tuple[dict[str, Any], list[Any]]:
     """One extractor at one keypoint budget: extraction, one pair, one query against 10."""
-    extractor = make_extractor(ExtractorConfig(name=name, max_keypoints=n, device="cpu"))
+    extractor = make_extractor(FeaturesConfig(extractor=name, max_keypoints=n, device="cpu"))
     t_ext = interleaved(
         {
             "logproc": partial(extractor.extract, images[0]),
@@ -134,14 +135,14 @@ def measure(
         repeats,
     )
     feats = [extractor.extract(im) for im in images[:11]]
-    matcher = make_matcher(MatcherConfig(device="cpu"), name)
+    matcher = make_matcher(MatchingConfig(device="cpu"), name)
     a, b = feats[0], feats[1]
     t_match = interleaved(
         {"logproc": partial(matcher.match, a, b), "direct": direct_match(matcher, a, b)}, repeats
     )
     many: dict[str, Callable[[], Any]] = {"default": partial(matcher.match_many, a, feats[1:11])}
     if isinstance(matcher, GlueMatcher):
-        padded = make_matcher(MatcherConfig(device="cpu", batch_size=10), name)
+        padded = make_matcher(MatchingConfig(device="cpu", batch_size=10), name)
         many["padded_batch"] = partial(padded.match_many, a, feats[1:11])
     t_many = interleaved(many, max(2, repeats // 3))
     # the fastest call is the least disturbed by other processes on a shared machine

@@ -48,8 +48,9 @@ def best_map_frame(plan: Any, scene: Any, mission_pose: Any) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from logproc.stages.features import PRESETS, make_extractor
-    from logproc.stages.matching import MatcherConfig, make_matcher
+    from logproc.frontend.config import MatchingConfig
+    from logproc.frontend.features import PRESETS, make_extractor
+    from logproc.frontend.matching import make_matcher
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", default="underwater,planetary,indoor,clear")
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(2)
     width, height = (int(v) for v in args.size.split("x"))
     extractor = make_extractor(PRESETS["xfeat-512"])
-    matcher = make_matcher(MatcherConfig(), "xfeat")
+    matcher = make_matcher(MatchingConfig(), "xfeat")
     results = []
     for env in args.envs.split(","):
         base = SynthConfig(env=env, frames=args.frames, width=width, height=height, seed=args.seed)

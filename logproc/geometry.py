@@ -46,9 +46,6 @@ def ns_from_sec(seconds: float | str) -> int:
     return round(seconds * NS_PER_S)
 
 
-def sec_from_ns(ns: int) -> float:
-    return ns / NS_PER_S
-
 
 def sec_text_from_ns(ns: int) -> str:
     """Exact decimal seconds for text files (TUM): ``1700000000100000000 -> '1700000000.100000000'``."""

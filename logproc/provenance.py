@@ -20,6 +20,8 @@ _DISTRIBUTIONS = (
     "opencv-python-headless",
     "rosbags",
     "mcap",
+    "scipy",
+    "numba",
 )
 
 

@@ -1,7 +1,9 @@
 """Recipes: TOML configurations of the whole pipeline, validated, with named presets.
 
-A recipe file has one table per stage (``[features]``, ``[matching]``, ``[enhance]``,
-``[map]``, ``[retrieval]``, ``[global_match]``, ``[temporal]``, ``[refine]``, ``[plane]``,
+Each stage owns its settings (``logproc.frontend.config``, ``logproc.mapping.config``,
+``logproc.localization.config``); a :class:`Recipe` composes them. A recipe file has one
+table per stage (``[features]``, ``[matching]``, ``[enhance]``,
+``[map]``, ``[retrieval]``, ``[global_match]``, ``[tracking]``, ``[temporal]``, ``[refine]``, ``[plane]``,
 ``[run]``) plus top-level
 ``name``, ``description`` and ``extends`` (the name of a preset or a path it overrides).
 Unknown keys are rejected with the list of valid ones; wrong types are rejected with the
@@ -20,126 +22,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from logproc.errors import RecipeError
+from logproc.errors import LogprocError, RecipeError
+from logproc.frontend.config import EnhanceConfig, FeaturesConfig, MatchingConfig, RetrievalConfig
+from logproc.localization.config import (
+    GlobalMatchConfig,
+    PlaneConfig,
+    RefineConfig,
+    TemporalConfig,
+    TrackingConfig,
+)
+from logproc.mapping.config import MapConfig
 
 RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
-
-
-@dataclass(frozen=True)
-class FeaturesConfig:
-    extractor: str = "xfeat"
-    max_keypoints: int = 1024
-    resize_max: int = 640
-    #: In-plane rotations (degrees, multiples of 90) of the query tried in global matching;
-    #: needed when the mission flies the opposite heading and the extractor is not invariant.
-    query_rotations_deg: tuple[int, ...] = (0,)
-
-
-@dataclass(frozen=True)
-class MatchingConfig:
-    matcher: str = "auto"  # auto: LighterGlue for XFeat, LightGlue for ALIKED/DISK
-    min_score: float = 0.1
-
-
-@dataclass(frozen=True)
-class EnhanceConfig:
-    method: str = "none"  # none | clahe | grayworld | blur | learned
-    model: str = ""  # a model file for "learned"; empty: train on the map recording
-    train_epochs: int = 10
-    train_max_frames: int = 500
-
-
-@dataclass(frozen=True)
-class MapConfig:
-    #: matcher for the map's pairs: the known poses verify every match (epipolar), so the
-    #: fast mutual nearest neighbour is enough here; "auto" uses [matching].matcher
-    matcher: str = "auto"
-    neighbours: int = 50  # temporal neighbours matched per map frame (paper: 50)
-    covisible_pairs: int = 10  # extra pairs per frame chosen from the known poses (revisits)
-    max_epipolar_error_px: float = 4.0
-    min_track_length: int = 2
-    max_reprojection_error_px: float = 4.0
-    min_triangulation_angle_deg: float = 1.5
-    #: keep the map frames' (enhanced) images in ``images/``: the plane stage renders them
-    keep_images: bool = False
-
-
-@dataclass(frozen=True)
-class RetrievalConfig:
-    descriptor: str = "vlad"  # vlad | mean
-    num_clusters: int = 64
-    top_k: int = 10  # N_r
-
-
-@dataclass(frozen=True)
-class GlobalMatchConfig:
-    min_inliers: int = 50  # s: frames with at least this many PnP inliers become anchors
-    ransac_max_error_px: float = 12.0
-    min_inlier_ratio: float = 0.0
-    match_batch: int = 0  # retrieved frames matched per step (0: all at once)
-    early_stop_inliers: int = 0  # stop matching once a pose has this many inliers (0: never)
-    #: give up on a frame once its matched map frames gave fewer 2D-3D links than this per
-    #: frame on average (0: never): at that rate all retrieved frames together could not
-    #: give ``min_inliers`` links, let alone inliers (checked after each batch)
-    min_links_per_frame: float = 0.0
-    #: PnP per group of retrieved frames that share map points, best group wins (hloc's
-    #: covisibility clustering): wrong retrievals on repetitive ground do not mix in
-    covisibility_clustering: bool = False
-
-
-@dataclass(frozen=True)
-class TemporalConfig:
-    enabled: bool = True
-    window: int = 30  # L
-    iterations: int = 10
-    max_anchors: int = 6  # nearest anchors in the window matched per frame
-    map_frames: int = 3  # map frames that support the window's anchors, matched too
-    #: anchors with fewer inliers than this are re-estimated with the links of their
-    #: window's anchors added to their own, kept when more links agree (0: off)
-    reinforce_below: int = 0
-
-
-@dataclass(frozen=True)
-class RefineConfig:
-    enabled: bool = True
-    min_inliers: int = 15
-    bundle_adjust: bool = True
-
-
-@dataclass(frozen=True)
-class PlaneConfig:
-    """Ortho-rectified matching over flat ground (see :mod:`logproc.stages.plane`)."""
-
-    #: off | auto (when the map is flat and frames are left after global matching) | on
-    mode: Literal["off", "auto", "on"] = "off"
-    #: the map is flat when this share of its points lie within ``tolerance`` of one plane
-    min_plane_fraction: float = 0.35
-    tolerance: float = 0.03  # x median camera height above the plane
-    #: ortho resolution: metres per pixel = this x median map camera height / focal length
-    resolution: float = 3.0
-    max_ortho_px: int = 768  # longest side of an ortho view (the resolution coarsens beyond)
-    max_incidence_deg: float = 78.0  # ground seen more obliquely than this is not rendered
-    map_frames: int = 5  # map frames rendered and matched per pose guess
-    min_inliers: int = 50
-    ransac_max_error_px: float = 6.0
-    #: a tracked pose farther than this from its guess is a jump (aliasing), not a pose
-    max_jump_height: float = 0.5  # x camera height
-    max_jump_deg: float = 20.0
-    max_gap: int = 5  # failed frames a track coasts over (constant velocity)
-    #: where the search with no prior takes "up" from: the IMU's mean specific force (its
-    #: axes taken as the camera's optical axes), or nowhere (tracking from anchors only)
-    gravity: Literal["imu", "none"] = "imu"
-    search_frames: int = 24  # most frames searched with no prior per mission
-    search_stride: int = 4  # searched frames are at least this far apart
-    search_candidates: int = 3  # best similarity hypotheses refined per searched frame
-    #: adjust all poses jointly with matches between mission frames up to ``adjust_gap``
-    #: apart (ground points on the plane), adding failed frames those matches localize
-    #: (on pool_survey's tile grid, pairs 2 apart were aliased more often: 95.4 vs 92.3 % tight)
-    adjust: bool = True
-    adjust_gap: int = 1
-    #: the gyro's rotation between consecutive frames, as a prior of this standard deviation
-    #: in the adjustment (0: not used); pool_survey's IMU: 0.02 deg median error per 0.2 s
-    gyro_sigma_deg: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -164,6 +58,7 @@ class Recipe:
     map: MapConfig = field(default_factory=MapConfig)
     retrieval: RetrievalConfig = field(default_factory=RetrievalConfig)
     global_match: GlobalMatchConfig = field(default_factory=GlobalMatchConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     plane: PlaneConfig = field(default_factory=PlaneConfig)
@@ -195,10 +90,6 @@ def load_recipe(name_or_path: str | Path, overrides: dict[str, Any] | None = Non
         data = _merge(data, overrides)
     data.pop("extends", None)
     return _build(Recipe, data, str(name_or_path), "")
-
-
-def recipe_from_dict(data: dict[str, Any], source: str = "<dict>") -> Recipe:
-    return _build(Recipe, dict(data), source, "")
 
 
 def _resolve(name_or_path: str | Path) -> Path:
@@ -265,7 +156,11 @@ def _build(cls: type[T], data: dict[str, Any], source: str, prefix: str) -> T:
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         kwargs[name] = _coerce(hints[name], value, source, f"{prefix}{name}")
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except LogprocError as err:  # a stage config's range check
+        where = f"[{prefix.rstrip('.')}] " if prefix else ""
+        raise RecipeError(f"{where}{err.message}", path=source) from err
 
 
 def _coerce(hint: Any, value: Any, source: str, key: str) -> Any:
@@ -287,7 +182,11 @@ def _coerce(hint: Any, value: Any, source: str, key: str) -> Any:
             raise RecipeError(f"{key!r} must be a list", path=source)
         return tuple(_coerce(item, v, source, key) for v in value)
     if origin in (types.UnionType, typing.Union):
-        raise RecipeError(f"{key!r}: unsupported type", path=source)
+        # TOML has no null: an optional field given in a recipe holds its non-None type
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(options) != 1:
+            raise RecipeError(f"{key!r}: unsupported type", path=source)
+        return _coerce(options[0], value, source, key)
     if hint is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if hint in (int, float) and isinstance(value, bool):

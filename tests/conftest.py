@@ -45,6 +45,6 @@ def simulated(tmp_path_factory: pytest.TempPathFactory) -> object:
 @pytest.fixture(scope="session")
 def simulated_map(simulated: object, test_recipe: object, tmp_path_factory: pytest.TempPathFactory) -> object:
     """The map of the simulated survey (MapBuild)."""
-    from logproc.pipeline import build_map
+    from logproc.mapping.build import build_map
 
     return build_map(simulated.map_path, tmp_path_factory.mktemp("map") / "map", test_recipe, quiet=True)  # type: ignore[attr-defined]

@@ -36,7 +36,7 @@ def blank_mission(simulated: object, tmp_path_factory: pytest.TempPathFactory) -
 def localized(
     simulated_map: object, blank_mission: Path, test_recipe: Recipe, tmp_path_factory: pytest.TempPathFactory
 ) -> tuple:
-    from logproc.pipeline import localize
+    from logproc.localization.run import localize
 
     work = tmp_path_factory.mktemp("run")
     map_dir = simulated_map.map_dir  # type: ignore[attr-defined]
@@ -45,7 +45,7 @@ def localized(
 
 
 def test_map_points_lie_on_the_simulated_terrain(simulated: object, localized: tuple) -> None:
-    from logproc.pipeline import open_map
+    from logproc.mapping.store import open_map
     from logproc.synth.mission import load_scene
 
     built, _, map_dir = localized
@@ -115,8 +115,8 @@ def test_output_contract_with_rosbags_and_mcap(blank_mission: Path, localized: t
 def test_map_by_sfm_recovers_the_survey_path_up_to_similarity(
     simulated: object, test_recipe: Recipe, tmp_path: Path
 ) -> None:
-    from logproc.pipeline import build_map
-    from logproc.stages.mapping import MapFrame, read_map_json
+    from logproc.mapping.build import build_map
+    from logproc.mapping.store import MapFrame, read_map_json
 
     map_dir = tmp_path / "sfm_map"
     built = build_map(simulated.map_path, map_dir, test_recipe, quiet=True, sfm=True)  # type: ignore[attr-defined]
@@ -151,7 +151,7 @@ class _Described:
 
 
 def test_the_mission_feature_cache_is_named_after_a_learned_enhancer() -> None:
-    from logproc.pipeline import feature_cache_name
+    from logproc.localization.localizer import feature_cache_name
     from logproc.recipes import load_recipe
 
     learned = load_recipe("default", {"enhance": {"method": "learned"}})

@@ -41,10 +41,10 @@ from pathlib import Path
 from typing import Any
 
 from logproc.errors import BatchError
-from logproc.pipeline import RecordingOptions
+from logproc.io.recording import ReadOptions
 from logproc.recipes import Recipe, load_recipe
 
-#: keys of a ``[map]`` / ``[[missions]]`` table that become :class:`RecordingOptions`
+#: keys of a ``[map]`` / ``[[missions]]`` table that become :class:`ReadOptions`
 _RECORDING_KEYS = (
     "camera_topic",
     "camera_info_topic",
@@ -73,7 +73,7 @@ class MapSpec:
 
     recording: Path | None
     directory: Path | None
-    options: RecordingOptions = field(default_factory=RecordingOptions)
+    options: ReadOptions = field(default_factory=ReadOptions)
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,7 @@ class MissionSpec:
     recording: Path
     recipe: Recipe
     ground_truth: Path | None
-    options: RecordingOptions
+    options: ReadOptions
     chunk_frames: int
 
 
@@ -229,7 +229,7 @@ def _recipe(name: str, base: Path) -> Recipe:
     return load_recipe(local if name.endswith(".toml") or local.is_file() else name)
 
 
-def _options(check: _Checker, table: Mapping[str, Any], where: str, base: Path) -> RecordingOptions:
+def _options(check: _Checker, table: Mapping[str, Any], where: str, base: Path) -> ReadOptions:
     from logproc.io.pose_files import parse_seconds
 
     start = end = None
@@ -241,7 +241,7 @@ def _options(check: _Checker, table: Mapping[str, Any], where: str, base: Path) 
             raise BatchError(f"'time_range_s' at {where}: {err}", path=check.path) from err
     tf = check.pair(table, "tf_frames", where, (str,))
     max_rate = check.typed(table, "max_rate_hz", (int, float), where, None)
-    return RecordingOptions(
+    return ReadOptions(
         camera_topic=check.typed(table, "camera_topic", str, where, None),
         camera_info_topic=check.typed(table, "camera_info_topic", str, where, None),
         calibration_file=check.path_of(table, "calibration", where, base),

@@ -27,25 +27,15 @@ from typing import Any
 
 from logproc import files
 from logproc.errors import BatchError, LocalizationError, LogprocError
+from logproc.frontend.retrieve import RetrievalIndex
 from logproc.geometry import Camera
-from logproc.pipeline import (
-    GlobalPhase,
-    Localization,
-    Localizer,
-    RecordingOptions,
-    Timings,
-    WindowedFeatures,
-    check_compatible,
-    finish_localization,
-    localize_frames,
-    merge_phases,
-    open_map,
-    plane_inputs_for,
-    sequential_phase,
-)
+from logproc.io.recording import ReadOptions
+from logproc.localization import run
+from logproc.localization.localizer import Localizer
+from logproc.localization.run import GlobalPhase, Localization, global_phase
+from logproc.mapping.store import Map, open_map, read_map_json
 from logproc.recipes import Recipe
 from logproc.records import Frame
-from logproc.stages.mapping import Map, read_map_json
 
 DONE_MARKER = "done.json"
 OUTPUT_NAME = "localized.mcap"
@@ -56,13 +46,13 @@ class MapParts:
     """What every mission task needs of the map (picklable): loaded once, shipped once."""
 
     the_map: Map
-    index: Any  # logproc.stages.retrieve.RetrievalIndex
+    index: RetrievalIndex
     map_dir: Path
     fingerprint: str  # the map's configuration + input digest: part of each mission's fingerprint
 
 
 def load_map_parts(map_dir: Path) -> MapParts:
-    from logproc.stages import retrieve
+    from logproc.frontend import retrieve
 
     map_dir = Path(map_dir)
     info = read_map_json(map_dir)
@@ -77,7 +67,7 @@ class MissionJob:
     name: str
     mission: Path
     recipe: Recipe
-    options: RecordingOptions
+    options: ReadOptions
     ground_truth: Path | None
     out_dir: Path  # OUT_DIR/<name>: output, eval files, caches, done marker
     fingerprint: str
@@ -244,7 +234,7 @@ def cut_chunks(
     return tuple(chunks)
 
 
-def chunk_options(options: RecordingOptions, chunk: ChunkSpec) -> RecordingOptions:
+def chunk_options(options: ReadOptions, chunk: ChunkSpec) -> ReadOptions:
     # Decimation restarts with every open recording: read all frames of the range and keep
     # the planned ones instead (see planned_frames).
     return dataclasses.replace(
@@ -296,43 +286,32 @@ def torch_threads(n: int) -> Iterator[None]:
 
 
 def localizer(job: MissionJob, parts: MapParts) -> Localizer:
-    check_compatible(parts.the_map, job.recipe)
     return Localizer.from_parts(
         job.recipe, parts.the_map, parts.index, mission=job.mission, cache_dir=job.cache_dir, quiet=True
     )
 
 
 def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> MissionOutcome:
-    """Localize (and evaluate) a whole mission: what ``pipeline.localize`` does, from parts."""
+    """Localize (and evaluate) a whole mission: what ``logproc localize`` does, from parts."""
     watch = Stopwatch()
     try:
         with torch_threads(job.threads):
             job.cache_dir.mkdir(parents=True, exist_ok=True)
             loc = localizer(job, parts)
-            timings = Timings()
             cache_path = job.cache_dir / loc.feature_cache_name()
             with job.options.open(job.mission) as rec, loc.feature_cache(cache_path, overwrite=job.overwrite) as cache:
-                phase = localize_frames(loc, rec.frames(), cache, mission=job.mission, quiet=quiet)
-                if not phase.frames:
-                    raise LocalizationError("the mission recording has no camera frames", path=job.mission)
-                for stage, seconds in phase.timings_s.items():
-                    timings.add(stage, seconds)
-                source = WindowedFeatures([(cache, q.name) for q in phase.frames])
-                plane = plane_inputs_for(job.recipe, phase.frames, [cache.path] * len(phase.frames), rec)
-                report: dict[str, Any] = {}
-                sequential = sequential_phase(
-                    loc, phase.frames, phase.states, source, quiet=quiet, plane=plane, report=report
-                )
-                for stage, seconds in sequential.items():
-                    timings.add(stage, seconds)
-                result = finish_localization(
-                    loc, phase.frames, phase.states, job.output, mission=job.mission,
-                    map_dir=parts.map_dir, timings=timings, copy_input=rec if job.copy_input else None,
-                    stages=report,
-                )
+                phase = global_phase(loc, rec.frames(), cache, mission=job.mission, quiet=quiet)
+            result = _finish(job, parts, loc, [phase], quiet=quiet)
             return complete(job, result, watch.spent(), chunks=0)
     except Exception as err:
         return failed(job.name, failure_of(err), spent=watch.spent())
+
+
+def _finish(job: MissionJob, parts: MapParts, loc: Localizer, phases: Sequence[GlobalPhase], *, quiet: bool) -> Localization:
+    return run.finish_mission(
+        loc, phases, mission=job.mission, options=job.options, output=job.output, map_dir=parts.map_dir,
+        copy_input=job.copy_input, quiet=quiet,
+    )
 
 
 def plan_mission(job: MissionJob) -> MissionPlan | Failure:
@@ -359,7 +338,7 @@ def localize_chunk(job: MissionJob, parts: MapParts, chunk: ChunkSpec) -> ChunkD
             with chunk_options(job.options, chunk).open(job.mission) as rec, loc.feature_cache(
                 cache_path, overwrite=job.overwrite
             ) as cache:
-                phase = localize_frames(
+                phase = global_phase(
                     loc, planned_frames(rec.frames(), chunk, job.mission), cache, mission=job.mission, quiet=True
                 )
         return ChunkDone(phase, watch.spent())
@@ -381,32 +360,7 @@ def finish_mission(
     done = [c for c in chunks if isinstance(c, ChunkDone)]
     try:
         with torch_threads(job.threads):
-            loc = localizer(job, parts)
-            timings = Timings()
-            for c in done:
-                for stage, seconds in c.phase.timings_s.items():
-                    timings.add(stage, seconds)
-            frames, states, source = merge_phases([c.phase for c in done])
-            try:
-                if not frames:
-                    raise LocalizationError("the mission recording has no camera frames", path=job.mission)
-                plane = None
-                if job.recipe.plane.mode != "off":
-                    feature_files = [c.phase.feature_file for c in done for _ in c.phase.frames]
-                    with job.options.open(job.mission) as rec_imu:
-                        plane = plane_inputs_for(job.recipe, frames, feature_files, rec_imu)
-                report: dict[str, Any] = {}
-                sequential = sequential_phase(loc, frames, states, source, quiet=True, plane=plane, report=report)
-                for stage, seconds in sequential.items():
-                    timings.add(stage, seconds)
-                with contextlib.ExitStack() as stack:
-                    rec = stack.enter_context(job.options.open(job.mission)) if job.copy_input else None
-                    result = finish_localization(
-                        loc, frames, states, job.output, mission=job.mission, map_dir=parts.map_dir,
-                        timings=timings, copy_input=rec, stages=report,
-                    )
-            finally:
-                source.close()
+            result = _finish(job, parts, localizer(job, parts), [c.phase for c in done], quiet=True)
             return complete(job, result, before + watch.spent(), chunks=len(chunks))
     except Exception as err:
         return failed(job.name, failure_of(err), spent=before + watch.spent(), chunks=len(chunks))

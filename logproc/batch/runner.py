@@ -31,7 +31,7 @@ def prepare_map(campaign: Campaign, *, quiet: bool = False) -> tuple[Path, bool]
     spec = campaign.map
     if spec.directory is not None:
         return spec.directory, True
-    from logproc.pipeline import build_map
+    from logproc.mapping.build import build_map
 
     assert spec.recording is not None
     built = build_map(spec.recording, campaign.out_dir / "map", campaign.recipe, spec.options, quiet=quiet)

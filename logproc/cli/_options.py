@@ -10,14 +10,12 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from logproc.errors import RecordingError
 from logproc.io.options import add_recording_options as _add_recording_options
-from logproc.io.pose_files import parse_seconds
+from logproc.io.options import read_options
 from logproc.recipes import Recipe, load_recipe, preset_names
 from logproc.viz.options import add_viewer_arguments, logger_from_args
 
 if TYPE_CHECKING:
-    from logproc.pipeline import RecordingOptions
     from logproc.viz.log import RerunLogger
 
 __all__ = [
@@ -25,8 +23,8 @@ __all__ = [
     "add_recording_options",
     "add_viewer_arguments",
     "logger_from_args",
+    "read_options",
     "recipe_from",
-    "recording_options",
 ]
 
 
@@ -37,32 +35,6 @@ def add_recording_options(parser: argparse.ArgumentParser, *, poses: bool = Fals
             "--poses", type=Path, metavar="FILE.tum",
             help="map poses from a TUM file (t tx ty tz qx qy qz qw, world_from_cam) instead of a topic",
         )
-
-
-def recording_options(args: argparse.Namespace) -> RecordingOptions:
-    from logproc.pipeline import RecordingOptions
-
-    start = end = None
-    if args.time_range:
-        try:
-            start, end = (parse_seconds(str(v)) for v in args.time_range)
-        except ValueError as err:
-            raise RecordingError(f"--time-range needs two times in seconds, got {args.time_range}") from err
-    tf = getattr(args, "tf_frames", None)
-    return RecordingOptions(
-        camera_topic=args.camera_topic,
-        camera_info_topic=args.camera_info_topic,
-        calibration_file=args.calibration,
-        imu_topic=args.imu_topic,
-        pose_topic=getattr(args, "pose_topic", None),
-        pose_file=getattr(args, "poses", None),
-        tf_frames=(tf[0], tf[1]) if tf else None,
-        start_ns=start,
-        end_ns=end,
-        every_nth=args.every_nth,
-        max_rate_hz=args.max_rate,
-        strict_stamps=bool(args.strict_stamps),
-    )
 
 
 def add_recipe_option(parser: argparse.ArgumentParser) -> None:

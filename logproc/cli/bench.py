@@ -14,7 +14,7 @@ def _csv(text: str) -> list[str]:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from logproc.eval.bench import DEFAULT_RECIPES_DIR, DEFAULT_RESULTS, DEFAULT_WORK_DIR
+    from logproc.bench.runner import DEFAULT_RECIPES_DIR, DEFAULT_RESULTS, DEFAULT_WORK_DIR
     from logproc.eval.manifest import BENCH_DIR_ENV
 
     parser.add_argument("--bench-dir", type=Path, default=None,
@@ -46,7 +46,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logproc.eval.bench import (
+    from logproc.bench.runner import (
         collect_bench,
         expand_configurations,
         recipe_names,

@@ -23,7 +23,8 @@ def run(args: argparse.Namespace) -> int:
     from logproc.cli.localize import print_summary
     from logproc.errors import SynthError
     from logproc.eval.files import evaluate_files
-    from logproc.pipeline import build_map, localize
+    from logproc.localization.run import localize
+    from logproc.mapping.build import build_map
     from logproc.recipes import load_recipe
     from logproc.synth.mission import SynthConfig, simulate
 

@@ -12,7 +12,7 @@ import heapq
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 HELP = "write a recording's images enhanced (learned model or CLAHE) as a new image channel"
 
@@ -54,11 +54,12 @@ def enhanced_topic(camera_topic: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from logproc.errors import EnhanceError
+    from logproc.frontend.config import EnhanceConfig, EnhanceMethod
+    from logproc.frontend.enhance.apply import enhance_frames, make_enhancer
     from logproc.io.options import open_from_args
     from logproc.io.writer import RecordingFormat, RecordingWriter
-    from logproc.models.enhancer import versions
     from logproc.progress import Progress
-    from logproc.stages.enhance import EnhanceConfig, enhance_frames, make_enhancer
+    from logproc.provenance import versions
 
     if args.threads:
         import torch
@@ -67,8 +68,8 @@ def run(args: argparse.Namespace) -> int:
     method = "learned" if args.model is not None else args.method
     enhancer = make_enhancer(
         EnhanceConfig(
-            method=method,
-            model=None if args.model is None else str(args.model),
+            method=cast(EnhanceMethod, method),
+            model="" if args.model is None else str(args.model),
             device=args.device,
         )
     )

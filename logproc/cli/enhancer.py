@@ -1,6 +1,6 @@
 """``logproc enhancer train REC [REC ...] -o ENHANCER.pt`` and ``logproc enhancer info FILE``.
 
-Trains the self-supervised image enhancer (see :mod:`logproc.stages.enhance`) on the frames of
+Trains the self-supervised image enhancer (see :mod:`logproc.frontend.enhance.apply`) on the frames of
 the given recordings; no clean images are needed. Checkpoints every epoch; rerunning the same
 command resumes (or returns at once when the training is finished).
 """
@@ -132,8 +132,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.enhancer_action == "info":
         return _info(args)
+    from logproc.frontend.enhance.train import TrainConfig, train_enhancer
     from logproc.models.enhancer import EnhancerConfig, load_checkpoint
-    from logproc.stages.enhance import TrainConfig, train_enhancer
 
     if args.threads:
         import torch

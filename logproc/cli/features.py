@@ -10,14 +10,14 @@ from typing import TYPE_CHECKING
 from logproc.errors import FeatureError
 
 if TYPE_CHECKING:
-    from logproc.stages.features import ExtractorConfig
+    from logproc.frontend.config import FeaturesConfig
 
 HELP = "extract local features of a recording's frames into an HDF5 cache (hloc layout)"
 
 
 def add_extractor_options(parser: argparse.ArgumentParser) -> None:
     """``--preset`` or ``--extractor`` with overrides (shared with ``logproc match``)."""
-    from logproc.stages.features import EXTRACTORS, PRESETS
+    from logproc.frontend.features import EXTRACTORS, PRESETS
 
     g = parser.add_argument_group("local features")
     g.add_argument(
@@ -38,18 +38,18 @@ def add_extractor_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--device", default="auto", help="auto (CUDA when available), cpu or cuda")
 
 
-def extractor_config_from(args: argparse.Namespace) -> ExtractorConfig:
-    """The :class:`ExtractorConfig` the options describe (a preset, then the overrides)."""
+def extractor_config_from(args: argparse.Namespace) -> FeaturesConfig:
+    """The :class:`FeaturesConfig` the options describe (a preset, then the overrides)."""
     import dataclasses
 
-    from logproc.stages.features import PRESETS
+    from logproc.frontend.features import PRESETS
 
     if args.preset and args.extractor:
         raise FeatureError("give --preset or --extractor, not both")
     config = PRESETS[args.preset] if args.preset else PRESETS["xfeat-512"]
     config = dataclasses.replace(config, device=args.device)
     if args.extractor:
-        config = dataclasses.replace(config, name=args.extractor)
+        config = dataclasses.replace(config, extractor=args.extractor)
     if args.max_keypoints is not None:
         config = dataclasses.replace(config, max_keypoints=args.max_keypoints)
     if args.resize_max is not None:
@@ -82,10 +82,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.frontend.feature_cache import FeatureCache, default_name
+    from logproc.frontend.features import config_fingerprint, extractor_versions, make_extractor
     from logproc.io import open_recording
     from logproc.progress import Progress
-    from logproc.stages.feature_cache import FeatureCache, default_name
-    from logproc.stages.features import config_fingerprint, extractor_versions, make_extractor
 
     config = extractor_config_from(args)
     stem = args.recording.name.split(".")[0] or "recording"

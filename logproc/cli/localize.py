@@ -10,8 +10,8 @@ from logproc.cli._options import (
     add_recording_options,
     add_viewer_arguments,
     observer_from,
+    read_options,
     recipe_from,
-    recording_options,
 )
 
 HELP = "localize every camera frame of a mission recording against a map; write the output MCAP"
@@ -30,12 +30,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logproc.pipeline import localize
+    from logproc.localization.run import localize
 
     observer = observer_from(args, f"localize {args.mission.name}")
     try:
         loc = localize(
-            args.mission, args.map, args.output, recipe_from(args), recording_options(args),
+            args.mission, args.map, args.output, recipe_from(args), read_options(args),
             copy_input=args.copy_input, cache_dir=args.cache_dir, overwrite=args.overwrite,
             quiet=args.quiet, observer=observer,
         )
@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def print_summary(loc: object) -> None:
-    from logproc.pipeline import Localization
+    from logproc.localization.run import Localization
 
     assert isinstance(loc, Localization)
     n = max(1, loc.num_frames)

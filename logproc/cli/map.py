@@ -11,8 +11,8 @@ from logproc.cli._options import (
     add_recording_options,
     add_viewer_arguments,
     observer_from,
+    read_options,
     recipe_from,
-    recording_options,
 )
 
 HELP = "build a map (3-D points, features, retrieval) from a posed mapping recording"
@@ -34,12 +34,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logproc.pipeline import build_map
+    from logproc.mapping.build import build_map
 
     observer = observer_from(args, f"map {args.recording.name}")
     try:
         built = build_map(
-            args.recording, args.output, recipe_from(args), recording_options(args),
+            args.recording, args.output, recipe_from(args), read_options(args),
             overwrite=args.overwrite, quiet=args.quiet, observer=observer, sfm=args.sfm,
         )
     finally:

@@ -17,7 +17,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from logproc.pipeline import open_map
+    from logproc.mapping.store import open_map
 
     the_map = open_map(args.map_dir)
     stats = dict(the_map.info.get("statistics", {}))

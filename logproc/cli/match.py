@@ -110,8 +110,9 @@ def write_json(path: Path, data: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logproc.stages.features import make_extractor
-    from logproc.stages.matching import MatcherConfig, make_matcher, matched_keypoints
+    from logproc.frontend.config import MatchingConfig
+    from logproc.frontend.features import make_extractor
+    from logproc.frontend.matching import make_matcher, matched_keypoints
 
     recordings: Sequence[Path] = args.recordings
     if len(recordings) > 2:
@@ -131,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = extractor_config_from(args)
     extractor = make_extractor(config)
-    matcher = make_matcher(MatcherConfig(name=args.matcher, min_score=args.min_score, device=args.device), extractor.name)
+    matcher = make_matcher(MatchingConfig(matcher=args.matcher, min_score=args.min_score, device=args.device), extractor.name)
     features: dict[tuple[int, int], Any] = {}
     extract_s: list[float] = []
 

@@ -26,7 +26,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from logproc.pipeline import RecordingOptions, build_map, localize
+    from logproc.io.recording import ReadOptions
+    from logproc.localization.run import localize
+    from logproc.mapping.build import build_map
     from logproc.recipes import load_recipe
 
     name = args.recipe_file or args.recipe
@@ -52,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     observer = observer_from(args, f"run {recipe.name}")
     try:
         built = build_map(
-            map_rec, work / "map", recipe, RecordingOptions(pose_file=args.poses),
+            map_rec, work / "map", recipe, ReadOptions(pose_file=args.poses),
             overwrite=args.overwrite, quiet=args.quiet, observer=observer,
         )
         s = built.statistics

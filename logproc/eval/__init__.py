@@ -3,7 +3,7 @@
 ``evaluate(gt, est, EvalConfig(...), results=...)`` scores two
 :class:`~logproc.eval.trajectory.Trajectory` objects; :mod:`logproc.eval.sources` reads them
 from TUM files and recordings; :mod:`logproc.eval.report` and :mod:`logproc.eval.plots` write
-the outputs; :mod:`logproc.eval.bench` runs configurations over the bench cases.
+the outputs; :mod:`logproc.bench` runs configurations over the bench cases.
 """
 
 from __future__ import annotations

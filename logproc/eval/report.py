@@ -13,16 +13,14 @@ from typing import Any
 
 import numpy as np
 
-from logproc import __version__, files
+from logproc import files
 from logproc.errors import EvalError
 from logproc.eval.metrics import EvalResult, PoseErrorMetric
+from logproc.provenance import versions
 
 #: Bumped when the JSON layout changes incompatibly.
 REPORT_FORMAT = 1
 
-
-def versions() -> dict[str, str]:
-    return {"logproc": __version__, "numpy": np.__version__}
 
 
 def result_to_dict(res: EvalResult, *, frames: bool = True) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""The recording options every command shares: ``add_recording_options`` + ``open_from_args``.
+"""The recording options every command shares: ``add_recording_options``, then
+``read_options`` (a :class:`ReadOptions`) or ``open_from_args``.
 
 For subcommands that read a recording (``info``, the pipeline's commands): topics, intrinsics,
 time range and decimation, with the same names everywhere.
@@ -7,12 +8,11 @@ time range and decimation, with the same names everywhere.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from logproc.errors import RecordingError
 from logproc.io.pose_files import parse_seconds
-from logproc.io.recording import Recording, open_recording
+from logproc.io.recording import ReadOptions, Recording
 
 
 def add_recording_options(parser: argparse.ArgumentParser, *, decimation: bool = True) -> None:
@@ -52,35 +52,39 @@ def add_recording_options(parser: argparse.ArgumentParser, *, decimation: bool =
     )
 
 
-def open_from_args(path: str | Path, args: argparse.Namespace) -> Recording:
-    """Open ``path`` with the options of :func:`add_recording_options`."""
-    tf = getattr(args, "tf_frames", None)
-    rec = open_recording(
-        path,
-        camera_topic=getattr(args, "camera_topic", None),
-        camera_info_topic=getattr(args, "camera_info_topic", None),
-        calibration_file=getattr(args, "calibration", None),
-        imu_topic=getattr(args, "imu_topic", None),
-        pose_topic=getattr(args, "pose_topic", None),
-        tf_frames=None if tf is None else (tf[0], tf[1]),
-        every_nth=getattr(args, "every_nth", 1) or 1,
-        max_rate_hz=getattr(args, "max_rate", None),
-        strict_stamps=bool(getattr(args, "strict_stamps", False)),
-        validate_crcs=bool(getattr(args, "validate_crcs", False)),
-    )
+def read_options(args: argparse.Namespace, path: str | Path | None = None) -> ReadOptions:
+    """The :class:`ReadOptions` of :func:`add_recording_options` (and ``--poses``, where a
+    command has it); ``path`` names the recording in errors."""
+    start_ns = end_ns = None
     time_range = getattr(args, "time_range", None)
     if time_range:
         try:
             start_ns, end_ns = (parse_seconds(str(v)) for v in time_range)
         except ValueError as err:
-            rec.close()
-            raise RecordingError(
-                f"--time-range needs two times in seconds, got {time_range}", path=path
-            ) from err
+            raise RecordingError(f"--time-range needs two times in seconds, got {time_range}", path=path) from err
         if end_ns <= start_ns:
-            rec.close()
-            raise RecordingError(
-                f"--time-range end {time_range[1]} is not after {time_range[0]}", path=path
-            )
-        rec.options = dataclasses.replace(rec.options, start_ns=start_ns, end_ns=end_ns)
-    return rec
+            raise RecordingError(f"--time-range end {time_range[1]} is not after {time_range[0]}", path=path)
+    tf = getattr(args, "tf_frames", None)
+    try:
+        return ReadOptions(
+            camera_topic=getattr(args, "camera_topic", None),
+            camera_info_topic=getattr(args, "camera_info_topic", None),
+            calibration_file=getattr(args, "calibration", None),
+            imu_topic=getattr(args, "imu_topic", None),
+            pose_topic=getattr(args, "pose_topic", None),
+            tf_frames=None if tf is None else (tf[0], tf[1]),
+            pose_file=getattr(args, "poses", None),
+            start_ns=start_ns,
+            end_ns=end_ns,
+            every_nth=getattr(args, "every_nth", 1) or 1,
+            max_rate_hz=getattr(args, "max_rate", None),
+            strict_stamps=bool(getattr(args, "strict_stamps", False)),
+            validate_crcs=bool(getattr(args, "validate_crcs", False)),
+        )
+    except RecordingError as err:
+        raise RecordingError(err.message, path=path) from err
+
+
+def open_from_args(path: str | Path, args: argparse.Namespace) -> Recording:
+    """Open ``path`` with the options of :func:`add_recording_options`."""
+    return read_options(args, path).open(path)

@@ -12,6 +12,7 @@ lists them and names the option to pass. The time range ``[start_ns, end_ns)`` i
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,7 +51,14 @@ _BAG1_MAGIC = b"#ROSBAG V2.0"
 
 @dataclass(frozen=True)
 class ReadOptions:
-    """What to read: topics (None = auto-detect), time range on log_time, decimation."""
+    """What to read of a recording: topics (None = auto-detect), intrinsics, time range on
+    log_time, decimation, checks; for a map, poses from a TUM file instead of a topic.
+
+    ``strict_stamps``: out-of-order or duplicate header stamps raise instead of being counted
+    (duplicates are skipped, out-of-order stamps kept, both reported by :meth:`Recording.report`).
+    ``validate_crcs``: check every MCAP chunk's CRC (a chunk that fails is skipped and its
+    messages counted as lost).
+    """
 
     camera_topic: str | None = None
     camera_info_topic: str | None = None
@@ -58,11 +66,26 @@ class ReadOptions:
     imu_topic: str | None = None
     pose_topic: str | None = None
     tf_frames: tuple[str, str] | None = None
+    pose_file: Path | None = None
     start_ns: int | None = None
     end_ns: int | None = None
     every_nth: int = 1
     max_rate_hz: float | None = None
     strict_stamps: bool = False
+    validate_crcs: bool = False
+
+    def __post_init__(self) -> None:
+        if self.every_nth < 1:
+            raise RecordingError(f"every_nth must be >= 1, got {self.every_nth}")
+        if self.max_rate_hz is not None and not self.max_rate_hz > 0:
+            raise RecordingError(f"max_rate_hz must be > 0, got {self.max_rate_hz}")
+        if self.start_ns is not None and self.end_ns is not None and self.end_ns <= self.start_ns:
+            raise RecordingError(f"empty time range [{self.start_ns}, {self.end_ns})")
+
+    def open(self, path: str | Path, *, with_poses: bool = True) -> Recording:
+        """Open ``path`` with these options (without the pose source unless ``with_poses``)."""
+        options = self if with_poses else dataclasses.replace(self, pose_topic=None, tf_frames=None)
+        return open_recording(path, options)
 
 
 def _open_source(path: Path, validate_crcs: bool = False) -> Source:
@@ -104,49 +127,18 @@ def _open_source(path: Path, validate_crcs: bool = False) -> Source:
     raise RecordingError("not a recording (unknown file format)", path=path, hint=hint)
 
 
-def open_recording(
-    path: str | Path,
-    *,
-    camera_topic: str | None = None,
-    camera_info_topic: str | None = None,
-    calibration_file: str | Path | None = None,
-    imu_topic: str | None = None,
-    pose_topic: str | None = None,
-    tf_frames: tuple[str, str] | None = None,
-    start_ns: int | None = None,
-    end_ns: int | None = None,
-    every_nth: int = 1,
-    max_rate_hz: float | None = None,
-    strict_stamps: bool = False,
-    validate_crcs: bool = False,
-) -> Recording:
-    """Open a recording. Raises RecordingError (one line, naming the file) when it cannot.
-
-    ``strict_stamps``: out-of-order or duplicate header stamps raise instead of being counted
-    (duplicates are skipped, out-of-order stamps kept, both reported by :meth:`Recording.report`).
-    ``validate_crcs``: check every MCAP chunk's CRC (a chunk that fails is skipped and its
-    messages counted as lost); off by default, as in the mcap library.
-    """
-    if every_nth < 1:
-        raise RecordingError(f"every_nth must be >= 1, got {every_nth}", path=path)
-    if max_rate_hz is not None and not max_rate_hz > 0:
-        raise RecordingError(f"max_rate_hz must be > 0, got {max_rate_hz}", path=path)
-    if start_ns is not None and end_ns is not None and end_ns <= start_ns:
-        raise RecordingError(f"empty time range [{start_ns}, {end_ns})", path=path)
-    options = ReadOptions(
-        camera_topic=camera_topic,
-        camera_info_topic=camera_info_topic,
-        calibration_file=None if calibration_file is None else Path(calibration_file),
-        imu_topic=imu_topic,
-        pose_topic=pose_topic,
-        tf_frames=tf_frames,
-        start_ns=start_ns,
-        end_ns=end_ns,
-        every_nth=every_nth,
-        max_rate_hz=max_rate_hz,
-        strict_stamps=strict_stamps,
-    )
-    source = _open_source(Path(path), validate_crcs)
+def open_recording(path: str | Path, options: ReadOptions | None = None, **fields: Any) -> Recording:
+    """Open a recording with ``options`` (or the :class:`ReadOptions` ``fields`` given as
+    keywords). Raises RecordingError (one line, naming the file) when it cannot."""
+    try:
+        options = dataclasses.replace(options or ReadOptions(), **fields)
+    except RecordingError as err:
+        raise RecordingError(err.message, path=path) from err
+    except TypeError as err:
+        raise TypeError(f"open_recording: {err}") from err
+    if options.calibration_file is not None:
+        options = dataclasses.replace(options, calibration_file=Path(options.calibration_file))
+    source = _open_source(Path(path), options.validate_crcs)
     try:
         return Recording(source, options)
     except BaseException:
@@ -402,6 +394,18 @@ class Recording:
         """The camera topic frames come from (RecordingError when ambiguous or missing)."""
         d = self._detected
         return self._need("camera", "camera_topic= / --camera-topic", d.camera, d.camera_candidates)
+
+    def expected_frames(self) -> int | None:
+        """How many frames :meth:`frames` yields at most, when known without reading them
+        (no time range, no decimation): the camera topic's message count."""
+        o = self.options
+        if o.start_ns is not None or o.end_ns is not None or o.every_nth != 1 or o.max_rate_hz is not None:
+            return None
+        try:
+            topic = self.camera_topic()
+        except RecordingError:
+            return None
+        return next((t.count for t in self.topics() if t.name == topic), None)
 
     def frames(self) -> Iterator[Frame]:
         """Decoded frames in log_time order; corrupt payloads skipped and counted.

@@ -22,7 +22,6 @@ chosen before training), which inference uses.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -36,6 +35,7 @@ from torch import nn
 
 from logproc import files
 from logproc.errors import EnhanceError
+from logproc.provenance import versions as provenance_versions
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -44,14 +44,12 @@ __all__ = [
     "EnhancerConfig",
     "RecordingIdentity",
     "ResidualEnhancer",
-    "content_hash",
     "enhance_array",
     "gaussian_blur",
     "load_checkpoint",
     "load_enhancer",
     "resolve_device",
     "save_checkpoint",
-    "versions",
 ]
 
 #: Written into every checkpoint; a file without it is not an enhancer checkpoint.
@@ -280,32 +278,6 @@ class DataIdentity:
         return mine == theirs and self.frame_count == other.frame_count
 
 
-def content_hash(path: str | Path, chunk_bytes: int = 1 << 20) -> str:
-    """sha256 of a file, or of a folder's files (sorted relative paths and bytes: ROS 2 bags)."""
-    path = Path(path)
-    digest = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for file in files:
-        if path.is_dir():
-            digest.update(file.relative_to(path).as_posix().encode() + b"\0")
-        with file.open("rb") as handle:
-            while chunk := handle.read(chunk_bytes):
-                digest.update(chunk)
-    return digest.hexdigest()
-
-
-def versions() -> dict[str, str]:
-    """Versions recorded in checkpoints and outputs."""
-    import kornia
-
-    from logproc import __version__
-
-    # str(): torch.__version__ is a TorchVersion, which weights_only loading refuses
-    return {
-        "logproc": __version__,
-        "torch": str(torch.__version__),
-        "kornia": str(kornia.__version__),
-    }
 
 
 @dataclass
@@ -327,7 +299,7 @@ class Checkpoint:
     step: int = 0
     optimizer_state: dict[str, Any] | None = None
     loss_history: list[float] = field(default_factory=list)
-    versions: dict[str, str] = field(default_factory=versions)
+    versions: dict[str, str] = field(default_factory=provenance_versions)
     validation: list[dict[str, float]] = field(default_factory=list)
     best_epoch: int | None = None  # None: no validation ran; the last weights are used
     best_state_dict: dict[str, torch.Tensor] | None = None

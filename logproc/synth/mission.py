@@ -24,10 +24,11 @@ from typing import Any, cast
 
 import numpy as np
 
-from logproc import __version__, files
+from logproc import files
 from logproc.errors import SynthError
 from logproc.geometry import NS_PER_S, Camera, Pose
 from logproc.progress import Progress
+from logproc.provenance import versions
 from logproc.records import ImuSample, PoseSample
 from logproc.synth.environment import ENVIRONMENTS, FrameContext, srgb8_from_linear
 from logproc.synth.imu import ImuData, ImuNoise, simulate_imu
@@ -345,20 +346,6 @@ def _gt_samples(epoch_ns: int, times_s: F64, poses: list[Pose]) -> list[PoseSamp
     return out
 
 
-def software_versions() -> dict[str, str]:
-    """Versions of what the simulation depends on (recorded in scene.json)."""
-    import cv2
-    import numba
-    import scipy
-
-    return {
-        "logproc": __version__,
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "opencv": cv2.__version__,
-        "numba": numba.__version__,
-    }
-
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     files.write_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
@@ -458,7 +445,7 @@ def _scene_record(plan: SynthPlan, scene: Scene, imu: ImuData, paths: dict[str, 
         "map_strength": cfg.resolved_map_strength,
         "mission_strengths": [round(float(v), 6) for v in cfg.mission_strengths()],
         "environment": ENVIRONMENTS[cfg.env].description,
-        "versions": software_versions(),
+        "versions": versions(),
         "camera": {
             "width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
             "distortion_model": "none", "frame_id": CAMERA_FRAME,

@@ -50,12 +50,6 @@ class RenderOutput:
         return int(self.depth.shape[1])
 
 
-def pixel_directions(camera: Camera, rows: F64, cols: F64) -> F64:
-    """Camera-frame ray directions (N, 3) with z = 1 for pixel centres (rows (N,), cols (N,))."""
-    return np.stack(
-        [(cols - camera.cx) / camera.fx, (rows - camera.cy) / camera.fy, np.ones_like(cols)], axis=1
-    )
-
 
 def render(scene: Scene, camera: Camera, world_from_cam: Pose, *, coarse: int = 4) -> RenderOutput:
     """Render the scene seen by ``camera`` at ``world_from_cam`` (camera-to-world, optical frame).

@@ -22,7 +22,7 @@ from logproc.batch.mission import (
 from logproc.cli import main
 from logproc.errors import BatchError, RecipeError
 from logproc.geometry import Camera
-from logproc.pipeline import RecordingOptions
+from logproc.io.recording import ReadOptions
 
 CAM = Camera(320, 240, 200.0, 200.0, 160.0, 120.0)
 
@@ -148,7 +148,7 @@ def test_fingerprint_follows_inputs_and_config_not_chunking(tmp_path: Path) -> N
     assert fp != mission_fingerprint(m, "map1", copy_input=True)
     tuned = dataclasses.replace(m.recipe, seed=1)
     assert fp != mission_fingerprint(dataclasses.replace(m, recipe=tuned), "map1", copy_input=False)
-    assert fp != mission_fingerprint(dataclasses.replace(m, options=RecordingOptions(every_nth=2)), "map1", copy_input=False)
+    assert fp != mission_fingerprint(dataclasses.replace(m, options=ReadOptions(every_nth=2)), "map1", copy_input=False)
     (tmp_path / "dives" / "dive-01.mcap").write_bytes(b"xy")  # the recording changed
     assert fp != mission_fingerprint(m, "map1", copy_input=False)
     assert file_identity(tmp_path / "nothing")["missing"] is True
@@ -174,7 +174,7 @@ def test_chunks_read_back_exactly_the_decimated_frames(missions: list[Any], tmp_
     and keep the planned ones, so their union is the whole-mission read, in order."""
     from logproc.recipes import Recipe
 
-    options = RecordingOptions(every_nth=2)
+    options = ReadOptions(every_nth=2)
     path = missions[0].mission_path
     job = MissionJob("m", path, Recipe(), options, None, tmp_path, "fp", chunk_frames=2)
     plan = plan_mission(job)

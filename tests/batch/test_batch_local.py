@@ -54,7 +54,7 @@ def test_campaign_reports_every_mission_and_failures_do_not_stop_others(local_ru
 
 def test_mission_output_equals_pipeline_localize(local_run: dict[str, Any], missions: list[Any], recipe_file: Path) -> None:
     from logproc.batch.mission import torch_threads
-    from logproc.pipeline import localize
+    from logproc.localization.run import localize
     from logproc.recipes import load_recipe
 
     out = local_run["out"]

@@ -15,13 +15,13 @@ from logproc.models.enhancer import (
     EnhancerConfig,
     RecordingIdentity,
     ResidualEnhancer,
-    content_hash,
     enhance_array,
     gaussian_blur,
     load_checkpoint,
     load_enhancer,
     save_checkpoint,
 )
+from logproc.provenance import content_digest
 
 
 def _perturbed(config: EnhancerConfig, seed: int = 1) -> ResidualEnhancer:
@@ -178,11 +178,11 @@ def test_content_hash_of_files_and_folders(tmp_path: Path) -> None:
     (tmp_path / "bag").mkdir()
     (tmp_path / "bag" / "a.db3").write_bytes(b"123")
     (tmp_path / "bag" / "metadata.yaml").write_bytes(b"x: 1")
-    first = content_hash(tmp_path / "bag")
-    assert first == content_hash(tmp_path / "bag")
+    first = content_digest(tmp_path / "bag")
+    assert first == content_digest(tmp_path / "bag")
     (tmp_path / "bag" / "a.db3").write_bytes(b"124")
-    assert content_hash(tmp_path / "bag") != first
+    assert content_digest(tmp_path / "bag") != first
     (tmp_path / "f.bin").write_bytes(b"abc")
-    assert content_hash(tmp_path / "f.bin") == (
+    assert content_digest(tmp_path / "f.bin") == (
         "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
     )

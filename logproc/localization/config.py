@@ -1,0 +1,138 @@
+"""Localization's settings, one dataclass per stage; a recipe's ``[global_match]``,
+``[temporal]``, ``[refine]`` and ``[plane]`` tables are these."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from logproc.validate import check_choices, check_ranges
+
+
+@dataclass(frozen=True)
+class GlobalMatchConfig:
+    min_inliers: int = 50  # s: frames with at least this many PnP inliers become anchors
+    ransac_max_error_px: float = 12.0
+    min_inlier_ratio: float = 0.0
+    match_batch: int = 0  # retrieved frames matched per step (0: all at once)
+    early_stop_inliers: int = 0  # stop matching once a pose has this many inliers (0: never)
+    #: give up on a frame once its matched map frames gave fewer 2D-3D links than this per
+    #: frame on average (0: never): at that rate all retrieved frames together could not
+    #: give ``min_inliers`` links, let alone inliers (checked after each batch)
+    min_links_per_frame: float = 0.0
+    #: PnP per group of retrieved frames that share map points, best group wins (hloc's
+    #: covisibility clustering): wrong retrievals on repetitive ground do not mix in
+    covisibility_clustering: bool = False
+    #: after this many frames in a row that nothing localized, only every ``lost_stride``-th
+    #: frame is globally matched until one localizes (0: every frame is)
+    lost_after: int = 0
+    lost_stride: int = 4
+
+    def __post_init__(self) -> None:
+        check_ranges(
+            self, positive=("min_inliers", "ransac_max_error_px", "lost_stride"),
+            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after"),
+            fraction=("min_inlier_ratio",),
+        )
+
+
+@dataclass(frozen=True)
+class TemporalConfig:
+    enabled: bool = True
+    window: int = 30  # L
+    iterations: int = 10
+    max_anchors: int = 6  # nearest anchors in the window matched per frame
+    map_frames: int = 3  # map frames that support the window's anchors, matched too
+    #: anchors with fewer inliers than this are re-estimated with the links of their
+    #: window's anchors added to their own, kept when more links agree (0: off)
+    reinforce_below: int = 0
+
+    def __post_init__(self) -> None:
+        check_ranges(
+            self, positive=("window",), non_negative=("iterations", "max_anchors", "map_frames", "reinforce_below")
+        )
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Frames after a localized one are first tracked: their pose predicted from the frames
+    before, the map points near the prediction matched directly (see
+    :mod:`logproc.localization.tracking`); global matching only where tracking fails."""
+
+    enabled: bool = False
+    map_frames: int = 6  # map frames nearest the prediction whose points are projected
+    radius_px: float = 24.0  # search radius around each projected point, x3 per retry
+    attempts: int = 2
+    #: rounds of matching again around the new pose within this radius (and RANSAC threshold)
+    refine_rounds: int = 2
+    refine_radius_px: float = 6.0
+    min_similarity: float = 0.7  # cosine similarity of keypoint and point descriptors
+    ratio: float = 0.9  # Lowe's ratio on cosine distances
+    max_gap: int = 3  # localized frames at most this far back give the prediction
+    #: a tracked pose must stay within this of the prediction: rotation, and translation as a
+    #: fraction of the median distance to the matched points
+    max_rotation_deg: float = 20.0
+    max_translation: float = 0.3
+
+    def __post_init__(self) -> None:
+        check_ranges(
+            self, positive=("map_frames", "radius_px", "attempts", "ratio", "max_gap", "max_rotation_deg",
+                            "max_translation", "refine_radius_px"),
+            non_negative=("refine_rounds",),
+            fraction=("min_similarity",),
+        )
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    enabled: bool = True
+    min_inliers: int = 15
+    bundle_adjust: bool = True
+
+    def __post_init__(self) -> None:
+        check_ranges(self, positive=("min_inliers",))
+
+
+@dataclass(frozen=True)
+class PlaneConfig:
+    """Ortho-rectified matching over flat ground (see :mod:`logproc.localization.plane.stage`)."""
+
+    #: off | auto (when the map is flat and frames are left after global matching) | on
+    mode: Literal["off", "auto", "on"] = "off"
+    #: the map is flat when this share of its points lie within ``tolerance`` of one plane
+    min_plane_fraction: float = 0.35
+    tolerance: float = 0.03  # x median camera height above the plane
+    #: ortho resolution: metres per pixel = this x median map camera height / focal length
+    resolution: float = 3.0
+    max_ortho_px: int = 768  # longest side of an ortho view (the resolution coarsens beyond)
+    max_incidence_deg: float = 78.0  # ground seen more obliquely than this is not rendered
+    map_frames: int = 5  # map frames rendered and matched per pose guess
+    min_inliers: int = 50
+    ransac_max_error_px: float = 6.0
+    #: a tracked pose farther than this from its guess is a jump (aliasing), not a pose
+    max_jump_height: float = 0.5  # x camera height
+    max_jump_deg: float = 20.0
+    max_gap: int = 5  # failed frames a track coasts over (constant velocity)
+    #: where the search with no prior takes "up" from: the IMU's mean specific force (its
+    #: axes taken as the camera's optical axes), or nowhere (tracking from anchors only)
+    gravity: Literal["imu", "none"] = "imu"
+    search_frames: int = 24  # most frames searched with no prior per mission
+    search_stride: int = 4  # searched frames are at least this far apart
+    search_candidates: int = 3  # best similarity hypotheses refined per searched frame
+    #: adjust all poses jointly with matches between mission frames up to ``adjust_gap``
+    #: apart (ground points on the plane), adding failed frames those matches localize
+    adjust: bool = True
+    adjust_gap: int = 1
+    #: the gyro's rotation between consecutive frames, as a prior of this standard deviation
+    #: in the adjustment (0: not used)
+    gyro_sigma_deg: float = 0.02
+
+    def __post_init__(self) -> None:
+        check_choices(self)
+        check_ranges(
+            self,
+            positive=("tolerance", "resolution", "max_ortho_px", "max_incidence_deg", "map_frames", "min_inliers",
+                      "ransac_max_error_px", "max_jump_height", "max_jump_deg", "search_stride", "adjust_gap"),
+            non_negative=("max_gap", "search_frames", "search_candidates", "gyro_sigma_deg"),
+            fraction=("min_plane_fraction",),
+        )

@@ -1,0 +1,116 @@
+"""Absolute pose from 2D-3D correspondences: PnP + LO-RANSAC + refinement (pycolmap).
+
+Pixels are in the OpenCV convention here; the shift into COLMAP's convention happens inside
+(see :func:`logproc.geometry.colmap_from_opencv_pixels`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from logproc.geometry import Camera, FloatArray, Pose, colmap_from_opencv_pixels
+
+
+@dataclass(frozen=True)
+class Correspondences:
+    """2D-3D links of one query frame.
+
+    ``keypoint_idx`` (M,) indexes the query's keypoints, ``points_xy`` (M, 2) their pixels,
+    ``points_xyz`` (M, 3) world points, ``point_ids`` (M,) their ids (map point ids >= 0,
+    mission points < 0, see refine). A keypoint may appear with several points.
+    """
+
+    keypoint_idx: NDArray[np.int64]
+    points_xy: FloatArray
+    points_xyz: FloatArray
+    point_ids: NDArray[np.int64]
+
+    @staticmethod
+    def empty() -> Correspondences:
+        return Correspondences(
+            np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0, np.int64)
+        )
+
+    def __len__(self) -> int:
+        return len(self.keypoint_idx)
+
+    @staticmethod
+    def concat(parts: list[Correspondences]) -> Correspondences:
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return Correspondences.empty()
+        return Correspondences(
+            np.concatenate([p.keypoint_idx for p in parts]),
+            np.concatenate([p.points_xy for p in parts]),
+            np.concatenate([p.points_xyz for p in parts]),
+            np.concatenate([p.point_ids for p in parts]),
+        )
+
+    def unique_index(self) -> NDArray[np.int64]:
+        """Sorted indices of the first occurrence of each (keypoint, point) pair."""
+        if not len(self):
+            return np.zeros(0, np.int64)
+        _, first = np.unique(
+            np.stack([self.keypoint_idx, self.point_ids], axis=1), axis=0, return_index=True
+        )
+        return np.sort(first).astype(np.int64)
+
+    def unique(self) -> Correspondences:
+        """Drop repeated (keypoint, point) pairs: a link seen through several frames counts once."""
+        return self.select(self.unique_index())
+
+    def select(self, idx: NDArray[np.int64] | NDArray[np.bool_]) -> Correspondences:
+        return Correspondences(
+            self.keypoint_idx[idx], self.points_xy[idx], self.points_xyz[idx], self.point_ids[idx]
+        )
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """A PnP result. ``num_inliers`` counts distinct query keypoints among the inliers."""
+
+    cam_from_world: Pose
+    num_inliers: int
+    num_matches: int
+    inliers: NDArray[np.bool_]  # (M,) over the correspondences given
+
+    @property
+    def world_from_cam(self) -> Pose:
+        return self.cam_from_world.inverse()
+
+
+def estimate_pose(
+    corr: Correspondences,
+    camera: Camera,
+    *,
+    max_error_px: float = 12.0,
+    seed: int = 0,
+    min_correspondences: int = 6,
+) -> PoseEstimate | None:
+    """PnP + LO-RANSAC + non-linear refinement; None when there are too few links or no model."""
+    import pycolmap
+
+    num_matches = len(np.unique(corr.keypoint_idx)) if len(corr) else 0
+    if len(corr) < min_correspondences:
+        return None
+    options = pycolmap.AbsolutePoseEstimationOptions()
+    options.ransac.max_error = max_error_px
+    options.ransac.random_seed = seed
+    options.ransac.min_inlier_ratio = 0.01
+    refinement = pycolmap.AbsolutePoseRefinementOptions()
+    pixels = colmap_from_opencv_pixels(corr.points_xy)
+    result = pycolmap.estimate_and_refine_absolute_pose(
+        pixels, corr.points_xyz, camera.to_pycolmap(), options, refinement
+    )
+    if result is None:
+        return None
+    inliers = np.asarray(result["inlier_mask"], dtype=bool).reshape(-1)
+    return PoseEstimate(
+        cam_from_world=Pose.from_pycolmap(result["cam_from_world"]),
+        num_inliers=len(np.unique(corr.keypoint_idx[inliers])),
+        num_matches=num_matches,
+        inliers=inliers,
+    )

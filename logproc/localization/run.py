@@ -1,0 +1,367 @@
+"""Localizing a mission: the one place that knows the order of the localization stages.
+
+    per frame:      (enhance) -> features (+ rotated variants) -> retrieve -> global match
+    whole mission:  plane (flat ground) -> temporal match -> anchor reinforcement -> refine
+                    -> a LocalizationResult per frame -> output MCAP
+
+The per-frame part (:func:`global_phase`) is independent per frame, so runs of frames can go
+to different workers (``logproc.batch``); :func:`finish_mission` takes their phases in time
+order and does the rest once. :func:`localize` is both, in one process; the CLI, the batch
+runner and the benchmark all localize through these two functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from logproc.errors import LocalizationError
+from logproc.frontend.feature_cache import FeatureCache, FrameNamer
+from logproc.io.recording import ReadOptions, Recording
+from logproc.localization.localizer import Localizer
+from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
+from logproc.localization.state import FrameState, QueryFrame
+from logproc.mapping.store import read_map_json
+from logproc.observer import Observer
+from logproc.progress import Progress
+from logproc.provenance import content_digest, versions
+from logproc.recipes import Recipe
+from logproc.records import Frame, ImuSample, LocalizationResult, LocalizationStatus
+from logproc.timings import Timings
+
+
+@dataclass(frozen=True)
+class Localization:
+    """What a localization produced."""
+
+    output: Path
+    results: list[LocalizationResult]
+    timings_s: dict[str, float]
+    counts: dict[str, int]
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.results)
+
+
+@dataclass
+class GlobalPhase:
+    """The per-frame part of localization for a run of frames; their features are in
+    ``feature_file``."""
+
+    frames: list[QueryFrame]
+    states: list[FrameState]
+    feature_file: Path
+    timings_s: dict[str, float]
+
+
+def localize(
+    mission: Path,
+    map_dir: Path,
+    output: Path,
+    recipe: Recipe,
+    options: ReadOptions | None = None,
+    *,
+    copy_input: bool = False,
+    cache_dir: Path | None = None,
+    overwrite: bool = False,
+    quiet: bool = False,
+    observer: Observer | None = None,
+) -> Localization:
+    """Localize every frame of a mission recording against a map; write the output MCAP."""
+    options = options or ReadOptions()
+    mission, map_dir, output = Path(mission), Path(map_dir), Path(output)
+    cache_dir = Path(cache_dir) if cache_dir is not None else output.with_name(output.name + ".cache")
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    timings = Timings()
+    with timings.clock("load_map"):
+        loc = Localizer.load(map_dir, recipe, mission=mission, cache_dir=cache_dir, quiet=quiet)
+    if observer is not None:
+        m = loc.the_map
+        observer.log_map(m.points_xyz, m.points_rgb, [f.world_from_cam for f in m.frames], [f.stamp_ns for f in m.frames])
+    with options.open(mission) as rec, loc.feature_cache(cache_dir / loc.feature_cache_name(), overwrite=overwrite) as cache:
+        phase = global_phase(
+            loc, rec.frames(), cache, mission=mission, quiet=quiet, observer=observer, total=rec.expected_frames()
+        )
+    return finish_mission(
+        loc, [phase], mission=mission, options=options, output=output, map_dir=map_dir,
+        copy_input=copy_input, quiet=quiet, observer=observer, timings=timings,
+    )
+
+
+def global_phase(
+    loc: Localizer,
+    frames: Iterable[Frame],
+    cache: FeatureCache,
+    *,
+    mission: Path,
+    quiet: bool = False,
+    observer: Observer | None = None,
+    label: str = "localize: global matching",
+    total: int | None = None,
+) -> GlobalPhase:
+    """Enhance, extract (cached), retrieve and globally match each frame."""
+    from logproc.localization.global_match import global_match
+
+    timings = Timings()
+    queries: list[QueryFrame] = []
+    states: list[FrameState] = []
+    source = WindowedFeatures([])
+    recipe = loc.recipe
+    lost = _Lost(recipe.global_match.lost_after, recipe.global_match.lost_stride)
+    with Progress(label, total=total, quiet=quiet) as progress:
+        namer = FrameNamer()
+        for frame in frames:
+            if frame.camera is None:
+                raise LocalizationError(
+                    "mission frames have no intrinsics",
+                    path=mission,
+                    hint="give --camera-info-topic or --calibration FILE.yaml",
+                )
+            name = namer(frame.stamp_ns)
+            query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
+            queries.append(query)
+            source.add(cache, name)
+            image = frame.rgb()
+            if loc.enhancer is not None:
+                with timings.clock("enhance"):
+                    image = loc.enhancer.enhance(image)
+            if loc.ground is not None:  # kept only where the plane stage can run
+                from logproc.io.image_files import save_image
+                from logproc.localization.plane.phase import kept_images_dir
+
+                with timings.clock("plane"):
+                    save_image(kept_images_dir(cache.path), name, image)
+            with timings.clock("features"):
+                todo = [v for v in loc.variants if variant_name(name, v) not in cache]
+                if todo:
+                    for v, f in extract_variants(loc.extractor, image, todo).items():
+                        cache.put(variant_name(name, v), f)
+            state = _tracked(loc, queries, states, source, timings)
+            if state is None and lost.skip():
+                state = FrameState(stage="lost")
+            if state is None:
+                with timings.clock("retrieval"):
+                    scores = {}
+                    for v in loc.variants:
+                        idx, sim = loc.index.query([source.features(query.index, v)], recipe.retrieval.top_k)
+                        scores[v] = (idx[0], sim[0])
+                with timings.clock("global_match"):
+                    state = global_match(
+                        query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed
+                    )
+            lost.update(state)
+            states.append(state)
+            if observer is not None:
+                observer.log_frame(
+                    frame,
+                    state.to_result(query),
+                    keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
+                    inlier_keypoints_xy=state.link_xy if state.localized else None,
+                    enhanced=image if loc.enhancer is not None else None,
+                )
+            progress.advance(note=f"{sum(s.localized for s in states)} anchors")
+    return GlobalPhase(queries, states, cache.path, dict(timings.seconds))
+
+
+def _tracked(
+    loc: Localizer, frames: Sequence[QueryFrame], states: Sequence[FrameState], source: WindowedFeatures,
+    timings: Timings,
+) -> FrameState | None:
+    """The last frame of ``frames`` tracked from the ones before it, or None (tracking off, no
+    prediction, or no pose that passes the guards)."""
+    if loc.points is None:
+        return None
+    from logproc.localization.tracking import predict, track_frame
+
+    config = loc.recipe.tracking
+    frame = frames[-1]
+    predicted = predict(frames, states, frame.index, config.max_gap)
+    if predicted is None:
+        return None
+    with timings.clock("tracking"):
+        return track_frame(
+            frame, source.features(frame.index, 0), predicted, loc.the_map, loc.points, config,
+            loc.recipe.global_match, seed=loc.recipe.seed,
+        )
+
+
+class _Lost:
+    """After ``after`` frames in a row that nothing localized, global matching runs on every
+    ``stride``-th frame only, until one localizes: failing frames must stay cheap. The frames
+    skipped are failed (stage ``lost``); the whole-mission stages still try them."""
+
+    def __init__(self, after: int, stride: int) -> None:
+        self.after, self.stride = after, stride
+        self.failed_in_row = 0
+
+    def skip(self) -> bool:
+        if self.after <= 0 or self.failed_in_row < self.after:
+            return False
+        return (self.failed_in_row - self.after) % self.stride != self.stride - 1
+
+    def update(self, state: FrameState) -> None:
+        self.failed_in_row = 0 if state.localized else self.failed_in_row + 1
+
+
+def finish_mission(
+    loc: Localizer,
+    phases: Sequence[GlobalPhase],
+    *,
+    mission: Path,
+    options: ReadOptions,
+    output: Path,
+    map_dir: Path,
+    copy_input: bool = False,
+    quiet: bool = False,
+    observer: Observer | None = None,
+    timings: Timings | None = None,
+) -> Localization:
+    """The whole-mission part after the per-frame ``phases`` (in time order): plane stage,
+    temporal matching, refinement, then the output MCAP (temp file + rename)."""
+    timings = timings if timings is not None else Timings()
+    for phase in phases:
+        timings.merge(phase.timings_s)
+    frames, states, source = merge_phases(phases)
+    if not frames:
+        raise LocalizationError("the mission recording has no camera frames", path=mission)
+    imu: list[ImuSample] = []
+    try:
+        with options.open(mission) as rec:
+            report: dict[str, Any] = {}
+            if loc.recipe.plane.mode != "off":
+                from logproc.localization.plane.phase import plane_inputs_for
+
+                feature_files = [p.feature_file for p in phases for _ in p.frames]
+                with timings.clock("plane"):
+                    plane = plane_inputs_for(frames, feature_files, rec)
+            else:
+                plane = None
+            timings.merge(sequential_phase(loc, frames, states, source, quiet=quiet, plane=plane, report=report))
+            if observer is not None and rec.detected().imu:
+                imu = list(rec.imu())
+            result = write_localization(
+                loc, frames, states, output, mission=mission, map_dir=map_dir, timings=timings,
+                copy_input=rec if copy_input else None, stages=report,
+            )
+    finally:
+        source.close()
+    if observer is not None:
+        observer.log_trajectory(result.results)
+        observer.log_stats(result.results)
+        if imu:
+            observer.log_imu(imu)
+    return result
+
+
+def sequential_phase(
+    loc: Localizer,
+    frames: Sequence[QueryFrame],
+    states: list[FrameState],
+    source: WindowedFeatures,
+    *,
+    quiet: bool = False,
+    plane: Any = None,
+    report: dict[str, Any] | None = None,
+) -> dict[str, float]:
+    """Plane stage (given its inputs), temporal matching and refinement over the whole
+    mission, in place on ``states``; ``report`` gets what the optional stages did."""
+    from logproc.localization.refine import refine
+    from logproc.localization.temporal import reinforce_anchors, temporal_match
+
+    timings = Timings()
+    recipe = loc.recipe
+    report = report if report is not None else {}
+    if recipe.plane.mode != "off" and plane is not None:
+        from logproc.localization.plane.phase import plane_phase
+
+        with timings.clock("plane"):
+            report["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet)
+    if recipe.temporal.enabled:
+        with timings.clock("temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
+            temporal_match(
+                frames, states, source, loc.the_map, loc.matcher, recipe.temporal, recipe.global_match,
+                map_frames=recipe.temporal.map_frames, seed=recipe.seed,
+                on_pass=lambda it, new, left: progress.advance(note=f"+{new}, {left} left"),
+            )
+            if recipe.temporal.reinforce_below > 0:
+                reinforced = reinforce_anchors(
+                    frames, states, source, loc.the_map, loc.matcher, recipe.temporal, recipe.global_match,
+                    seed=recipe.seed,
+                )
+                report["temporal"] = {"reinforced_anchors": reinforced}
+    if recipe.refine.enabled:
+        with timings.clock("refine"):
+            refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
+                   recipe.global_match, seed=recipe.seed)
+    return dict(timings.seconds)
+
+
+def merge_phases(phases: Sequence[GlobalPhase]) -> tuple[list[QueryFrame], list[FrameState], WindowedFeatures]:
+    """Concatenate per-chunk results (in time order) into one mission, renumbering frames.
+    The source opens the chunks' feature caches read-only: close it when done."""
+    frames: list[QueryFrame] = []
+    states: list[FrameState] = []
+    caches: dict[Path, FeatureCache] = {}
+    source = WindowedFeatures([])
+    for phase in phases:
+        if phase.feature_file not in caches:
+            caches[phase.feature_file] = source.own(FeatureCache(phase.feature_file, None, mode="r"))
+        for q, st in zip(phase.frames, phase.states, strict=True):
+            frames.append(dataclasses.replace(q, index=len(frames)))
+            states.append(st)
+            source.add(caches[phase.feature_file], q.name)
+    return frames, states, source
+
+
+def write_localization(
+    loc: Localizer,
+    frames: Sequence[QueryFrame],
+    states: list[FrameState],
+    output: Path,
+    *,
+    mission: Path,
+    map_dir: Path,
+    timings: Timings,
+    copy_input: Recording | None = None,
+    stages: Mapping[str, Any] | None = None,
+) -> Localization:
+    """Results per frame -> the output MCAP, with config, timings and what optional stages
+    did (``stages``: JSON-able per stage name)."""
+    from logproc.io import write_results
+
+    results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
+    counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
+    metadata = _output_metadata(loc.recipe, mission, map_dir, timings, len(frames), counts)
+    if stages:
+        metadata["logproc.stages"] = {k: json.dumps(v, sort_keys=True) for k, v in stages.items()}
+    with timings.clock("write"):
+        write_results(output, results, copy_input=copy_input, metadata=metadata)
+    return Localization(output, results, dict(timings.seconds), counts)
+
+
+def _output_metadata(
+    recipe: Recipe, mission: Path, map_dir: Path, timings: Timings, frames: int, counts: Mapping[str, int]
+) -> dict[str, dict[str, str]]:
+    return {
+        "logproc.config": {"recipe": json.dumps(recipe.to_dict(), sort_keys=True)},
+        "logproc.versions": versions(),
+        "logproc.inputs": {
+            "mission": str(mission),
+            "mission_sha256": content_digest(mission),
+            "map": str(map_dir),
+            "map_fingerprint": str(read_map_json(map_dir).get("fingerprint", "")),
+        },
+        "logproc.timings": {
+            "frames": str(frames),
+            **{f"{k}_s": f"{v:.4f}" for k, v in timings.seconds.items()},
+            **{f"{k}_s_per_frame": f"{v:.4f}" for k, v in timings.per_frame(frames).items()},
+        },
+        "logproc.counts": {k: str(v) for k, v in counts.items()},
+    }

@@ -1,0 +1,82 @@
+"""What localization carries per mission frame: its identity and its localization state.
+
+Features are not held here: stages ask a :class:`FeatureSource` (an HDF5 cache with a small
+LRU in front), so memory stays flat along a long mission.
+
+``FrameState.variant`` says which rotation variant of the frame's features its
+``link_keypoint`` indices refer to (see :mod:`logproc.localization.mission_features`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from logproc.frontend.features import Features
+from logproc.geometry import Camera, Pose
+from logproc.records import LocalizationResult, LocalizationStatus
+
+IntArray = NDArray[np.int64]
+
+
+class FeatureSource(Protocol):
+    """Features of mission frame ``index`` for rotation ``variant`` (degrees)."""
+
+    def features(self, index: int, variant: int) -> Features: ...
+
+
+@dataclass(frozen=True)
+class QueryFrame:
+    """A mission frame as localization sees it (no pixels)."""
+
+    index: int
+    name: str
+    stamp_ns: int
+    log_time_ns: int
+    frame_id: str
+    camera: Camera
+
+
+@dataclass
+class FrameState:
+    """Localization state of one mission frame.
+
+    ``link_keypoint`` (K,) keypoints of variant ``variant`` with a 3-D point: ``link_point``
+    (K,) indexes the map's points (>= 0) or the mission's own points (-1 - id, see refine);
+    ``link_xyz`` (K, 3) their coordinates, ``link_xy`` (K, 2) the keypoints' pixels. ``map_support`` counts inliers per map frame.
+    """
+
+    status: LocalizationStatus = LocalizationStatus.FAILED
+    stage: str = "none"
+    cam_from_world: Pose | None = None
+    num_inliers: int = 0
+    num_matches: int = 0
+    variant: int = 0
+    link_keypoint: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    link_point: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    link_xyz: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    link_xy: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    map_support: dict[int, int] = field(default_factory=dict)
+    #: best inlier count reached so far by a failed attempt (diagnostics only)
+    best_failed_inliers: int = 0
+
+    @property
+    def localized(self) -> bool:
+        return self.status is not LocalizationStatus.FAILED
+
+    def to_result(self, frame: QueryFrame) -> LocalizationResult:
+        pose = None if self.cam_from_world is None or not self.localized else self.cam_from_world.inverse()
+        return LocalizationResult(
+            frame_index=frame.index,
+            stamp_ns=frame.stamp_ns,
+            log_time_ns=frame.log_time_ns,
+            status=self.status if pose is not None else LocalizationStatus.FAILED,
+            num_inliers=self.num_inliers if pose is not None else self.best_failed_inliers,
+            num_matches=self.num_matches,
+            stage=self.stage,
+            world_from_cam=pose,
+            camera_frame_id=frame.frame_id,
+        )

@@ -1,1 +1,0 @@
-"""The pipeline stages: enhance, features, matching, retrieve, mapping, global match, temporal, refine."""

@@ -1,0 +1,49 @@
+"""Motion checks: where the localized neighbours put a frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from logproc.geometry import Pose
+from logproc.localization.motion import distance_to_localized, expected_position, jumps_away
+from logproc.localization.state import FrameState
+from logproc.records import LocalizationStatus
+
+
+def _states(centres: list[list[float] | None]) -> list[FrameState]:
+    out = []
+    for c in centres:
+        if c is None:
+            out.append(FrameState())
+        else:
+            world_from_cam = Pose(np.eye(3), np.asarray(c, dtype=np.float64))
+            out.append(FrameState(status=LocalizationStatus.ANCHOR, cam_from_world=world_from_cam.inverse()))
+    return out
+
+
+def test_expected_position_interpolates_between_and_extrapolates_beyond() -> None:
+    states = _states([[0, 0, 0], [0.1, 0, 0], None, None, [0.4, 0, 0], None])
+    centre, step = expected_position(2, states)  # type: ignore[misc]
+    np.testing.assert_allclose(centre, [0.2, 0, 0], atol=1e-12)
+    assert abs(step - 0.1) < 1e-12
+    centre, _ = expected_position(5, states)  # type: ignore[misc]
+    np.testing.assert_allclose(centre, [0.5, 0, 0], atol=1e-12)  # from frames 1 and 4
+    assert distance_to_localized(3, states) == 1 and distance_to_localized(2, states) == 1
+    assert expected_position(0, _states([[0, 0, 0], None])) is None
+
+
+def test_jumps_away_allows_steps_and_rejects_a_shifted_pose() -> None:
+    states = _states([[0, 0, 0], [0.1, 0, 0], None, [0.3, 0, 0]])
+    assert not jumps_away(2, states, np.array([0.2, 0.05, 0.0]), 4.0)
+    assert jumps_away(2, states, np.array([0.2, 0.5, 0.0]), 4.0)  # 5 steps off
+    # Farther from any localized frame, more slack: frame 5 is 2 frames beyond frame 3.
+    assert not jumps_away(5, states + _states([None, None]), np.array([0.5, 0.6, 0.0]), 4.0)
+    assert not jumps_away(1, _states([[0, 0, 0], None]), np.array([9.0, 9.0, 9.0]), 4.0)  # no prediction
+
+
+def test_checks_look_only_within_reach() -> None:
+    far = _states([[0, 0, 0], [0.1, 0, 0]] + [None] * 10 + [[1.2, 0, 0], [1.3, 0, 0]])
+    assert expected_position(7, far, reach=4) is None  # nothing localized within 4 frames
+    centre, _ = expected_position(7, far, reach=20)  # type: ignore[misc]
+    np.testing.assert_allclose(centre, [0.7, 0, 0], atol=1e-12)
+    assert distance_to_localized(7, far) == 5
