@@ -15,6 +15,7 @@ from typing import Protocol, cast
 
 from logproc import __version__
 from logproc.errors import LogprocError
+from logproc.files import LOCK_HINT, describe_os_error, lock_held
 
 
 class Subcommand(Protocol):
@@ -47,9 +48,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quiet", "-q", action="store_true", help="no progress output")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+def _common(parser: argparse.ArgumentParser, default: object = False) -> None:
+    parser.add_argument("--quiet", "-q", action="store_true", default=default, help="no progress output")
+    parser.add_argument("--debug", action="store_true", default=default, help="show tracebacks on errors")
 
 
 def build_parser(chosen: str | None = None) -> argparse.ArgumentParser:
@@ -64,7 +65,7 @@ def build_parser(chosen: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        _common(p)
+        _common(p, argparse.SUPPRESS)  # given before the command, the main parser's value stays
         p.set_defaults(_module=module)
         if name == chosen:
             _load(module).configure(p)
@@ -97,7 +98,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LogprocError as err:
         if args.debug:
             raise
+        if isinstance(err.__cause__, OSError) and lock_held(err.__cause__):
+            err.hint = LOCK_HINT
         print(f"logproc: error: {err.one_line()}", file=sys.stderr)
+        return 1
+    except OSError as err:  # disk full, permissions, ...: what no subsystem turned into its error
+        if args.debug:
+            raise
+        name, problem = describe_os_error(err)
+        print(f"logproc: error: {LogprocError(problem, path=name).one_line()}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("logproc: interrupted (caches keep finished work; rerun to resume)", file=sys.stderr)

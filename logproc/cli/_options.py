@@ -25,6 +25,7 @@ __all__ = [
     "add_recording_options",
     "add_viewer_arguments",
     "logger_from_args",
+    "recipe_file",
     "recipe_from",
     "recording_options",
 ]
@@ -69,6 +70,11 @@ def add_recipe_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--recipe", default="default", help=f"a preset ({', '.join(preset_names())}) or a TOML file"
     )
+
+
+def recipe_file(name: str | None) -> Path | None:
+    """The recipe's TOML file when ``name`` is one (an input to protect), else None (a preset)."""
+    return Path(name) if name and Path(name).is_file() else None
 
 
 def recipe_from(args: argparse.Namespace) -> Recipe:

@@ -46,6 +46,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.errors import EvalError
     from logproc.eval.bench import (
         collect_bench,
         expand_configurations,
@@ -54,8 +55,13 @@ def run(args: argparse.Namespace) -> int:
         write_results,
     )
     from logproc.eval.manifest import default_bench_dir, load_manifest
+    from logproc.files import check_outputs
 
     bench_dir = args.bench_dir or default_bench_dir()
+    out = Path(args.out)
+    check_outputs(
+        [bench_dir, args.recipes_dir], files=[out, out.with_suffix(".md")], folders=[args.work_dir], error=EvalError
+    )
     manifest = load_manifest(bench_dir)
     if args.list:
         print("configurations: gt, file:PATTERN, " + ", ".join(recipe_names(args.recipes_dir)))

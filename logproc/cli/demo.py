@@ -20,9 +20,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.cli._options import recipe_file
     from logproc.cli.localize import print_summary
     from logproc.errors import SynthError
     from logproc.eval.files import evaluate_files
+    from logproc.files import check_outputs
     from logproc.pipeline import build_map, localize
     from logproc.recipes import load_recipe
     from logproc.synth.mission import SynthConfig, simulate
@@ -33,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
         raise SynthError(f"--size must be WxH, got {args.size!r}") from err
     recipe = load_recipe(args.recipe)
     out: Path = args.out
+    check_outputs([recipe_file(args.recipe)], files=[args.rrd], folders=[out], error=SynthError)
 
     def say(text: str) -> None:
         if not args.quiet:

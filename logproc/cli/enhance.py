@@ -54,12 +54,16 @@ def enhanced_topic(camera_topic: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from logproc.errors import EnhanceError
+    from logproc.files import check_outputs
     from logproc.io.options import open_from_args
     from logproc.io.writer import RecordingFormat, RecordingWriter
     from logproc.models.enhancer import versions
     from logproc.progress import Progress
     from logproc.stages.enhance import EnhanceConfig, enhance_frames, make_enhancer
 
+    check_outputs(
+        [args.recording, args.model, args.calibration], files=[args.output], error=EnhanceError
+    )
     if args.threads:
         import torch
 
@@ -72,10 +76,6 @@ def run(args: argparse.Namespace) -> int:
             device=args.device,
         )
     )
-    if Path(args.output).resolve() == Path(args.recording).resolve():
-        raise EnhanceError(
-            "the output would overwrite the input", path=args.output, hint="choose another -o"
-        )
     with (
         open_from_args(args.recording, args) as frames_rec,
         open_from_args(args.recording, args) as copy_rec,

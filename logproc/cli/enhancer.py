@@ -13,6 +13,9 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from logproc.errors import EnhanceError
+from logproc.files import check_outputs
+
 if TYPE_CHECKING:
     from logproc.models.enhancer import Checkpoint
 
@@ -135,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
     from logproc.models.enhancer import EnhancerConfig, load_checkpoint
     from logproc.stages.enhance import TrainConfig, train_enhancer
 
+    check_outputs(args.recordings, files=[args.output], error=EnhanceError)
     if args.threads:
         import torch
 

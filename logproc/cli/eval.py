@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from logproc.errors import EvalError
+from logproc.files import check_outputs
 from logproc.geometry import NS_PER_S
 
 HELP = "score estimated poses against ground truth (recall, errors, APE/RPE, plots)"
@@ -61,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
     from logproc.eval.report import result_to_dict, to_markdown, write_json, write_markdown
     from logproc.eval.sources import load_estimate, load_ground_truth
 
+    check_outputs(
+        [args.est, args.gt], files=[args.json, args.markdown], folders=[args.plots], error=EvalError
+    )
     if args.t_max_diff < 0:
         raise EvalError(f"--t-max-diff must be >= 0, got {args.t_max_diff}")
     gt_case = thresholds_for_file(args.gt) if args.gt.is_file() else None

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from logproc.errors import RecordingError
+from logproc.files import check_outputs
 from logproc.io.options import add_recording_options, open_from_args
 from logproc.io.pose_files import POSE_FILE_FORMATS, write_poses
 
@@ -29,6 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_outputs([args.recording, args.calibration], files=[args.output], error=RecordingError)
     if args.topic is not None:
         args.pose_topic = args.topic
     with open_from_args(args.recording, args) as rec:

@@ -82,6 +82,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.files import check_outputs
     from logproc.io import open_recording
     from logproc.progress import Progress
     from logproc.stages.feature_cache import FeatureCache, default_name
@@ -90,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     config = extractor_config_from(args)
     stem = args.recording.name.split(".")[0] or "recording"
     output: Path = args.output or Path.cwd() / f"{stem}.features-{config.label}.h5"
+    check_outputs([args.recording], files=[output], error=FeatureError)
     extractor = make_extractor(config)
     counts: list[int] = []
     seconds = 0.0

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from logproc.errors import RecordingError
+from logproc.files import check_outputs
 from logproc.geometry import NS_PER_S
 from logproc.io.calibration import read_calibration
 from logproc.io.images import encode_compressed
@@ -77,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not files:
         raise RecordingError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in the folder", path=folder)
+    check_outputs([folder, *files, args.intrinsics, args.poses], files=[args.output], error=RecordingError)
     camera = read_calibration(args.intrinsics)
     poses: list[PoseSample] = read_tum(args.poses) if args.poses else []
     stamps = _stamps_from_names(files)

@@ -10,6 +10,7 @@ from logproc.cli._options import (
     add_recording_options,
     add_viewer_arguments,
     observer_from,
+    recipe_file,
     recipe_from,
     recording_options,
 )
@@ -30,8 +31,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.errors import LocalizationError
+    from logproc.files import check_outputs
     from logproc.pipeline import localize
 
+    check_outputs(
+        [args.mission, args.map, args.calibration, recipe_file(args.recipe)],
+        files=[args.output, args.rrd],
+        folders=[args.cache_dir or args.output.with_name(args.output.name + ".cache")],
+        error=LocalizationError,
+    )
     observer = observer_from(args, f"localize {args.mission.name}")
     try:
         loc = localize(

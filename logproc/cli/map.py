@@ -11,6 +11,7 @@ from logproc.cli._options import (
     add_recording_options,
     add_viewer_arguments,
     observer_from,
+    recipe_file,
     recipe_from,
     recording_options,
 )
@@ -34,8 +35,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.errors import MapError
+    from logproc.files import check_outputs
     from logproc.pipeline import build_map
 
+    check_outputs(
+        [args.recording, args.poses, args.calibration, recipe_file(args.recipe)],
+        files=[args.rrd],
+        folders=[args.output],
+        error=MapError,
+    )
     observer = observer_from(args, f"map {args.recording.name}")
     try:
         built = build_map(

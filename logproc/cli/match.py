@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
     recordings: Sequence[Path] = args.recordings
     if len(recordings) > 2:
         raise FeatureError(f"give one or two recordings, got {len(recordings)}")
+    files.check_outputs([*recordings, args.pairs], files=[args.json], error=FeatureError)
     if args.pairs:
         pairs = read_pairs(args.pairs)
     elif args.frames:

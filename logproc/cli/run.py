@@ -6,8 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from logproc.cli._options import add_recipe_option, add_viewer_arguments, observer_from
+from logproc.cli._options import add_recipe_option, add_viewer_arguments, observer_from, recipe_file
 from logproc.errors import RecipeError
+from logproc.files import check_outputs
 
 HELP = "map -> localize -> eval (-> viewer) for a map and a mission recording"
 
@@ -48,6 +49,12 @@ def run(args: argparse.Namespace) -> int:
         )
     gt = pick(args.gt, "ground_truth")
     work = args.work_dir or pick(None, "work_dir") or Path(f"run-{recipe.name}")
+    check_outputs(
+        [map_rec, mission, gt, args.poses, recipe_file(name)],
+        files=[work / "localized.mcap", args.rrd],
+        folders=[work, work / "map"],
+        error=RecipeError,
+    )
     work.mkdir(parents=True, exist_ok=True)
     observer = observer_from(args, f"run {recipe.name}")
     try:

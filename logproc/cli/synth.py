@@ -47,8 +47,10 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.files import check_outputs
     from logproc.synth.mission import SynthConfig, simulate
 
+    check_outputs([args.texture], folders=[args.out], error=SynthError)
     width, height = parse_size(args.size)
     config = SynthConfig(
         env=args.env,

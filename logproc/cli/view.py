@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from logproc.errors import VizError
+from logproc.files import check_outputs
 
 HELP = "show results (output MCAP, map, ground truth, IMU) in Rerun or save them as .rrd"
 
@@ -39,8 +40,9 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if value is not None and not Path(value).exists():
             raise VizError("no such file or directory", path=value)
-    if args.rrd is not None and Path(args.rrd).resolve() == results.resolve():
-        raise VizError("the .rrd would overwrite the input", path=args.rrd, hint="pick another --rrd path")
+    check_outputs(
+        [results, args.map_dir, args.gt, args.imu_from, args.images_from], files=[args.rrd], error=VizError
+    )
     logger = logger_from_args(args, recording_name=results.name)
     if logger is None:
         raise VizError(

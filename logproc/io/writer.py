@@ -20,7 +20,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc import __version__
+from logproc import __version__, files
 from logproc.errors import WriterError
 from logproc.geometry import Camera, Pose, split_stamp
 from logproc.io import _ros
@@ -49,6 +49,21 @@ def replace_path(src: Path, dst: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(src, dst)
+
+
+def _replaceable(path: Path, fmt: str) -> Path:
+    """Where the finished output goes (a symlink's target); refuses what must not be replaced:
+    devices, pipes, a folder (unless it is an empty folder or a ROS 2 bag, for ``bag2``)."""
+    target = files.output_target(path)
+    if not target.exists() or target.is_file():
+        return target
+    if target.is_dir():
+        if fmt == "bag2" and (not any(target.iterdir()) or (target / "metadata.yaml").is_file()):
+            return target
+        raise WriterError("the output is a folder", path=path, hint="give a file path that is not a folder")
+    raise WriterError(
+        "the output is not a regular file (a device or a pipe cannot hold a recording)", path=path
+    )
 
 
 class _McapSink:
@@ -135,6 +150,7 @@ class RecordingWriter:
         self.fmt: RecordingFormat = fmt
         if self.path.exists() and not overwrite:
             raise WriterError("output exists already", path=self.path, hint="pass overwrite=True")
+        self._target = _replaceable(self.path, fmt)
         if not self.path.parent.is_dir():
             raise WriterError(
                 "output folder does not exist", path=self.path, hint="create the folder first"
@@ -151,13 +167,13 @@ class RecordingWriter:
         self._mcap: _McapSink | None = None
         try:
             if fmt in ("mcap-ros2", "mcap-protobuf"):
-                self._tmp = temp_sibling(self.path)
+                self._tmp = temp_sibling(self._target)
                 profile = "ros2" if fmt == "mcap-ros2" else ""
                 self._mcap = _McapSink(self._tmp, profile, compression, chunk_size)
             elif fmt == "bag1":
                 from rosbags.rosbag1 import Writer as Bag1Writer
 
-                self._tmp = temp_sibling(self.path)
+                self._tmp = temp_sibling(self._target)
                 self._rosbag = Bag1Writer(self._tmp)
                 if compression == "lz4":
                     self._rosbag.set_compression(Bag1Writer.CompressionFormat.LZ4)
@@ -167,9 +183,9 @@ class RecordingWriter:
 
                 # The .db3 inside is named after its folder: build it under its final name in a
                 # temp parent, then move the folder.
-                self._tmp = temp_sibling(self.path)
+                self._tmp = temp_sibling(self._target)
                 self._tmp.mkdir()
-                self._rosbag = Bag2Writer(self._tmp / self.path.name, version=8)
+                self._rosbag = Bag2Writer(self._tmp / self._target.name, version=8)
                 self._rosbag.open()
         except OSError as err:
             raise WriterError(f"cannot create output: {err}", path=self.path) from err
@@ -200,16 +216,16 @@ class RecordingWriter:
         try:
             if self._mcap is not None:
                 self._mcap.finish()
-                replace_path(self._tmp, self.path)
+                replace_path(self._tmp, self._target)
             elif self.fmt == "bag1":
                 self._rosbag.close()
-                replace_path(self._tmp, self.path)
+                replace_path(self._tmp, self._target)
             else:
                 for name, data in self._bag_metadata.items():
                     for key, value in data.items():
                         self._rosbag.set_custom_data(f"{name}.{key}", value)
                 self._rosbag.close()
-                replace_path(self._tmp / self.path.name, self.path)
+                replace_path(self._tmp / self._target.name, self._target)
                 shutil.rmtree(self._tmp, ignore_errors=True)
         except Exception as err:
             self._remove_tmp()

@@ -19,7 +19,6 @@ Conventions used below:
 from __future__ import annotations
 
 import contextlib
-import os
 import re
 import uuid
 from collections.abc import Sequence
@@ -30,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc import __version__
+from logproc import __version__, files
 from logproc.errors import VizError
 from logproc.geometry import Camera, FloatArray, Pose
 from logproc.records import Frame, ImuSample, LocalizationResult, LocalizationStatus, PoseSample
@@ -561,7 +560,7 @@ class RerunLogger:
         except Exception as err:
             raise VizError(f"cannot finish the Rerun recording: {err}", path=self.rrd_path) from err
         if self._tmp_path is not None and self.rrd_path is not None:
-            os.replace(self._tmp_path, self.rrd_path)
+            files.install(self._tmp_path, self.rrd_path)  # a device or pipe is written, not replaced
 
     def abort(self) -> None:
         """Close without keeping a partial .rrd (after an error)."""
