@@ -7,16 +7,20 @@ Recording options come from :mod:`logproc.io.options` and viewer options from
 from __future__ import annotations
 
 import argparse
+import contextlib
+import sys
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from logproc.errors import RecordingError
+from logproc.errors import FeatureError, RecordingError
 from logproc.io.options import add_recording_options as _add_recording_options
 from logproc.io.pose_files import parse_seconds
 from logproc.recipes import Recipe, load_recipe, preset_names
 from logproc.viz.options import add_viewer_arguments, logger_from_args
 
 if TYPE_CHECKING:
+    from logproc.io.recording import Recording
     from logproc.pipeline import RecordingOptions
     from logproc.viz.log import RerunLogger
 
@@ -25,9 +29,11 @@ __all__ = [
     "add_recording_options",
     "add_viewer_arguments",
     "logger_from_args",
+    "name_frames_file",
     "recipe_file",
     "recipe_from",
     "recording_options",
+    "report_reads",
 ]
 
 
@@ -63,6 +69,7 @@ def recording_options(args: argparse.Namespace) -> RecordingOptions:
         every_nth=args.every_nth,
         max_rate_hz=args.max_rate,
         strict_stamps=bool(args.strict_stamps),
+        max_image_pixels=args.max_image_pixels,
     )
 
 
@@ -70,6 +77,33 @@ def add_recipe_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--recipe", default="default", help=f"a preset ({', '.join(preset_names())}) or a TOML file"
     )
+
+
+def report_reads(opened: Sequence[Recording], *, quiet: bool) -> dict[Path, int]:
+    """Print the read warnings of the recordings a command opened (each line once per file,
+    unless ``quiet``); return the camera frames each file dropped while being read."""
+    dropped: dict[Path, int] = {}
+    said: set[tuple[Path, str]] = set()
+    for rec in opened:
+        report = rec.report()
+        dropped[rec.path] = max(dropped.get(rec.path, 0), report.frames_dropped())
+        for line in report.warnings():
+            if (rec.path, line) not in said and not quiet:
+                print(f"logproc: warning: {rec.path}: {line}", file=sys.stderr)
+            said.add((rec.path, line))
+    return dropped
+
+
+@contextlib.contextmanager
+def name_frames_file(recording: Path) -> Iterator[None]:
+    """A feature error about a frame that names no file is about ``recording``'s frames (the
+    only images these commands extract features from): name it."""
+    try:
+        yield
+    except FeatureError as err:
+        if err.path is None:
+            err.path = str(recording)
+        raise
 
 
 def recipe_file(name: str | None) -> Path | None:

@@ -9,11 +9,14 @@ from logproc.cli._options import (
     add_recipe_option,
     add_recording_options,
     add_viewer_arguments,
+    name_frames_file,
     observer_from,
     recipe_file,
     recipe_from,
     recording_options,
+    report_reads,
 )
+from logproc.io.recording import watch_recordings
 
 HELP = "localize every camera frame of a mission recording against a map; write the output MCAP"
 
@@ -43,24 +46,31 @@ def run(args: argparse.Namespace) -> int:
     )
     observer = observer_from(args, f"localize {args.mission.name}")
     try:
-        loc = localize(
-            args.mission, args.map, args.output, recipe_from(args), recording_options(args),
-            copy_input=args.copy_input, cache_dir=args.cache_dir, overwrite=args.overwrite,
-            quiet=args.quiet, observer=observer,
-        )
+        with watch_recordings() as opened, name_frames_file(args.mission):
+            loc = localize(
+                args.mission, args.map, args.output, recipe_from(args), recording_options(args),
+                copy_input=args.copy_input, cache_dir=args.cache_dir, overwrite=args.overwrite,
+                quiet=args.quiet, observer=observer,
+            )
     finally:
         if observer is not None:
             observer.close()
-    print_summary(loc)
+    dropped = report_reads(opened, quiet=args.quiet)
+    print_summary(loc, dropped=sum(dropped.values()))
     return 0
 
 
-def print_summary(loc: object) -> None:
+def print_summary(loc: object, *, dropped: int = 0) -> None:
+    """The result line; ``dropped``: frames the reader could not hand out (counted as not
+    localized)."""
     from logproc.pipeline import Localization
 
     assert isinstance(loc, Localization)
     n = max(1, loc.num_frames)
     counts = ", ".join(f"{k} {v}" for k, v in loc.counts.items())
-    print(f"localized {loc.num_frames - loc.counts.get('failed', 0)}/{loc.num_frames} frames ({counts}) -> {loc.output}")
+    if dropped:
+        counts += f"; dropped while reading {dropped}"
+    total = loc.num_frames + dropped
+    print(f"localized {loc.num_frames - loc.counts.get('failed', 0)}/{total} frames ({counts}) -> {loc.output}")
     stages = ", ".join(f"{k} {v / n:.3f}" for k, v in loc.timings_s.items())
     print(f"  seconds per frame: {stages}; total {sum(loc.timings_s.values()) / n:.3f}")

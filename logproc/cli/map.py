@@ -10,11 +10,14 @@ from logproc.cli._options import (
     add_recipe_option,
     add_recording_options,
     add_viewer_arguments,
+    name_frames_file,
     observer_from,
     recipe_file,
     recipe_from,
     recording_options,
+    report_reads,
 )
+from logproc.io.recording import watch_recordings
 
 HELP = "build a map (3-D points, features, retrieval) from a posed mapping recording"
 
@@ -47,16 +50,19 @@ def run(args: argparse.Namespace) -> int:
     )
     observer = observer_from(args, f"map {args.recording.name}")
     try:
-        built = build_map(
-            args.recording, args.output, recipe_from(args), recording_options(args),
-            overwrite=args.overwrite, quiet=args.quiet, observer=observer, sfm=args.sfm,
-        )
+        with watch_recordings() as opened, name_frames_file(args.recording):
+            built = build_map(
+                args.recording, args.output, recipe_from(args), recording_options(args),
+                overwrite=args.overwrite, quiet=args.quiet, observer=observer, sfm=args.sfm,
+            )
     finally:
         if observer is not None:
             observer.close()
+    dropped = sum(report_reads(opened, quiet=args.quiet).values())
     s = built.statistics
     state = "reused (same inputs and config)" if built.reused else "built"
-    print(f"map {state}: {args.output}")
+    lost = f" ({dropped} frames dropped while reading the recording)" if dropped else ""
+    print(f"map {state}: {args.output}{lost}")
     print(
         f"  frames {s.num_frames}, points {s.num_points}, mean track length {s.mean_track_length:.2f}, "
         f"mean reprojection error {s.mean_reprojection_error_px:.3f} px"

@@ -6,9 +6,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from logproc.cli._options import add_recipe_option, add_viewer_arguments, observer_from, recipe_file
+from logproc.cli._options import (
+    add_recipe_option,
+    add_viewer_arguments,
+    observer_from,
+    recipe_file,
+    report_reads,
+)
 from logproc.errors import RecipeError
 from logproc.files import check_outputs
+from logproc.io.recording import watch_recordings
 
 HELP = "map -> localize -> eval (-> viewer) for a map and a mission recording"
 
@@ -58,23 +65,27 @@ def run(args: argparse.Namespace) -> int:
     work.mkdir(parents=True, exist_ok=True)
     observer = observer_from(args, f"run {recipe.name}")
     try:
-        built = build_map(
-            map_rec, work / "map", recipe, RecordingOptions(pose_file=args.poses),
-            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
-        )
+        with watch_recordings() as opened:
+            built = build_map(
+                map_rec, work / "map", recipe, RecordingOptions(pose_file=args.poses),
+                overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+            )
+        map_dropped = sum(report_reads(opened, quiet=args.quiet).values())
         s = built.statistics
-        print(f"map: {s.num_frames} frames, {s.num_points} points, reprojection error {s.mean_reprojection_error_px:.3f} px")
-        loc = localize(
-            mission, work / "map", work / "localized.mcap", recipe, copy_input=args.copy_input,
-            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
-        )
+        lost = f", {map_dropped} frames dropped while reading" if map_dropped else ""
+        print(f"map: {s.num_frames} frames, {s.num_points} points, reprojection error {s.mean_reprojection_error_px:.3f} px{lost}")
+        with watch_recordings() as opened:
+            loc = localize(
+                mission, work / "map", work / "localized.mcap", recipe, copy_input=args.copy_input,
+                overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+            )
     finally:
         if observer is not None:
             observer.close()
     from logproc.cli.localize import print_summary
     from logproc.eval.files import evaluate_files
 
-    print_summary(loc)
+    print_summary(loc, dropped=sum(report_reads(opened, quiet=args.quiet).values()))
     if gt is not None:
         sys.stdout.write(evaluate_files(loc.output, gt, work))
     return 0

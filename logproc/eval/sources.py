@@ -65,9 +65,12 @@ def load_estimate(path: Path, *, topic: str = CAMERA_POSE_TOPIC) -> Source:
 def load_ground_truth(path: Path, *, topic: str | None = None) -> Source:
     """Ground truth: a TUM file, or a pose topic of a recording (``topic``; None: the reader's pick)."""
     path = _existing(Path(path), "ground truth")
-    if is_pose_file(path):
-        return Source(path, "tum", Trajectory.from_pose_samples(read_tum(path)), None, None)
-    samples = read_recording_poses(path, topic)
+    tum = is_pose_file(path)
+    samples = read_tum(path) if tum else read_recording_poses(path, topic)
+    if not samples:
+        raise EvalError("the ground truth has no poses", path=path, hint="check the GT file or --gt-topic")
+    if tum:
+        return Source(path, "tum", Trajectory.from_pose_samples(samples), None, None)
     return Source(path, "recording", Trajectory.from_pose_samples(samples), None, topic)
 
 
@@ -99,7 +102,8 @@ def read_recording_poses(path: Path, topic: str | None) -> list[PoseSample]:
     from logproc.io import open_recording
 
     try:
-        return list(open_recording(path, pose_topic=topic).poses())
+        with open_recording(path, pose_topic=topic) as rec:
+            return list(rec.poses())
     except RecordingError:
         raise
     except LogprocError as err:

@@ -78,6 +78,20 @@ class BagSource:
     def message_count(self) -> int:
         return int(sum(c.msgcount for c in self._conns))
 
+    def expected_count(self, channel_ids: set[int]) -> int | None:
+        return int(sum(c.msgcount for c, ch in zip(self._conns, self._channels, strict=True) if ch.id in channel_ids))
+
+    def _guarded(self, messages: Iterator[tuple[Any, int, bytes]]) -> Iterator[tuple[Any, int, bytes]]:
+        """The reader's messages until it fails on damaged data: the failure is counted (what
+        was not read shows as missing against the index) instead of ending the run."""
+        try:
+            yield from messages
+        except Exception as err:  # rosbags raises many kinds on damaged data
+            note = f"reading stopped at damaged data ({type(err).__name__}: {err})"
+            if note not in self.report.notes:  # the same damage met by another pass
+                self.report.read_errors += 1
+                self.report.notes.append(note)
+
     def topic_stats(self) -> dict[int, tuple[int, int | None, int | None]]:
         if self._stats is not None:
             return self._stats
@@ -97,7 +111,7 @@ class BagSource:
             firsts: dict[int, int] = {}
             lasts: dict[int, int] = {}
             counts: dict[int, int] = {}
-            for conn, timestamp, _raw in self._reader.messages():
+            for conn, timestamp, _raw in self._guarded(self._reader.messages()):
                 cid = self._by_conn[id(conn)].id
                 counts[cid] = counts.get(cid, 0) + 1
                 firsts.setdefault(cid, timestamp)
@@ -121,10 +135,13 @@ class BagSource:
         )
         if channel_ids is not None and not conns:
             return
-        for conn, timestamp, raw in self._reader.messages(
-            connections=conns, start=start_ns, stop=end_ns
-        ):
-            yield RawMessage(self._by_conn[id(conn)], bytes(raw), timestamp, timestamp, 0)
+        messages = self._reader.messages(connections=conns, start=start_ns, stop=end_ns)
+        for conn, timestamp, raw in self._guarded(messages):
+            channel = self._by_conn.get(id(conn))
+            if channel is None:
+                self.report.corrupt_messages += 1
+                continue
+            yield RawMessage(channel, bytes(raw), timestamp, timestamp, 0)
 
     def decoder(self, channel: ChannelInfo) -> Callable[[bytes], Any]:
         store = self._reader.typestore

@@ -88,41 +88,83 @@ class DetectedTopics:
     imu_candidates: list[str]
 
 
+class DroppedFrame(NamedTuple):
+    """A camera frame the reader could not hand out: its stamps where known, and why."""
+
+    stamp_ns: int | None  # header stamp (None when the message could not be parsed)
+    log_time_ns: int | None  # None when only the count of a loss is known
+    reason: str
+
+
 @dataclass
 class ReadReport:
     """What went wrong while reading, counted (never silently dropped).
 
     ``lost_messages`` is exact for corrupt chunks of an indexed MCAP and an estimate from the
-    average message size for a truncated one (``lost_estimated``).
+    average message size for a truncated one (``lost_estimated``). Camera frames that were
+    skipped are listed one by one in ``dropped`` (with their stamps where known); frames known
+    to be lost only by count (missing from an index, inside an unindexed bad chunk) are in
+    ``lost_frames``. :meth:`frames_dropped` is the sum.
     """
 
     truncated: bool = False
     truncation_note: str = ""
+    damaged: bool = False  # the file is unreadable past a damaged record (not cut short)
     recovered_messages: int = 0
     lost_messages: int = 0
     lost_estimated: bool = False
     corrupt_chunks: int = 0
+    crc_errors: int = 0
+    summary_damaged: bool = False
     corrupt_frames: int = 0
     corrupt_messages: int = 0
     decimated_frames: int = 0
     duplicate_stamps: dict[str, int] = field(default_factory=dict)
     out_of_order_stamps: dict[str, int] = field(default_factory=dict)
+    zero_stamps: dict[str, int] = field(default_factory=dict)
     frame_size_mismatch: int = 0
+    read_errors: int = 0
+    dropped: list[DroppedFrame] = field(default_factory=list)
+    lost_frames: int = 0
+    #: channel id -> log_time of each message lost with a corrupt chunk (from its index)
+    lost_log_times: dict[int, list[int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+
+    def frames_dropped(self) -> int:
+        """Camera frames lost or skipped while reading (decimation not counted)."""
+        return len(self.dropped) + self.lost_frames
+
+    def has_losses(self) -> bool:
+        """Anything read was lost or skipped (what a caller must not keep quiet about)."""
+        return bool(
+            self.truncated
+            or self.damaged
+            or self.lost_messages
+            or self.corrupt_chunks
+            or self.corrupt_frames
+            or self.corrupt_messages
+            or self.read_errors
+            or self.duplicate_stamps
+            or self.frames_dropped()
+        )
 
     def warnings(self) -> list[str]:
         """One line per problem, for the CLI."""
         out: list[str] = []
         if self.truncated:
             approx = "~" if self.lost_estimated else ""
+            what = "damaged recording" if self.damaged else "truncated recording"
             out.append(
-                f"truncated recording: read {self.recovered_messages} messages, "
+                f"{what}: read {self.recovered_messages} messages, "
                 f"{approx}{self.lost_messages} lost ({self.truncation_note})"
             )
-        elif self.lost_messages:
+        elif self.lost_messages or self.corrupt_chunks:
+            crc = f", {self.crc_errors} failing their CRC" if self.crc_errors else ""
             out.append(
-                f"{self.corrupt_chunks} corrupt chunk(s): {self.lost_messages} messages lost"
+                f"{self.corrupt_chunks} corrupt chunk(s){crc}: {self.lost_messages} messages lost"
             )
+        if self.summary_damaged:
+            out.append("the summary section fails its CRC: read by a linear scan instead")
         if self.corrupt_frames:
             out.append(f"{self.corrupt_frames} corrupt image payload(s) skipped")
         if self.corrupt_messages:
@@ -131,8 +173,14 @@ class ReadReport:
             out.append(f"{topic}: {n} message(s) with a duplicate header stamp skipped")
         for topic, n in sorted(self.out_of_order_stamps.items()):
             out.append(f"{topic}: {n} header stamp(s) earlier than the previous one (kept)")
+        for topic, n in sorted(self.zero_stamps.items()):
+            out.append(f"{topic}: {n} message(s) with a zero header stamp (kept)")
         if self.frame_size_mismatch:
             out.append(f"{self.frame_size_mismatch} frame(s) differ in size from the intrinsics")
+        if self.lost_frames:
+            out.append(f"{self.lost_frames} camera frame(s) the container lists were never read")
+        if self.read_errors:
+            out.append(f"reading stopped early at {self.read_errors} read error(s)")
         out.extend(self.notes)
         return out
 
@@ -151,6 +199,11 @@ class Source(Protocol):
         ...
 
     def message_count(self) -> int: ...
+
+    def expected_count(self, channel_ids: set[int]) -> int | None:
+        """How many messages of these channels the container's index or statistics declare
+        (None when it has none): what a full read must account for."""
+        ...
 
     def messages(
         self,

@@ -23,6 +23,7 @@ from logproc import files
 from logproc.errors import GeometryError, RecordingError
 from logproc.geometry import Camera
 from logproc.io.decode import camera_from_fields
+from logproc.io.pose_files import read_text_file
 
 CALIBRATION_HINT = (
     "give a YAML file in the ROS camera_info format: image_width, image_height, "
@@ -48,10 +49,9 @@ def _matrix(doc: dict[str, Any], key: str, n: int, path: Path) -> list[float]:
 def read_calibration(path: str | Path) -> Camera:
     """A Camera from a ROS camera_info YAML file. RecordingError naming the file if invalid."""
     path = Path(path)
+    text = read_text_file(path, "calibration file")
     try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as err:
-        raise RecordingError(f"cannot read calibration file: {err.strerror}", path=path) from err
+        doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""

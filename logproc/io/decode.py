@@ -24,8 +24,11 @@ from logproc.geometry import Camera, Pose
 from logproc.io._ros import pose_from_ros, stamp_ns_of
 from logproc.io.base import ChannelInfo
 from logproc.io.images import (
+    MAX_IMAGE_PIXELS,
     Image,
     ImageDecodeError,
+    ImageTooLargeError,
+    UnknownEncodingError,
     decode_compressed,
     decode_raw,
 )
@@ -246,13 +249,18 @@ def image_fast_path(
 
 
 def split_image(
-    channel: ChannelInfo, data: bytes, decoder: Decoder
+    channel: ChannelInfo,
+    data: bytes,
+    decoder: Decoder,
+    *,
+    max_pixels: int | None = MAX_IMAGE_PIXELS,
 ) -> tuple[int, str, Callable[[], Image]]:
     """(stamp_ns, frame_id, pixels) of an image message; ``pixels()`` decodes the image.
 
     Splitting lets a reader decide on decimation from the stamp before paying for decoding.
     Raises CorruptMessageError when the message cannot be parsed; ``pixels()`` raises
-    ImageDecodeError for a corrupt payload and UnknownEncodingError for an unknown encoding.
+    ImageDecodeError for a corrupt payload, UnknownEncodingError for an unknown encoding and
+    ImageTooLargeError for an image over ``max_pixels``.
     """
     fast = image_fast_path(channel)
     if fast is not None:
@@ -260,24 +268,33 @@ def split_image(
             stamp, frame_id, fmt, payload = fast(data)
         except (struct.error, UnicodeDecodeError, IndexError, ImageDecodeError) as err:
             raise CorruptMessageError(f"cannot parse CompressedImage: {err}") from err
-        return stamp, frame_id, lambda: decode_compressed(payload, fmt)
+        return stamp, frame_id, lambda: decode_compressed(payload, fmt, max_pixels=max_pixels)
     try:
         msg = decoder(data)
         stamp, frame_id = _stamp_and_frame(msg)
     except Exception as err:
         raise CorruptMessageError(f"cannot decode {channel.msgtype}: {err}") from err
-    if IMAGE_TYPES.get(channel.msgtype) == "compressed":
-        return stamp, frame_id, lambda: decode_compressed(_bytes_of(msg.data), str(msg.format))
+    compressed = IMAGE_TYPES.get(channel.msgtype) == "compressed"
 
     def pixels() -> Image:
-        return decode_raw(
-            _bytes_of(msg.data),
-            int(msg.height),
-            int(msg.width),
-            str(msg.encoding),
-            int(msg.step),
-            is_bigendian=bool(getattr(msg, "is_bigendian", False)),
-        )
+        try:
+            if compressed:
+                return decode_compressed(
+                    _bytes_of(msg.data), str(msg.format), max_pixels=max_pixels
+                )
+            return decode_raw(
+                _bytes_of(msg.data),
+                int(msg.height),
+                int(msg.width),
+                str(msg.encoding),
+                int(msg.step),
+                is_bigendian=bool(getattr(msg, "is_bigendian", False)),
+                max_pixels=max_pixels,
+            )
+        except (ImageDecodeError, UnknownEncodingError, ImageTooLargeError):
+            raise
+        except (AttributeError, TypeError, ValueError, OverflowError) as err:  # damaged fields
+            raise ImageDecodeError(f"{channel.msgtype} with unusable fields: {err}") from err
 
     return stamp, frame_id, pixels
 

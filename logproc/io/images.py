@@ -6,6 +6,7 @@ logproc carries images as uint8 (H, W) mono or (H, W, 3) RGB. Raw encodings are 
 
 from __future__ import annotations
 
+import zlib
 from typing import Any
 
 import cv2
@@ -21,6 +22,27 @@ class ImageDecodeError(ValueError):
 
 class UnknownEncodingError(ValueError):
     """The encoding is not one logproc can decode."""
+
+
+class ImageTooLargeError(ValueError):
+    """The image is larger than the pixel limit (refused before its pixels are allocated)."""
+
+    def __init__(self, width: int, height: int, limit: int) -> None:
+        super().__init__(
+            f"image is {width}x{height} ({width * height / 1e6:.1f} megapixels), over the "
+            f"limit of {limit / 1e6:g} megapixels"
+        )
+        self.width, self.height, self.limit = width, height, limit
+
+
+#: The default limit on decoded image size (pixels): far above any camera, far below what
+#: a forged header could make the decoder allocate.
+MAX_IMAGE_PIXELS = 100_000_000
+
+
+def _check_pixels(width: int, height: int, max_pixels: int | None) -> None:
+    if max_pixels is not None and width * height > max_pixels:
+        raise ImageTooLargeError(width, height, max_pixels)
 
 
 #: Bayer pattern -> OpenCV demosaicing code to RGB. OpenCV names the pattern by the second row,
@@ -68,11 +90,13 @@ def decode_raw(
     step: int,
     *,
     is_bigendian: bool = False,
+    max_pixels: int | None = MAX_IMAGE_PIXELS,
 ) -> Image:
     """A raw image buffer -> uint8 (H, W) or (H, W, 3) RGB.
 
-    Raises UnknownEncodingError for an encoding not in :data:`RAW_ENCODINGS`, and
-    ImageDecodeError when the buffer is too small for ``height * step``.
+    Raises UnknownEncodingError for an encoding not in :data:`RAW_ENCODINGS`,
+    ImageDecodeError when the buffer is too small for ``height * step``, and
+    ImageTooLargeError over ``max_pixels``.
     """
     enc = encoding.strip()
     if enc not in RAW_ENCODINGS:
@@ -84,6 +108,7 @@ def decode_raw(
                 f"unknown raw image encoding {encoding!r} (supported: {', '.join(RAW_ENCODINGS)})"
             )
     channels, depth = RAW_ENCODINGS[enc]
+    _check_pixels(width, height, max_pixels)
     row_bytes = width * channels * depth
     step = step or row_bytes
     buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data
@@ -99,13 +124,16 @@ def decode_raw(
         pixels = (wide >> 8).astype(np.uint8)
     else:
         pixels = rows
-    if enc.startswith("bayer_"):
-        mosaic = np.ascontiguousarray(pixels.reshape(height, width))
-        return np.asarray(cv2.cvtColor(mosaic, _BAYER_TO_RGB[enc[6:10]]), dtype=np.uint8)
-    if channels == 2:
-        packed = np.ascontiguousarray(pixels.reshape(height, width, 2))
-        code = cv2.COLOR_YUV2RGB_UYVY if enc in ("yuv422", "uyvy") else cv2.COLOR_YUV2RGB_YUY2
-        return np.asarray(cv2.cvtColor(packed, code), dtype=np.uint8)
+    try:
+        if enc.startswith("bayer_"):
+            mosaic = np.ascontiguousarray(pixels.reshape(height, width))
+            return np.asarray(cv2.cvtColor(mosaic, _BAYER_TO_RGB[enc[6:10]]), dtype=np.uint8)
+        if channels == 2:
+            packed = np.ascontiguousarray(pixels.reshape(height, width, 2))
+            code = cv2.COLOR_YUV2RGB_UYVY if enc in ("yuv422", "uyvy") else cv2.COLOR_YUV2RGB_YUY2
+            return np.asarray(cv2.cvtColor(packed, code), dtype=np.uint8)
+    except cv2.error as err:  # e.g. an odd width for a 4:2:2 or Bayer layout
+        raise ImageDecodeError(f"{enc} image {width}x{height} cannot be converted: {err.msg}") from err
     if channels == 1:
         return np.ascontiguousarray(pixels.reshape(height, width))
     img = pixels.reshape(height, width, channels)
@@ -200,44 +228,78 @@ def compressed_kind(fmt: str, data: bytes | memoryview | NDArray[Any]) -> str:
     )
 
 
-def _jpeg_components(data: bytes | memoryview | NDArray[Any]) -> int:
-    """Number of colour components from the JPEG start-of-frame segment (0 if not found)."""
+def _jpeg_header(data: bytes | memoryview | NDArray[Any]) -> tuple[int, int, int] | None:
+    """(width, height, colour components) from the JPEG start-of-frame segment, or None."""
     n = len(data)
     i = 2
     while i + 9 < n:
         if data[i] != 0xFF:
-            return 0
+            return None
         marker = data[i + 1]
         if marker == 0xFF:  # fill byte
             i += 1
             continue
         length = (data[i + 2] << 8) | data[i + 3]
         if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-            return int(data[i + 9])
+            height = (data[i + 5] << 8) | data[i + 6]
+            width = (data[i + 7] << 8) | data[i + 8]
+            return width, height, int(data[i + 9])
         i += 2 + length
-    return 0
+    return None
 
 
-def decode_compressed(data: bytes | memoryview | NDArray[Any], fmt: str = "") -> Image:
+def _jpeg_components(data: bytes | memoryview | NDArray[Any]) -> int:
+    """Number of colour components from the JPEG start-of-frame segment (0 if not found)."""
+    header = _jpeg_header(data)
+    return 0 if header is None else header[2]
+
+
+def _png_size(data: bytes | memoryview) -> tuple[int, int]:
+    """(width, height) from the PNG IHDR chunk; ImageDecodeError when it is damaged."""
+    head = bytes(data[:33])
+    if len(head) < 33 or head[12:16] != b"IHDR":
+        raise ImageDecodeError(f"corrupt png payload: no IHDR chunk ({len(data)} bytes)")
+    if zlib.crc32(head[12:29]) != int.from_bytes(head[29:33], "big"):
+        raise ImageDecodeError("corrupt png payload: its IHDR chunk fails its CRC")
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def decode_compressed(
+    data: bytes | memoryview | NDArray[Any],
+    fmt: str = "",
+    *,
+    max_pixels: int | None = MAX_IMAGE_PIXELS,
+) -> Image:
     """JPEG/PNG (or another OpenCV-readable) bytes -> uint8 (H, W) or (H, W, 3) RGB.
 
     Mono JPEGs stay (H, W); colour decodes straight to RGB (no extra conversion pass).
-    Raises ImageDecodeError when OpenCV cannot decode the bytes.
+    Raises ImageDecodeError when OpenCV cannot decode the bytes (an empty payload too), and
+    ImageTooLargeError when the header declares more than ``max_pixels`` (JPEG and PNG are
+    refused before decoding).
     """
     if isinstance(data, np.ndarray):
         # Index as Python ints (uint8 scalars would overflow in the JPEG header parse).
         data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1).tobytes()
+    if len(data) == 0:
+        raise ImageDecodeError("empty image payload (0 bytes)")
     kind = compressed_kind(fmt, data)
     buf = np.frombuffer(data, dtype=np.uint8)
     if kind == "jpeg":
-        flag = cv2.IMREAD_GRAYSCALE if _jpeg_components(data) == 1 else cv2.IMREAD_COLOR_RGB
-        jpeg = cv2.imdecode(buf, flag)
+        header = _jpeg_header(data)
+        if header is not None:
+            _check_pixels(header[0], header[1], max_pixels)
+        flag = cv2.IMREAD_GRAYSCALE if header is not None and header[2] == 1 else cv2.IMREAD_COLOR_RGB
+        jpeg = _imdecode(buf, flag)
         if jpeg is None:
             raise ImageDecodeError(f"corrupt JPEG payload ({len(data)} bytes)")
+        _check_pixels(jpeg.shape[1], jpeg.shape[0], max_pixels)
         return np.asarray(jpeg, dtype=np.uint8)
-    decoded = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    if kind == "png":
+        _check_pixels(*_png_size(data), max_pixels)
+    decoded = _imdecode(buf, cv2.IMREAD_UNCHANGED)
     if decoded is None:
         raise ImageDecodeError(f"corrupt {kind} image payload ({len(data)} bytes)")
+    _check_pixels(decoded.shape[1], decoded.shape[0], max_pixels)
     img: NDArray[Any] = np.asarray(decoded)
     if img.dtype == np.uint16:
         img = (img.astype(np.uint16) >> 8).astype(np.uint8)
@@ -247,6 +309,14 @@ def decode_compressed(data: bytes | memoryview | NDArray[Any], fmt: str = "") ->
         code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
         img = np.asarray(cv2.cvtColor(img, code))
     return np.asarray(img, dtype=np.uint8)
+
+
+def _imdecode(buf: NDArray[np.uint8], flag: int) -> NDArray[Any] | None:
+    try:
+        out = cv2.imdecode(buf, flag)
+    except cv2.error as err:
+        raise ImageDecodeError(f"OpenCV cannot decode the payload: {err.msg}") from err
+    return None if out is None else np.asarray(out)
 
 
 def _check_image(image: Image) -> Image:

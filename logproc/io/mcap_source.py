@@ -99,10 +99,9 @@ class McapSource:
 
     kind = "mcap"
 
-    def __init__(self, path: Path, *, validate_crcs: bool = False) -> None:
+    def __init__(self, path: Path, *, validate_crcs: bool = True) -> None:
         self.path = path
-        # Off by default, as in the mcap library's readers: checking costs ~5 % of a JPEG
-        # stream's decode time; corrupt image payloads are caught by decoding anyway.
+        # On by default: a bit flip in a chunk decodes as a clean, wrong image otherwise.
         self.validate_crcs = validate_crcs
         self.report = ReadReport()
         self._file: IO[bytes] = path.open("rb")
@@ -115,6 +114,8 @@ class McapSource:
         self._metadata: dict[str, dict[str, str]] = {}
         self._metadata_offsets: list[int] = []
         self._top_level_messages = False
+        self._bad_chunks: set[int] = set()
+        self._scanned = False
         self.profile = ""
         self.library = ""
         self._decoders: dict[int, Callable[[bytes], Any]] = {}
@@ -130,6 +131,9 @@ class McapSource:
     # -- opening --------------------------------------------------------------------------
 
     def _read_at(self, offset: int, n: int) -> bytes:
+        n = min(n, self._size - offset)  # a damaged length must not allocate past the file
+        if n <= 0 or offset < 0:
+            return b""
         self._file.seek(offset)
         return self._file.read(n)
 
@@ -160,14 +164,29 @@ class McapSource:
         footer_len = 1 + 8 + 8 + 8 + 4
         if self._size < 8 + footer_len + 8:
             return False
-        tail = self._read_at(self._size - footer_len - 8, footer_len + 8)
+        footer_at = self._size - footer_len - 8
+        tail = self._read_at(footer_at, footer_len + 8)
         if tail[-8:] != MAGIC or tail[0] != _OP_FOOTER:
             return False
-        summary_start, _summary_offset_start, _crc = struct.unpack_from("<QQI", tail, 9)
+        summary_start, _summary_offset_start, crc = struct.unpack_from("<QQI", tail, 9)
         if summary_start == 0:
             return False  # no summary: scan (the file is complete, nothing is lost)
-        summary = self._read_at(summary_start, self._size - footer_len - 8 - summary_start)
-        buf = memoryview(summary)
+        if not 8 <= summary_start <= footer_at:
+            self.report.summary_damaged = True
+            return False
+        summary = self._read_at(summary_start, footer_at - summary_start)
+        if crc and zlib.crc32(tail[:1 + 8 + 8 + 8], zlib.crc32(summary)) != crc:
+            self.report.summary_damaged = True
+            return False
+        try:
+            return self._parse_summary(memoryview(summary))
+        except (struct.error, ValueError, UnicodeDecodeError):
+            self.report.summary_damaged = True
+            self._schemas, self._channels, self._chunks = {}, {}, []
+            self._metadata_offsets = []
+            return False
+
+    def _parse_summary(self, buf: memoryview) -> bool:
         off = 0
         counts: dict[int, int] | None = None
         while off + 9 <= len(buf):
@@ -257,6 +276,7 @@ class McapSource:
 
     def _scan(self) -> None:
         """Walk the data section record by record; note chunks, channels, metadata, losses."""
+        self._scanned = True
         counts: dict[int, int] = {}
         firsts: dict[int, int] = {}
         lasts: dict[int, int] = {}
@@ -266,6 +286,7 @@ class McapSource:
         note = ""
         lost = 0
         off = 8
+        damaged = False
         # Skip the header record.
         while True:
             raw = self._read_at(off, 9)
@@ -276,6 +297,10 @@ class McapSource:
             body_off = off + 9
             if opcode in (_OP_DATA_END, _OP_FOOTER) or opcode == 0x08 or opcode == 0x0B:
                 complete = True
+                break
+            if opcode == 0 or 0x10 < opcode < 0x80:  # not an MCAP opcode (0x80-0xFF are private)
+                note = f"a damaged record (opcode 0x{opcode:02x}) at byte {off} ends the scan"
+                damaged = True
                 break
             have = min(length, max(0, self._size - body_off))
             partial = have < length
@@ -299,26 +324,32 @@ class McapSource:
                     )
                     break
             elif partial:
-                note = f"file ends inside a record at byte {self._size}"
+                note = f"the record at byte {off} runs past the end of the file ({self._size} bytes)"
                 if opcode == _OP_MESSAGE:
                     lost = 1
                 break
             else:
                 rec = memoryview(self._read_at(body_off, length))
-                if opcode == _OP_SCHEMA:
-                    self._add_schema(rec)
-                elif opcode == _OP_CHANNEL:
-                    self._add_channel(rec)
-                elif opcode == _OP_MESSAGE:
-                    cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(rec, 0)
-                    self._top_level_messages = True
-                    counts[cid] = counts.get(cid, 0) + 1
-                    firsts[cid] = min(firsts.get(cid, log_time), log_time)
-                    lasts[cid] = max(lasts.get(cid, log_time), log_time)
-                    recovered += 1
-                    msg_bytes += length
-                elif opcode == _OP_METADATA:
-                    self._metadata_offsets.append(off)
+                try:
+                    if opcode == _OP_SCHEMA:
+                        self._add_schema(rec)
+                    elif opcode == _OP_CHANNEL:
+                        self._add_channel(rec)
+                    elif opcode == _OP_MESSAGE:
+                        cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(rec, 0)
+                        self._top_level_messages = True
+                        counts[cid] = counts.get(cid, 0) + 1
+                        firsts[cid] = min(firsts.get(cid, log_time), log_time)
+                        lasts[cid] = max(lasts.get(cid, log_time), log_time)
+                        recovered += 1
+                        msg_bytes += length
+                    elif opcode == _OP_METADATA:
+                        self._metadata_offsets.append(off)
+                except (struct.error, ValueError, UnicodeDecodeError) as err:
+                    note = f"a damaged record at byte {off} ends the scan ({err})"
+                    damaged = True
+                    lost = 1
+                    break
             off = body_off + length
         self._stats = {cid: (n, firsts.get(cid), lasts.get(cid)) for cid, n in counts.items()}
         for cid in self._channels:
@@ -329,6 +360,7 @@ class McapSource:
             self.report.notes.append("the summary section is cut off (every message was read)")
         if not complete:
             self.report.truncated = True
+            self.report.damaged = damaged
             self.report.truncation_note = note or "no footer"
             self.report.recovered_messages = recovered
             self.report.lost_messages = lost
@@ -340,31 +372,41 @@ class McapSource:
         """(chunk ref, [(channel id, log_time, size)], uncompressed bytes lost)."""
         if len(body) < _CHUNK_HEAD.size + 4:
             return None, [], 0
-        start, end, usize, _crc = _CHUNK_HEAD.unpack_from(body, 0)
-        compression, off = _read_str(body, _CHUNK_HEAD.size)
-        if off + 8 > len(body):
-            return None, [], usize
-        (rec_len,) = struct.unpack_from("<Q", body, off)
-        data = bytes(body[off + 8 : off + 8 + rec_len])
+        start, end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
         try:
+            compression, off = _read_str(body, _CHUNK_HEAD.size)
+            if off + 8 > len(body):
+                return None, [], usize
+            (rec_len,) = struct.unpack_from("<Q", body, off)
+            data = bytes(body[off + 8 : off + 8 + rec_len])
             plain = _decompress(compression, data, usize, partial=partial)
-        except RecordingError:
-            raise
-        except Exception as err:
+            if self.validate_crcs and not partial and crc and zlib.crc32(plain) != crc:
+                self.report.crc_errors += 1
+                raise ValueError("chunk CRC mismatch")
+        except Exception as err:  # a damaged chunk is skipped and counted, the scan goes on
             self.report.corrupt_chunks += 1
-            self.report.notes.append(f"chunk at byte {offset} cannot be decompressed: {err}")
+            self.report.lost_messages += 1  # at least one; an unindexed chunk has no count
+            self.report.notes.append(f"chunk at byte {offset} unreadable ({err}): skipped")
             return None, [], usize
         records: list[tuple[int, int, int]] = []
         cids: set[int] = set()
-        for opcode, rec in _iter_records(memoryview(plain)):
-            if opcode == _OP_MESSAGE:
-                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(rec, 0)
-                records.append((cid, log_time, len(rec)))
-                cids.add(cid)
-            elif opcode == _OP_SCHEMA:
-                self._add_schema(rec)
-            elif opcode == _OP_CHANNEL:
-                self._add_channel(rec)
+        recs = _Records(memoryview(plain))
+        try:
+            for opcode, rec in recs:
+                if opcode == _OP_MESSAGE:
+                    cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(rec, 0)
+                    records.append((cid, log_time, len(rec)))
+                    cids.add(cid)
+                elif opcode == _OP_SCHEMA:
+                    self._add_schema(rec)
+                elif opcode == _OP_CHANNEL:
+                    self._add_channel(rec)
+        except (struct.error, ValueError, UnicodeDecodeError) as err:
+            recs.damaged = str(err)
+        if recs.damaged and not partial:
+            self.report.corrupt_chunks += 1
+            self.report.lost_messages += 1
+            self.report.notes.append(f"chunk at byte {offset}: {recs.damaged}; the rest skipped")
         parsed = sum(9 + r[2] for r in records)
         lost_bytes = max(0, usize - parsed) if partial else 0
         ref = _ChunkRef(
@@ -387,6 +429,17 @@ class McapSource:
         if self._counts is not None:
             return sum(self._counts.values())
         return sum(s[0] for s in self.topic_stats().values())
+
+    def expected_count(self, channel_ids: set[int]) -> int | None:
+        if self._scanned or not self._chunks:
+            return None  # counted by the scan itself: nothing to check against
+        if self._counts is None:
+            if not all(c.message_index_offsets for c in self._chunks):
+                return None
+            counts = {cid: s[0] for cid, s in self.topic_stats().items()}
+        else:
+            counts = self._counts
+        return sum(counts.get(cid, 0) for cid in channel_ids)
 
     def topic_stats(self) -> dict[int, tuple[int, int | None, int | None]]:
         if self._stats is None:
@@ -488,52 +541,85 @@ class McapSource:
         while heap:
             yield heapq.heappop(heap)[3]
 
+    def _chunk_plain(self, chunk: _ChunkRef) -> tuple[bytes | memoryview, bool]:
+        """The chunk's uncompressed records and whether the chunk is cut off; raises on
+        a chunk that is not one, cannot be decompressed or fails its CRC."""
+        raw = self._read_at(chunk.offset, chunk.length)
+        partial = len(raw) < chunk.length
+        if len(raw) < 9 + _CHUNK_HEAD.size + 4 or raw[0] != _OP_CHUNK:
+            raise ValueError("no chunk record at its indexed offset")
+        (length,) = struct.unpack_from("<Q", raw, 1)
+        if 9 + length != chunk.length:
+            raise ValueError("chunk length differs from its index")
+        body = memoryview(raw)[9:]
+        _start, _end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
+        compression, off = _read_str(body, _CHUNK_HEAD.size)
+        (rec_len,) = struct.unpack_from("<Q", body, off)
+        if not partial and off + 8 + rec_len > len(body):
+            raise ValueError("chunk records run past the chunk")
+        plain = _decompress(compression, body[off + 8 : off + 8 + rec_len], usize, partial=partial)
+        if not partial and len(plain) != usize:
+            raise ValueError(f"chunk decompresses to {len(plain)} bytes, not {usize}")
+        if self.validate_crcs and not partial and crc and zlib.crc32(plain) != crc:
+            self.report.crc_errors += 1
+            raise ValueError("chunk CRC mismatch")
+        return plain, partial
+
     def _chunk_messages(
         self, chunk: _ChunkRef, channel_ids: set[int] | None, lo: int, hi: int
     ) -> list[RawMessage]:
-        raw = self._read_at(chunk.offset, chunk.length)
-        partial = len(raw) < chunk.length
-        body = memoryview(raw)[9:]
         try:
-            _start, _end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
-            compression, off = _read_str(body, _CHUNK_HEAD.size)
-            (rec_len,) = struct.unpack_from("<Q", body, off)
-            plain = _decompress(
-                compression, body[off + 8 : off + 8 + rec_len], usize, partial=partial
-            )
-            if self.validate_crcs and not partial and crc and zlib.crc32(plain) != crc:
-                raise ValueError("chunk CRC mismatch")
-        except RecordingError:
-            raise
-        except Exception as err:
+            plain, partial = self._chunk_plain(chunk)
+        except Exception as err:  # any damage inside a chunk is that chunk's loss, counted
             if not self.report.truncated:
                 self._count_corrupt_chunk(chunk, err)
             return []
         out: list[RawMessage] = []
         channels = self._channels
-        for opcode, rec in _iter_records(memoryview(plain)):
-            if opcode == _OP_MESSAGE:
-                cid, seq, log_time, pub = _MSG_HEAD.unpack_from(rec, 0)
-                if channel_ids is not None and cid not in channel_ids:
-                    continue
-                if log_time < lo or log_time >= hi:
-                    continue
-                channel = channels.get(cid)
-                if channel is None:
-                    continue
-                out.append(RawMessage(channel, bytes(rec[_MSG_HEAD.size :]), log_time, pub, seq))
-            elif opcode == _OP_SCHEMA:
-                self._add_schema(rec)
-            elif opcode == _OP_CHANNEL:
-                self._add_channel(rec)
+        records = _Records(memoryview(plain))
+        try:
+            for opcode, rec in records:
+                if opcode == _OP_MESSAGE:
+                    cid, seq, log_time, pub = _MSG_HEAD.unpack_from(rec, 0)
+                    if channel_ids is not None and cid not in channel_ids:
+                        continue
+                    if log_time < lo or log_time >= hi:
+                        continue
+                    channel = channels.get(cid)
+                    if channel is None:
+                        self.report.corrupt_messages += 1
+                        continue
+                    out.append(RawMessage(channel, bytes(rec[_MSG_HEAD.size :]), log_time, pub, seq))
+                elif opcode == _OP_SCHEMA:
+                    self._add_schema(rec)
+                elif opcode == _OP_CHANNEL:
+                    self._add_channel(rec)
+        except (struct.error, ValueError, UnicodeDecodeError) as err:
+            records.damaged = f"damaged record ({err})"
+        if records.damaged and not partial and not self.report.truncated:
+            self._count_corrupt_chunk(chunk, ValueError(records.damaged), _parsed(plain))
         return out
 
-    def _count_corrupt_chunk(self, chunk: _ChunkRef, err: Exception) -> None:
+    def _count_corrupt_chunk(
+        self, chunk: _ChunkRef, err: Exception, have: set[tuple[int, int]] | None = None
+    ) -> None:
+        """Count the chunk's messages (from its message index) less those read (``have``),
+        once per chunk however often it is read."""
+        if chunk.offset in self._bad_chunks:
+            return
+        self._bad_chunks.add(chunk.offset)
+        have = have or set()
         lost = 0
-        for moff in chunk.message_index_offsets.values():
-            raw = self._read_at(moff + 9 + 2, 4)
-            if len(raw) == 4:
-                lost += struct.unpack("<I", raw)[0] // 16
+        for cid, moff in chunk.message_index_offsets.items():
+            head = self._read_at(moff, 15)
+            if len(head) < 15 or head[0] != _OP_MESSAGE_INDEX:
+                continue
+            (n,) = struct.unpack_from("<I", head, 11)
+            arr = self._read_at(moff + 15, min(n, 16 * (1 << 24)))
+            times = [struct.unpack_from("<Q", arr, 16 * k)[0] for k in range(len(arr) // 16)]
+            times = [t for t in times if (cid, t) not in have]
+            lost += len(times)
+            self.report.lost_log_times.setdefault(cid, []).extend(times)
         self.report.corrupt_chunks += 1
         self.report.lost_messages += lost
         self.report.notes.append(f"chunk at byte {chunk.offset} unreadable ({err}): skipped")
@@ -545,12 +631,14 @@ class McapSource:
         off = 8
         while off + 9 <= self._size:
             opcode, length = _REC_HEAD.unpack(self._read_at(off, 9))
-            if opcode in (_OP_DATA_END, _OP_FOOTER):
+            if opcode in (_OP_DATA_END, _OP_FOOTER) or opcode == 0 or 0x10 < opcode < 0x80:
                 return
             if off + 9 + length > self._size:
                 return
             if opcode == _OP_MESSAGE:
                 rec = self._read_at(off + 9, length)
+                if len(rec) < _MSG_HEAD.size:
+                    return  # the scan at open counted this damage
                 cid, seq, log_time, pub = _MSG_HEAD.unpack_from(rec, 0)
                 ok = channel_ids is None or cid in channel_ids
                 ok = ok and (start_ns is None or log_time >= start_ns)
@@ -572,17 +660,40 @@ class McapSource:
         self._file.close()
 
 
+def _parsed(plain: bytes | memoryview) -> set[tuple[int, int]]:
+    """(channel id, log_time) of every message record that parses in a chunk's records."""
+    out: set[tuple[int, int]] = set()
+    for opcode, rec in _Records(memoryview(plain)):
+        if opcode == _OP_MESSAGE and len(rec) >= _MSG_HEAD.size:
+            cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(rec, 0)
+            out.add((cid, log_time))
+    return out
+
+
 def _iter_records(buf: memoryview) -> Iterator[tuple[int, memoryview]]:
     """(opcode, content) of each complete record in a chunk's records; stops at a cut-off one."""
-    off = 0
-    n = len(buf)
-    while off + 9 <= n:
-        opcode, length = _REC_HEAD.unpack_from(buf, off)
-        end = off + 9 + length
-        if end > n:
-            return
-        yield opcode, buf[off + 9 : end]
-        off = end
+    return iter(_Records(buf))
+
+
+class _Records:
+    """(opcode, content) of each complete record; after iterating, ``damaged`` says why the
+    records ended before the buffer did (a record running past the end), else ``""``."""
+
+    def __init__(self, buf: memoryview) -> None:
+        self.buf = buf
+        self.damaged = ""
+
+    def __iter__(self) -> Iterator[tuple[int, memoryview]]:
+        buf, off, n = self.buf, 0, len(self.buf)
+        while off + 9 <= n:
+            opcode, length = _REC_HEAD.unpack_from(buf, off)
+            end = off + 9 + length
+            if end > n:
+                break
+            yield opcode, buf[off + 9 : end]
+            off = end
+        if off != n:
+            self.damaged = f"a record at byte {off} of the chunk runs past its end"
 
 
 def looks_like_mcap(path: Path) -> bool:

@@ -11,6 +11,7 @@ import dataclasses
 from pathlib import Path
 
 from logproc.errors import RecordingError
+from logproc.io.images import MAX_IMAGE_PIXELS
 from logproc.io.pose_files import parse_seconds
 from logproc.io.recording import Recording, open_recording
 
@@ -46,6 +47,13 @@ def add_recording_options(parser: argparse.ArgumentParser, *, decimation: bool =
             "--max-rate", type=float, metavar="HZ", help="keep at most HZ frames per second"
         )
     g.add_argument(
+        "--max-image-pixels",
+        type=int,
+        default=MAX_IMAGE_PIXELS,
+        metavar="N",
+        help="refuse frames larger than N pixels before decoding them (default: %(default)s)",
+    )
+    g.add_argument(
         "--strict-stamps",
         action="store_true",
         help="fail on duplicate or out-of-order header stamps (default: skip duplicates, count both)",
@@ -66,7 +74,7 @@ def open_from_args(path: str | Path, args: argparse.Namespace) -> Recording:
         every_nth=getattr(args, "every_nth", 1) or 1,
         max_rate_hz=getattr(args, "max_rate", None),
         strict_stamps=bool(getattr(args, "strict_stamps", False)),
-        validate_crcs=bool(getattr(args, "validate_crcs", False)),
+        max_image_pixels=getattr(args, "max_image_pixels", MAX_IMAGE_PIXELS),
     )
     time_range = getattr(args, "time_range", None)
     if time_range:

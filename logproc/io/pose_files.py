@@ -69,11 +69,27 @@ def _atomic_write(path: Path, text: str) -> None:
         raise WriterError(f"cannot write: {err.strerror}", path=path) from err
 
 
-def _lines(path: Path) -> list[tuple[int, list[str]]]:
+def read_text_file(path: Path, what: str) -> str:
+    """A UTF-8 text file's content; RecordingError naming it when it is not a readable
+    regular file or not UTF-8."""
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        kind = "a folder" if path.is_dir() else "not a regular file"
+        raise RecordingError(f"cannot read {what}: it is {kind}", path=path)
     try:
-        text = Path(path).read_text()
+        return path.read_bytes().decode("utf-8")
     except OSError as err:
-        raise RecordingError(f"cannot read pose file: {err.strerror}", path=path) from err
+        raise RecordingError(f"cannot read {what}: {err.strerror or err}", path=path) from err
+    except UnicodeDecodeError as err:
+        raise RecordingError(
+            f"{what} is not UTF-8 text (byte {err.start} is 0x{err.object[err.start]:02x})",
+            path=path,
+            hint="give a text file",
+        ) from err
+
+
+def _lines(path: Path) -> list[tuple[int, list[str]]]:
+    text = read_text_file(path, "pose file")
     out = []
     for number, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
@@ -209,10 +225,7 @@ def write_colmap_images(
 def read_colmap_images(path: str | Path, *, frame_id: str = "map") -> list[tuple[str, PoseSample]]:
     """COLMAP ``images.txt`` -> (name, world_from_cam sample); stamp = name if it is an integer."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise RecordingError(f"cannot read: {err.strerror}", path=path) from err
+    text = read_text_file(path, "COLMAP images file")
     out: list[tuple[str, PoseSample]] = []
     lines = text.splitlines()
     k = 0
@@ -265,9 +278,9 @@ def write_csv(path: str | Path, samples: Iterable[PoseSample]) -> None:
 def read_csv(path: str | Path) -> list[PoseSample]:
     path = Path(path)
     try:
-        rows = list(csv.DictReader(io.StringIO(path.read_text())))
-    except OSError as err:
-        raise RecordingError(f"cannot read: {err.strerror}", path=path) from err
+        rows = list(csv.DictReader(io.StringIO(read_text_file(path, "CSV pose file"))))
+    except csv.Error as err:
+        raise RecordingError(f"not a valid CSV file: {err}", path=path) from err
     out = []
     for number, row in enumerate(rows, start=2):
         try:

@@ -12,6 +12,8 @@ lists them and names the option to pass. The time range ``[start_ns, end_ns)`` i
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +22,15 @@ from typing import Any
 
 from logproc.errors import GeometryError, RecordingError
 from logproc.geometry import Camera
-from logproc.io.base import ChannelInfo, DetectedTopics, RawMessage, ReadReport, Source, TopicInfo
+from logproc.io.base import (
+    ChannelInfo,
+    DetectedTopics,
+    DroppedFrame,
+    RawMessage,
+    ReadReport,
+    Source,
+    TopicInfo,
+)
 from logproc.io.decode import (
     CAMERA_INFO_TYPES,
     IMAGE_TYPES,
@@ -37,7 +47,12 @@ from logproc.io.decode import (
     image_fast_path,
     split_image,
 )
-from logproc.io.images import ImageDecodeError, UnknownEncodingError
+from logproc.io.images import (
+    MAX_IMAGE_PIXELS,
+    ImageDecodeError,
+    ImageTooLargeError,
+    UnknownEncodingError,
+)
 from logproc.records import Frame, ImuSample, PoseSample
 
 INTRINSICS_HINT = (
@@ -63,9 +78,11 @@ class ReadOptions:
     every_nth: int = 1
     max_rate_hz: float | None = None
     strict_stamps: bool = False
+    validate_crcs: bool = True
+    max_image_pixels: int = MAX_IMAGE_PIXELS
 
 
-def _open_source(path: Path, validate_crcs: bool = False) -> Source:
+def _open_source(path: Path, validate_crcs: bool = True) -> Source:
     from logproc.io.bag_source import BagSource
     from logproc.io.mcap_source import MAGIC, McapSource
 
@@ -82,6 +99,9 @@ def _open_source(path: Path, validate_crcs: bool = False) -> Source:
         )
     if path.name == "metadata.yaml":
         return BagSource(path.parent, "bag2")
+    if not path.is_file():
+        kind = "a FIFO" if path.is_fifo() else "a device" if path.is_char_device() or path.is_block_device() else "a socket" if path.is_socket() else "a special file"
+        raise RecordingError(f"not a regular file ({kind}): a recording must be a file or a bag folder", path=path, hint=hint)
     try:
         with path.open("rb") as f:
             head = f.read(16)
@@ -118,14 +138,16 @@ def open_recording(
     every_nth: int = 1,
     max_rate_hz: float | None = None,
     strict_stamps: bool = False,
-    validate_crcs: bool = False,
+    validate_crcs: bool = True,
+    max_image_pixels: int = MAX_IMAGE_PIXELS,
 ) -> Recording:
     """Open a recording. Raises RecordingError (one line, naming the file) when it cannot.
 
     ``strict_stamps``: out-of-order or duplicate header stamps raise instead of being counted
     (duplicates are skipped, out-of-order stamps kept, both reported by :meth:`Recording.report`).
     ``validate_crcs``: check every MCAP chunk's CRC (a chunk that fails is skipped and its
-    messages counted as lost); off by default, as in the mcap library.
+    messages counted as lost). ``max_image_pixels``: a larger frame is an error, raised
+    before its pixels are allocated.
     """
     if every_nth < 1:
         raise RecordingError(f"every_nth must be >= 1, got {every_nth}", path=path)
@@ -133,6 +155,8 @@ def open_recording(
         raise RecordingError(f"max_rate_hz must be > 0, got {max_rate_hz}", path=path)
     if start_ns is not None and end_ns is not None and end_ns <= start_ns:
         raise RecordingError(f"empty time range [{start_ns}, {end_ns})", path=path)
+    if max_image_pixels < 1:
+        raise RecordingError(f"max_image_pixels must be >= 1, got {max_image_pixels}", path=path)
     options = ReadOptions(
         camera_topic=camera_topic,
         camera_info_topic=camera_info_topic,
@@ -145,13 +169,35 @@ def open_recording(
         every_nth=every_nth,
         max_rate_hz=max_rate_hz,
         strict_stamps=strict_stamps,
+        validate_crcs=validate_crcs,
+        max_image_pixels=max_image_pixels,
     )
     source = _open_source(Path(path), validate_crcs)
     try:
-        return Recording(source, options)
+        rec = Recording(source, options)
     except BaseException:
         source.close()
         raise
+    for watcher in _WATCHERS.get():
+        watcher.append(rec)
+    return rec
+
+
+_WATCHERS: contextvars.ContextVar[tuple[list[Recording], ...]] = contextvars.ContextVar(
+    "logproc_recording_watchers", default=()
+)
+
+
+@contextlib.contextmanager
+def watch_recordings() -> Iterator[list[Recording]]:
+    """Every recording :func:`open_recording` opens inside the block, in order: so that a
+    caller (the CLI) can show the read reports of recordings a library call opened itself."""
+    opened: list[Recording] = []
+    token = _WATCHERS.set((*_WATCHERS.get(), opened))
+    try:
+        yield opened
+    finally:
+        _WATCHERS.reset(token)
 
 
 class _StampCheck:
@@ -202,6 +248,7 @@ class Recording:
         self._source = source
         self._report: ReadReport = source.report
         self._camera: Camera | None = None
+        self._dropped_keys: set[tuple[int | None, int | None, str]] = set()
         self._channels = list(source.channels())
         if source.message_count() == 0:
             if self._report.truncated:
@@ -421,7 +468,9 @@ class Recording:
         cameras = CameraCache()
         seen = 0
         index = 0
+        camera_messages = 0
         corrupt_before = self._report.corrupt_frames
+        report = self._report
         decoders: dict[int, Callable[[bytes], Any]] = {}
         for msg in self._messages(topics):
             channel = msg.channel
@@ -440,12 +489,19 @@ class Recording:
                 if cam is not None:
                     camera = cam
                 continue
+            camera_messages += 1
             try:
-                stamp, frame_id, pixels = split_image(channel, msg.data, decoder)
-            except CorruptMessageError:
-                self._report.corrupt_frames += 1
+                stamp, frame_id, pixels = split_image(
+                    channel, msg.data, decoder, max_pixels=o.max_image_pixels
+                )
+            except CorruptMessageError as err:
+                report.corrupt_frames += 1
+                self._drop(None, msg.log_time_ns, f"corrupt image message: {err}")
                 continue
+            if stamp == 0:
+                report.zero_stamps[topic] = report.zero_stamps.get(topic, 0) + 1
             if not check.keep(stamp):
+                self._drop(stamp, msg.log_time_ns, "duplicate header stamp")
                 continue
             seen += 1
             if (seen - 1) % o.every_nth:
@@ -463,8 +519,15 @@ class Recording:
                 image = pixels()
             except UnknownEncodingError as err:
                 raise RecordingError(f"{topic}: {err}", path=self.path) from err
-            except ImageDecodeError:
-                self._report.corrupt_frames += 1
+            except ImageTooLargeError as err:
+                raise RecordingError(
+                    f"{topic}: the frame logged at {msg.log_time_ns} ns: {err}",
+                    path=self.path,
+                    hint="raise the limit with --max-image-pixels N (max_image_pixels=N)",
+                ) from err
+            except ImageDecodeError as err:
+                report.corrupt_frames += 1
+                self._drop(stamp, msg.log_time_ns, f"corrupt image payload: {err}")
                 continue
             last_kept = stamp
             if camera is not None and (camera.width, camera.height) != (
@@ -482,12 +545,40 @@ class Recording:
                 camera=camera,
             )
             index += 1
+        self._account(topic, camera_messages)
         if index == 0:
-            corrupt = self._report.corrupt_frames - corrupt_before
-            if corrupt:
+            corrupt = report.corrupt_frames - corrupt_before
+            if corrupt and corrupt == camera_messages:
                 raise RecordingError(f"{topic}: all {corrupt} frames are corrupt", path=self.path)
+            if report.has_losses():
+                why = "; ".join(report.warnings()[:3])
+                raise RecordingError(f"{topic}: no frame could be read ({why})", path=self.path)
             where = " in the selected time range" if o.start_ns or o.end_ns else ""
             raise RecordingError(f"{topic}: no frames{where}", path=self.path)
+
+    def _drop(self, stamp_ns: int | None, log_time_ns: int | None, reason: str) -> None:
+        key = (stamp_ns, log_time_ns, reason)
+        if key not in self._dropped_keys:  # a second pass over the frames meets it again
+            self._dropped_keys.add(key)
+            self._report.dropped.append(DroppedFrame(stamp_ns, log_time_ns, reason))
+
+    def _account(self, topic: str, camera_messages: int) -> None:
+        """After a full pass: frames lost with corrupt chunks, and any shortfall against what
+        the container's index declares, become counted losses."""
+        o = self.options
+        ids = {c.id for c in self._topic_channels(topic)}
+        lo = -1 if o.start_ns is None else o.start_ns
+        hi = 1 << 64 if o.end_ns is None else o.end_ns
+        lost = sorted(
+            t for cid in ids for t in self._report.lost_log_times.get(cid, ()) if lo <= t < hi
+        )
+        for t in lost:
+            self._drop(None, t, "lost with a corrupt chunk")
+        if o.start_ns is None and o.end_ns is None:
+            expected = self._source.expected_count(ids)
+            if expected is not None:
+                missing = expected - camera_messages - len(lost)
+                self._report.lost_frames = max(self._report.lost_frames, missing)
 
     def imu(self) -> Iterator[ImuSample]:
         """IMU samples in log_time order (duplicate stamps skipped, counted)."""
