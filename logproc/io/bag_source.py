@@ -71,6 +71,28 @@ class BagSource:
             self._channels.append(channel)
             self._by_conn[id(conn)] = channel
         self._stats: dict[int, tuple[int, int | None, int | None]] | None = None
+        if kind == "bag1":
+            self._check_bag1_index()
+
+    def _check_bag1_index(self) -> None:
+        """Messages the chunk infos declare that the index does not hand out (an undefined
+        connection id, or fewer index entries than declared) are counted as lost."""
+        inner = self._reader.readers[0]
+        infos = getattr(inner, "chunk_infos", None) or []
+        indexes = getattr(inner, "indexes", None) or {}
+        known = {c.id for c in getattr(inner, "connections", [])}
+        declared: dict[int, int] = {}
+        for info in infos:
+            for cid, n in getattr(info, "connection_counts", {}).items():
+                declared[cid] = declared.get(cid, 0) + int(n)
+        for cid, n in sorted(declared.items()):
+            have = len(indexes.get(cid, ())) if cid in known else 0
+            if n > have:
+                self.report.lost_messages += n - have
+                what = "an undefined connection" if cid not in known else "connection"
+                self.report.notes.append(
+                    f"{n - have} message(s) of {what} {cid} declared by the chunk index are unreadable"
+                )
 
     def channels(self) -> Sequence[ChannelInfo]:
         return list(self._channels)

@@ -126,6 +126,8 @@ class ReadReport:
     read_errors: int = 0
     dropped: list[DroppedFrame] = field(default_factory=list)
     lost_frames: int = 0
+    #: topic -> messages (not camera frames) its index declares that were never read
+    missing_messages: dict[str, int] = field(default_factory=dict)
     #: channel id -> log_time of each message lost with a corrupt chunk (from its index)
     lost_log_times: dict[int, list[int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
@@ -145,6 +147,7 @@ class ReadReport:
             or self.corrupt_messages
             or self.read_errors
             or self.duplicate_stamps
+            or self.missing_messages
             or self.frames_dropped()
         )
 
@@ -179,6 +182,8 @@ class ReadReport:
             out.append(f"{self.frame_size_mismatch} frame(s) differ in size from the intrinsics")
         if self.lost_frames:
             out.append(f"{self.lost_frames} camera frame(s) the container lists were never read")
+        for topic, n in sorted(self.missing_messages.items()):
+            out.append(f"{topic}: {n} message(s) the container lists were never read")
         if self.read_errors:
             out.append(f"reading stopped early at {self.read_errors} read error(s)")
         out.extend(self.notes)

@@ -380,9 +380,12 @@ def decode_camera(channel: ChannelInfo, data: bytes, decoder: Decoder) -> Camera
         msg = decoder(data)
     except Exception as err:
         raise CorruptMessageError(f"cannot decode {channel.msgtype}: {err}") from err
-    k = _first(msg, "k", "K")
-    d = _first(msg, "d", "D")
-    return camera_from_fields(int(msg.width), int(msg.height), k, str(msg.distortion_model), d)
+    try:
+        k = _first(msg, "k", "K")
+        d = _first(msg, "d", "D")
+        return camera_from_fields(int(msg.width), int(msg.height), k, str(msg.distortion_model), d)
+    except (AttributeError, TypeError, ValueError, OverflowError) as err:  # damaged fields
+        raise CorruptMessageError(f"{channel.msgtype} with unusable fields: {err}") from err
 
 
 # -- IMU -----------------------------------------------------------------------------------
@@ -393,21 +396,24 @@ def decode_imu(channel: ChannelInfo, data: bytes, decoder: Decoder, log_time_ns:
         msg = decoder(data)
     except Exception as err:
         raise CorruptMessageError(f"cannot decode {channel.msgtype}: {err}") from err
-    stamp, frame_id = _stamp_and_frame(msg)
-    gyro = msg.angular_velocity
-    acc = msg.linear_acceleration
-    cov = np.asarray(list(msg.orientation_covariance), dtype=np.float64)
-    q = msg.orientation
-    quat = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
-    unknown = (cov.size and cov[0] == -1.0) or not np.linalg.norm(quat) > 0
-    return ImuSample(
-        stamp_ns=stamp,
-        log_time_ns=log_time_ns,
-        frame_id=frame_id,
-        angular_velocity_xyz=np.array([gyro.x, gyro.y, gyro.z], dtype=np.float64),
-        linear_acceleration_xyz=np.array([acc.x, acc.y, acc.z], dtype=np.float64),
-        orientation_quat_xyzw=None if unknown else quat,
-    )
+    try:
+        stamp, frame_id = _stamp_and_frame(msg)
+        gyro = msg.angular_velocity
+        acc = msg.linear_acceleration
+        cov = np.asarray(list(msg.orientation_covariance), dtype=np.float64)
+        q = msg.orientation
+        quat = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+        unknown = (cov.size and cov[0] == -1.0) or not np.linalg.norm(quat) > 0
+        return ImuSample(
+            stamp_ns=stamp,
+            log_time_ns=log_time_ns,
+            frame_id=frame_id,
+            angular_velocity_xyz=np.array([gyro.x, gyro.y, gyro.z], dtype=np.float64),
+            linear_acceleration_xyz=np.array([acc.x, acc.y, acc.z], dtype=np.float64),
+            orientation_quat_xyzw=None if unknown else quat,
+        )
+    except (AttributeError, TypeError, ValueError, OverflowError) as err:  # damaged fields
+        raise CorruptMessageError(f"{channel.msgtype} with unusable fields: {err}") from err
 
 
 # -- poses and transforms ------------------------------------------------------------------
@@ -472,6 +478,8 @@ def decode_poses(
         ]
     except GeometryError as err:
         raise CorruptMessageError(f"invalid pose in {t}: {err.message}") from err
+    except (AttributeError, TypeError, ValueError, OverflowError) as err:  # damaged fields
+        raise CorruptMessageError(f"{t} with unusable fields: {err}") from err
 
 
 class TfBuffer:

@@ -562,6 +562,22 @@ class Recording:
             self._dropped_keys.add(key)
             self._report.dropped.append(DroppedFrame(stamp_ns, log_time_ns, reason))
 
+    def _check_count(self, topic: str, seen: int) -> None:
+        """After a full pass over a topic: messages its index declares that were never read
+        (and not already counted with a corrupt chunk) become a counted loss."""
+        o = self.options
+        if o.start_ns is not None or o.end_ns is not None:
+            return
+        ids = {c.id for c in self._topic_channels(topic)}
+        expected = self._source.expected_count(ids)
+        if expected is None:
+            return
+        in_chunks = sum(len(self._report.lost_log_times.get(cid, ())) for cid in ids)
+        missing = expected - seen - in_chunks
+        if missing > 0:
+            known = self._report.missing_messages.get(topic, 0)
+            self._report.missing_messages[topic] = max(known, missing)
+
     def _account(self, topic: str, camera_messages: int) -> None:
         """After a full pass: frames lost with corrupt chunks, and any shortfall against what
         the container's index declares, become counted losses."""
@@ -585,7 +601,9 @@ class Recording:
         d = self._detected
         topic = self._need("IMU", "imu_topic= / --imu-topic", d.imu, d.imu_candidates)
         check = _StampCheck(self, topic, "sample")
+        seen = 0
         for msg in self._messages([topic]):
+            seen += 1
             try:
                 sample = decode_imu(
                     msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
@@ -595,6 +613,7 @@ class Recording:
                 continue
             if check.keep(sample.stamp_ns):
                 yield sample
+        self._check_count(topic, seen)
 
     def poses(self) -> Iterator[PoseSample]:
         """Pose samples of the pose topic, or of the ``tf_frames`` pair through the TF tree.
@@ -635,7 +654,9 @@ class Recording:
                 hint=f"pass tf_frames=(parent, child) / --tf-frames PARENT CHILD; frames: {', '.join(frames[:12])}",
             )
         check = _StampCheck(self, topic, "pose")
+        seen = 0
         for msg in self._messages([topic]):
+            seen += 1
             try:
                 samples = decode_poses(
                     msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
@@ -646,6 +667,7 @@ class Recording:
             for sample in samples:
                 if check.keep(sample.stamp_ns):
                     yield sample
+        self._check_count(topic, seen)
 
     def _tf_frame_names(self, topics: Iterable[str], limit: int = 200) -> set[str]:
         names: set[str] = set()
