@@ -257,7 +257,7 @@ class Recording:
                     path=self.path,
                     hint=self._report.truncation_note,
                 )
-            raise RecordingError("empty recording: it holds no messages", path=self.path)
+            raise RecordingError(f"empty recording: it holds no messages{self._cause()}", path=self.path)
         self._detected = self._detect()
 
     # -- plumbing ---------------------------------------------------------------------------
@@ -419,7 +419,7 @@ class Recording:
             candidates = self._detected.camera_info_candidates
             found = f" (camera-info topics: {', '.join(candidates)})" if candidates else ""
             raise RecordingError(
-                f"no intrinsics found{found}", path=self.path, hint=INTRINSICS_HINT
+                f"no intrinsics found{found}{self._cause()}", path=self.path, hint=INTRINSICS_HINT
             )
         ids = {c.id for c in self._topic_channels(topic)}
         for msg in self._source.messages(ids):
@@ -432,10 +432,17 @@ class Recording:
                 self._camera = cam
                 return cam
         raise RecordingError(
-            f"no usable intrinsics on {topic} (no message with a non-zero camera matrix)",
+            f"no usable intrinsics on {topic} (no message with a non-zero camera matrix)"
+            f"{self._cause()}",
             path=self.path,
             hint=INTRINSICS_HINT,
         )
+
+    def _cause(self) -> str:
+        """What the read lost so far, for an error that may be its consequence ("" if none)."""
+        if not self._report.has_losses():
+            return ""
+        return "; the read lost data: " + "; ".join(self._report.warnings()[:2])
 
     def _camera_or_none(self) -> Camera | None:
         try:
