@@ -14,15 +14,23 @@ from __future__ import annotations
 import argparse
 import re
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 from logproc.errors import RecordingError
 from logproc.files import check_outputs
 from logproc.geometry import NS_PER_S
 from logproc.io.calibration import read_calibration
-from logproc.io.images import encode_compressed
+from logproc.io.images import (
+    ImageDecodeError,
+    ImageTooLargeError,
+    check_pixels,
+    compressed_size,
+    encode_compressed,
+)
 from logproc.io.pose_files import parse_seconds, read_tum
 from logproc.io.writer import RECORDING_FORMATS, RecordingWriter
 from logproc.progress import Progress
@@ -71,6 +79,29 @@ def _stamps_from_names(files: list[Path]) -> list[int] | None:
     return None
 
 
+def _decode(path: Path, data: bytes) -> NDArray[Any]:
+    """An image file's pixels (OpenCV's layout); RecordingError naming it when it is empty,
+    damaged, or larger than the pixel limit (checked on the header, before decoding)."""
+    if not data:
+        raise RecordingError("empty image file (0 bytes)", path=path)
+    try:
+        size = compressed_size(data)
+        if size is not None:
+            check_pixels(*size)
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    except (ImageDecodeError, ImageTooLargeError) as err:
+        raise RecordingError(str(err), path=path) from err
+    except cv2.error as err:
+        raise RecordingError(f"cannot decode image: {err.msg}", path=path) from err
+    if img is None:
+        raise RecordingError("cannot decode image", path=path)
+    try:
+        check_pixels(img.shape[1], img.shape[0])
+    except ImageTooLargeError as err:
+        raise RecordingError(str(err), path=path) from err
+    return np.asarray(img)
+
+
 def run(args: argparse.Namespace) -> int:
     folder: Path = args.images
     if not folder.is_dir():
@@ -102,9 +133,7 @@ def run(args: argparse.Namespace) -> int:
     ):
         for path, stamp in zip(files, stamps, strict=True):
             data = path.read_bytes()
-            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-            if img is None:
-                raise RecordingError("cannot decode image", path=path)
+            img = _decode(path, data)
             if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
                 raise RecordingError(
                     f"image is {img.shape[1]}x{img.shape[0]}, the intrinsics say "

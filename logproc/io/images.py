@@ -254,6 +254,23 @@ def _jpeg_components(data: bytes | memoryview | NDArray[Any]) -> int:
     return 0 if header is None else header[2]
 
 
+def compressed_size(data: bytes | memoryview) -> tuple[int, int] | None:
+    """(width, height) a JPEG or PNG header declares (None for other formats); raises
+    ImageDecodeError for a damaged PNG header."""
+    head = bytes(data[:8])
+    if head[:3] == b"\xff\xd8\xff":
+        header = _jpeg_header(data)
+        return None if header is None else (header[0], header[1])
+    if head == b"\x89PNG\r\n\x1a\n":
+        return _png_size(data)
+    return None
+
+
+def check_pixels(width: int, height: int, max_pixels: int | None = MAX_IMAGE_PIXELS) -> None:
+    """ImageTooLargeError when ``width * height`` is over ``max_pixels``."""
+    _check_pixels(width, height, max_pixels)
+
+
 def _png_size(data: bytes | memoryview) -> tuple[int, int]:
     """(width, height) from the PNG IHDR chunk; ImageDecodeError when it is damaged."""
     head = bytes(data[:33])

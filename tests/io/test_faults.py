@@ -556,3 +556,16 @@ def test_fuzz_the_readers(tmp_path: Path) -> None:
     kinds = {o.kind for o in outcomes}
     assert {"ok", "error", "loss"} <= kinds
     assert {o.seed for o in outcomes} == set(faults.SEEDS)
+
+
+def test_import_images_with_an_empty_or_huge_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    calib = tmp_path / "cam.yaml"
+    write_calibration(calib, CAM)
+    (folder / "a.png").write_bytes(b"")
+    argv = ["import-images", str(folder), "--intrinsics", str(calib), "-o", str(tmp_path / "o.mcap")]
+    _one_error(capsys, argv, str(folder / "a.png"), "empty image file")
+    (folder / "a.png").write_bytes(faults._huge_png_header())
+    _one_error(capsys, argv, str(folder / "a.png"), "20000x20000")
+    assert not (tmp_path / "o.mcap").exists()
