@@ -3,7 +3,14 @@ writers, calibration files and pose files (TUM, KITTI, COLMAP, CSV)."""
 
 from __future__ import annotations
 
-from logproc.io.base import ChannelInfo, DetectedTopics, RawMessage, ReadReport, TopicInfo
+from logproc.io.base import (
+    ChannelInfo,
+    DetectedTopics,
+    DroppedFrame,
+    RawMessage,
+    ReadReport,
+    TopicInfo,
+)
 from logproc.io.calibration import read_calibration, write_calibration
 from logproc.io.pose_files import (
     POSE_FILE_FORMATS,
@@ -17,7 +24,7 @@ from logproc.io.pose_files import (
     write_poses,
     write_tum,
 )
-from logproc.io.recording import Recording, open_recording
+from logproc.io.recording import Recording, open_recording, watch_recordings
 from logproc.io.results import read_results, write_results
 from logproc.io.writer import RECORDING_FORMATS, RecordingFormat, RecordingWriter
 
@@ -26,6 +33,7 @@ __all__ = [
     "RECORDING_FORMATS",
     "ChannelInfo",
     "DetectedTopics",
+    "DroppedFrame",
     "RawMessage",
     "ReadReport",
     "Recording",
@@ -39,6 +47,7 @@ __all__ = [
     "read_kitti",
     "read_results",
     "read_tum",
+    "watch_recordings",
     "write_calibration",
     "write_colmap_images",
     "write_csv",

@@ -342,6 +342,7 @@ def run_case(seed: Seed, operator: str, case_seed: int, work: Path) -> Outcome:
     case_dir = Path(tempfile.mkdtemp(dir=work))
     try:
         root, label = mutate(seed, operator, rng, case_dir)
+        label = f"{label} (case {case_seed})"
         before = _digest(case_dir)
         cwd = os.getcwd()
         os.chdir(case_dir)  # anything written relative to the cwd shows in the folder's digest

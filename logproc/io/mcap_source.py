@@ -34,6 +34,9 @@ _OP_METADATA = 0x0C
 _MSG_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
 _REC_HEAD = struct.Struct("<BQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")  # start, end, uncompressed_size, uncompressed_crc
+#: Records of the summary section: schema, channel, chunk index, attachment index, statistics,
+#: metadata index, summary offset.
+_SUMMARY_OPS = frozenset((0x03, 0x04, 0x08, 0x0A, 0x0B, 0x0D, 0x0E))
 
 
 @dataclass
@@ -116,6 +119,7 @@ class McapSource:
         self._top_level_messages = False
         self._bad_chunks: set[int] = set()
         self._scanned = False
+        self._scan_end = 0  # where the scan stopped: top-level messages lie before it
         self.profile = ""
         self.library = ""
         self._decoders: dict[int, Callable[[bytes], Any]] = {}
@@ -296,7 +300,11 @@ class McapSource:
             opcode, length = _REC_HEAD.unpack(raw)
             body_off = off + 9
             if opcode in (_OP_DATA_END, _OP_FOOTER) or opcode == 0x08 or opcode == 0x0B:
-                complete = True
+                if self._summary_follows(off):
+                    complete = True
+                else:  # damaged bytes that only look like the end of the data
+                    note = f"a damaged record (opcode 0x{opcode:02x}) at byte {off} ends the scan"
+                    damaged = True
                 break
             if opcode == 0 or 0x10 < opcode < 0x80:  # not an MCAP opcode (0x80-0xFF are private)
                 note = f"a damaged record (opcode 0x{opcode:02x}) at byte {off} ends the scan"
@@ -351,6 +359,7 @@ class McapSource:
                     lost = 1
                     break
             off = body_off + length
+        self._scan_end = off
         self._stats = {cid: (n, firsts.get(cid), lasts.get(cid)) for cid, n in counts.items()}
         for cid in self._channels:
             self._stats.setdefault(cid, (0, None, None))
@@ -365,6 +374,25 @@ class McapSource:
             self.report.recovered_messages = recovered
             self.report.lost_messages = lost
             self.report.lost_estimated = True
+
+    def _summary_follows(self, off: int) -> bool:
+        """The records from ``off`` are a data-end record, summary records and the footer
+        (the summary may be cut off): the data section really ends at ``off``."""
+        pos, first = off, True
+        while pos + 9 <= self._size:
+            opcode, length = _REC_HEAD.unpack(self._read_at(pos, 9))
+            end = pos + 9 + length
+            if opcode == _OP_FOOTER:
+                return length == 20 and end + 8 == self._size
+            if first and opcode == _OP_DATA_END:
+                if length != 4:
+                    return False
+            elif opcode not in _SUMMARY_OPS:
+                return False
+            if end > self._size:
+                return not first and bool(length < 1 << 32)  # a summary cut off in its last record
+            pos, first = end, False
+        return not first or pos == self._size
 
     def _scan_chunk(
         self, offset: int, body: memoryview, length: int, partial: bool
@@ -629,7 +657,7 @@ class McapSource:
     ) -> Iterator[RawMessage]:
         """Messages outside chunks (unchunked files), in file order."""
         off = 8
-        while off + 9 <= self._size:
+        while off + 9 <= min(self._size, self._scan_end):
             opcode, length = _REC_HEAD.unpack(self._read_at(off, 9))
             if opcode in (_OP_DATA_END, _OP_FOOTER) or opcode == 0 or 0x10 < opcode < 0x80:
                 return

@@ -569,3 +569,25 @@ def test_import_images_with_an_empty_or_huge_image(tmp_path: Path, capsys: pytes
     (folder / "a.png").write_bytes(faults._huge_png_header())
     _one_error(capsys, argv, str(folder / "a.png"), "20000x20000")
     assert not (tmp_path / "o.mcap").exists()
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4"])
+def test_bytes_inserted_between_records_never_lose_frames_silently(
+    tmp_path: Path, compression: str
+) -> None:
+    """Inserted bytes shift every record after them, so the summary no longer matches and the
+    file is read by a linear scan, which must not take them for the end of the data."""
+    clean = tmp_path / "clean.mcap"
+    faults.write_seed(clean, "mcap-ros2", compression=compression, chunk_size=12_000)
+    seed = faults.read_counts(clean)
+    assert isinstance(seed, faults.Counts)
+    data = clean.read_bytes()
+    fake_data_end = b"\x0f" + struct.pack("<Q", 4) + bytes(4)
+    bad = tmp_path / "bad.mcap"
+    for off, _length in _chunks(data)[1:]:
+        bad.write_bytes(data[:off] + fake_data_end + data[off:])
+        got = faults.read_counts(bad)
+        kind, detail = faults.judge(seed, got)
+        assert kind == "loss", (off, kind, detail)
+        assert isinstance(got, faults.Counts)
+        assert got.frames + got.imu + got.poses < seed.frames + seed.imu + seed.poses
