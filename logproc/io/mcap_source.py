@@ -302,6 +302,9 @@ class McapSource:
             if opcode in (_OP_DATA_END, _OP_FOOTER) or opcode == 0x08 or opcode == 0x0B:
                 if self._summary_follows(off):
                     complete = True
+                elif not self._chunk_after(off):
+                    complete = True  # the data ends here; what follows is a damaged summary
+                    self.report.summary_damaged = True
                 else:  # damaged bytes that only look like the end of the data
                     note = f"a damaged record (opcode 0x{opcode:02x}) at byte {off} ends the scan"
                     damaged = True
@@ -383,7 +386,7 @@ class McapSource:
             opcode, length = _REC_HEAD.unpack(self._read_at(pos, 9))
             end = pos + 9 + length
             if opcode == _OP_FOOTER:
-                return length == 20 and end + 8 == self._size
+                return bool(length == 20 and end + 8 == self._size)
             if first and opcode == _OP_DATA_END:
                 if length != 4:
                     return False
@@ -393,6 +396,36 @@ class McapSource:
                 return not first and bool(length < 1 << 32)  # a summary cut off in its last record
             pos, first = end, False
         return not first or pos == self._size
+
+    def _chunk_after(self, off: int) -> bool:
+        """A chunk record lies somewhere after ``off``: the data section goes on."""
+        window = 1 << 20
+        pos = off + 1
+        while pos < self._size:
+            buf = self._read_at(pos, window)
+            i = buf.find(b"\x06")
+            while i != -1:
+                if self._looks_like_chunk(pos + i):
+                    return True
+                i = buf.find(b"\x06", i + 1)
+            pos += window
+        return False
+
+    def _looks_like_chunk(self, off: int) -> bool:
+        """A consistent chunk record header at ``off`` (its lengths add up, a known compression)."""
+        head = self._read_at(off, 9 + _CHUNK_HEAD.size + 4 + 4 + 8)
+        if len(head) < 9 + _CHUNK_HEAD.size + 4:
+            return False
+        _op, length = _REC_HEAD.unpack_from(head, 0)
+        start, end, _usize, _crc = _CHUNK_HEAD.unpack_from(head, 9)
+        (n,) = struct.unpack_from("<I", head, 9 + _CHUNK_HEAD.size)
+        name_at = 9 + _CHUNK_HEAD.size + 4
+        if n not in (0, 3, 4) or off + 9 + length > self._size or start > end:
+            return False
+        if bytes(head[name_at : name_at + n]) not in (b"", b"lz4", b"zstd") or len(head) < name_at + n + 8:
+            return False
+        (records,) = struct.unpack_from("<Q", head, name_at + n)
+        return bool(records == length - (_CHUNK_HEAD.size + 4 + n + 8))
 
     def _scan_chunk(
         self, offset: int, body: memoryview, length: int, partial: bool

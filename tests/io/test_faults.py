@@ -221,18 +221,19 @@ def test_without_crc_checks_a_flip_decodes_as_a_wrong_image(tmp_path: Path) -> N
         assert rec.report().crc_errors == 1
 
 
-def test_a_damaged_summary_is_read_by_a_scan(tmp_path: Path) -> None:
+@pytest.mark.parametrize("where", [20, 0])  # inside its first record; that record's opcode
+def test_a_damaged_summary_is_read_by_a_scan(tmp_path: Path, where: int) -> None:
     clean = tmp_path / "clean.mcap"
     faults.write_seed(clean, "mcap-ros2", chunk_size=12_000)
     data = bytearray(clean.read_bytes())
     (summary_start,) = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)
-    data[summary_start + 20] ^= 0x01
+    data[summary_start + where] ^= 0x70
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     with open_recording(bad) as rec:
         assert len(list(rec.frames())) == 6
         report = rec.report()
-    assert report.summary_damaged and not report.frames_dropped()
+    assert report.summary_damaged and not report.frames_dropped() and not report.has_losses()
     assert "the summary section fails its CRC: read by a linear scan instead" in report.warnings()
 
 
