@@ -53,9 +53,15 @@ def run(args: argparse.Namespace) -> int:
         run_bench,
         write_results,
     )
+    from logproc.errors import EvalError
     from logproc.eval.manifest import default_bench_dir, load_manifest
+    from logproc.files import check_outputs
 
     bench_dir = args.bench_dir or default_bench_dir()
+    out = Path(args.out)
+    check_outputs(
+        [bench_dir, args.recipes_dir], files=[out, out.with_suffix(".md")], folders=[args.work_dir], error=EvalError
+    )
     manifest = load_manifest(bench_dir)
     if args.list:
         print("configurations: gt, file:PATTERN, " + ", ".join(recipe_names(args.recipes_dir)))

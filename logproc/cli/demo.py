@@ -20,9 +20,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from logproc.cli._options import recipe_file
     from logproc.cli.localize import print_summary
     from logproc.errors import SynthError
     from logproc.eval.files import evaluate_files
+    from logproc.files import check_outputs
     from logproc.localization.run import localize
     from logproc.mapping.build import build_map
     from logproc.recipes import load_recipe
@@ -34,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
         raise SynthError(f"--size must be WxH, got {args.size!r}") from err
     recipe = load_recipe(args.recipe)
     out: Path = args.out
+    check_outputs([recipe_file(args.recipe)], files=[args.rrd], folders=[out], error=SynthError)
 
     def say(text: str) -> None:
         if not args.quiet:

@@ -54,6 +54,7 @@ def enhanced_topic(camera_topic: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from logproc.errors import EnhanceError
+    from logproc.files import check_outputs
     from logproc.frontend.config import EnhanceConfig, EnhanceMethod
     from logproc.frontend.enhance.apply import enhance_frames, make_enhancer
     from logproc.io.options import open_from_args
@@ -61,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
     from logproc.progress import Progress
     from logproc.provenance import versions
 
+    check_outputs(
+        [args.recording, args.model, args.calibration], files=[args.output], error=EnhanceError
+    )
     if args.threads:
         import torch
 
@@ -73,10 +77,6 @@ def run(args: argparse.Namespace) -> int:
             device=args.device,
         )
     )
-    if Path(args.output).resolve() == Path(args.recording).resolve():
-        raise EnhanceError(
-            "the output would overwrite the input", path=args.output, hint="choose another -o"
-        )
     with (
         open_from_args(args.recording, args) as frames_rec,
         open_from_args(args.recording, args) as copy_rec,
