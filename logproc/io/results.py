@@ -1,6 +1,6 @@
 """The results MCAP (the output contract, see DESIGN.md) and reading it back.
 
-Channels (ROS 2 profile, cdr):
+Channels (cdr; the header's profile is ``ros2`` unless non-ROS input channels are copied in):
 
 - ``/logproc/camera_pose`` ``geometry_msgs/msg/PoseStamped``, frame ``map``, world_from_cam of
   each localized frame; ``header.stamp`` and ``log_time`` are the source image's.
@@ -25,7 +25,7 @@ from logproc.errors import RecordingError, WriterError
 from logproc.geometry import Pose
 from logproc.io import _ros
 from logproc.io.recording import Recording
-from logproc.io.writer import RecordingWriter
+from logproc.io.writer import RecordingWriter, mcap_profile
 from logproc.records import LocalizationResult, LocalizationStatus
 
 RESULT_TYPE = "logproc/msg/LocalizationResult"
@@ -130,8 +130,10 @@ def write_results(
     schema, encoding and bytes, except ``ros1``-encoded ones (ROS 1 bags, ROS 1 MCAPs): with
     ``convert_ros1`` (default) they become ROS 2 ``cdr`` of the ROS 2 type, so that the output
     stays a ROS 2 MCAP that rosbags and ROS 2 tools read (rosbags rejects ``ros1msg`` schemas).
-    Protobuf / JSON channels (Foxglove inputs) are copied as they are: Foxglove, Rerun and
-    logproc read the result, rosbags does not (it reads ROS 2 MCAPs only).
+    Protobuf / JSON channels (Foxglove inputs) are copied as they are; the file then mixes
+    encodings and its header says profile ``""`` (the MCAP spec's choice for mixed files):
+    Foxglove, Rerun, the mcap library and logproc read it, rosbags refuses it (it reads
+    ``ros2``-profile MCAPs only). Without such channels the profile is ``ros2``.
     """
     path = Path(path)
     if copy_input is not None and path.resolve() == copy_input.path.resolve():
@@ -150,7 +152,15 @@ def write_results(
         "localized": str(sum(r.world_from_cam is not None for r in ordered)),
         "copied_input": "" if copy_input is None else copy_input.path.name,
     }
-    with RecordingWriter(path, "mcap-ros2", profile_metadata={"role": "results"}) as w:
+    encodings = {"cdr"}
+    if copy_input is not None:
+        encodings |= {
+            "cdr" if convert_ros1 and t.encoding == "ros1" else t.encoding
+            for t in copy_input.topics()
+        }
+    with RecordingWriter(
+        path, "mcap-ros2", profile_metadata={"role": "results"}, profile=mcap_profile(encodings)
+    ) as w:
         w.register_msgdef(RESULT_TYPE, msgdef)
         w.write_metadata("logproc.results", info)
         for name, record in (metadata or {}).items():

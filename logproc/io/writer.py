@@ -12,7 +12,7 @@ import os
 import secrets
 import shutil
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, get_args
@@ -33,6 +33,15 @@ Compression = Literal["zstd", "lz4", "none"]
 
 #: ROS camera_info distortion model names <-> Foxglove CameraCalibration names.
 _FOXGLOVE_DISTORTION = {"equidistant": "kannala_brandt"}
+
+
+def mcap_profile(message_encodings: Iterable[str]) -> str:
+    """The MCAP header profile for channels of these message encodings.
+
+    ``ros2`` when every channel is ``cdr`` (the MCAP spec's ros2 profile); ``""`` (no profile,
+    as the spec asks for files that mix encodings) otherwise. rosbags reads only the former.
+    """
+    return "ros2" if set(message_encodings) <= {"cdr"} else ""
 
 
 def temp_sibling(path: Path) -> Path:
@@ -112,7 +121,10 @@ class RecordingWriter:
     the same file), ``bag1`` (ROS 1 .bag), ``bag2`` (ROS 2 bag folder, sqlite3 .db3).
     ``publish_time`` is ``log_time``; a bag's timestamp is the ``log_time``.
     ``profile_metadata`` goes into a metadata record ``logproc`` (with the logproc version).
-    ``compression`` and ``chunk_size`` (bytes) set the MCAP chunking.
+    ``compression`` and ``chunk_size`` (bytes) set the MCAP chunking. ``profile`` overrides the
+    MCAP header's profile (default: ``ros2`` for ``mcap-ros2``, ``""`` for ``mcap-protobuf``);
+    under ``ros2`` only ``cdr`` channels may be written (the MCAP spec's ros2 profile, and what
+    rosbags checks), see :func:`mcap_profile`.
     """
 
     def __init__(
@@ -124,6 +136,7 @@ class RecordingWriter:
         compression: Compression = "zstd",
         chunk_size: int = 1 << 20,
         overwrite: bool = True,
+        profile: str | None = None,
     ) -> None:
         if fmt not in RECORDING_FORMATS:
             raise WriterError(
@@ -140,6 +153,8 @@ class RecordingWriter:
                 "output folder does not exist", path=self.path, hint="create the folder first"
             )
         self.ros_version = 1 if fmt == "bag1" else 2
+        #: the MCAP header's profile ("" for bags)
+        self.profile = ""
         self._closed = False
         self._sequence: dict[str, int] = {}
         self._rosbag: Any = None
@@ -152,7 +167,9 @@ class RecordingWriter:
         try:
             if fmt in ("mcap-ros2", "mcap-protobuf"):
                 self._tmp = temp_sibling(self.path)
-                profile = "ros2" if fmt == "mcap-ros2" else ""
+                if profile is None:
+                    profile = "ros2" if fmt == "mcap-ros2" else ""
+                self.profile = profile
                 self._mcap = _McapSink(self._tmp, profile, compression, chunk_size)
             elif fmt == "bag1":
                 from rosbags.rosbag1 import Writer as Bag1Writer
@@ -305,6 +322,7 @@ class RecordingWriter:
             raise WriterError(
                 f"protobuf messages need an MCAP output, not {self.fmt}", path=self.path
             )
+        self._check_encoding(topic, "protobuf")
         from mcap_protobuf.schema import build_file_descriptor_set
 
         cls = type(message)
@@ -342,11 +360,20 @@ class RecordingWriter:
         self._check_open()
         if self._mcap is None:
             raise WriterError(f"copy-through needs an MCAP output, not {self.fmt}", path=self.path)
+        self._check_encoding(topic, message_encoding)
         schema_id = (
             self._mcap.schema(schema_name, schema_encoding, schema_data) if schema_name else 0
         )
         channel_id = self._mcap.channel(topic, schema_id, message_encoding, channel_metadata)
         self._mcap.message(channel_id, data, log_time_ns, publish_time_ns, sequence)
+
+    def _check_encoding(self, topic: str, message_encoding: str) -> None:
+        if self.profile == "ros2" and message_encoding != "cdr":
+            raise WriterError(
+                f"{topic}: a {message_encoding!r} channel cannot go into a ros2-profile MCAP",
+                path=self.path,
+                hint="open the writer with profile=mcap_profile(<the channels' encodings>)",
+            )
 
     def _next_sequence(self, topic: str) -> int:
         seq = self._sequence.get(topic, 0)

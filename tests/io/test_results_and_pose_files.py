@@ -223,6 +223,82 @@ def test_copy_through_of_a_ros1_bag(make_recording: Callable[..., Spec], tmp_pat
         assert len(list(rec.frames())) == 3
 
 
+def _decode_all(path: Path) -> tuple[str, dict[str, list[object]]]:
+    """The header profile and every message decoded by the mcap library (ROS 2 + protobuf)."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
+    from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
+
+    out: dict[str, list[object]] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[Ros2Decoders(), ProtobufDecoders()])
+        profile = reader.get_header().profile
+        for _s, c, _m, d in reader.iter_decoded_messages():
+            out.setdefault(c.topic, []).append(d)
+    return profile, out
+
+
+def test_copy_through_of_a_protobuf_mcap_says_no_profile(
+    make_recording: Callable[..., Spec], tmp_path: Path
+) -> None:
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    spec = make_recording("mcap-protobuf", n=4)
+    out = tmp_path / "annotated.mcap"
+    with open_recording(spec.path) as rec:
+        write_results(out, _results(4), copy_input=rec)
+    profile, decoded = _decode_all(out)
+    assert profile == ""  # protobuf and cdr channels mixed: no profile, per the MCAP spec
+    assert type(decoded["/cam/image"][0]).__name__ == "CompressedImage"  # protobuf, as copied
+    assert len(decoded["/cam/image"]) == 4 and len(decoded["/imu"]) == 16
+    assert [m.status_name for m in decoded["/logproc/localization"]] == [  # type: ignore[attr-defined]
+        r.status.value for r in _results(4)
+    ]
+    with pytest.raises(AnyReaderError, match="not ros2"):  # a clear refusal, no decode error
+        AnyReader([out]).open()
+    assert len(read_results(out)) == 4
+
+
+def test_copy_through_of_ros_channels_stays_ros2(
+    make_recording: Callable[..., Spec], tmp_path: Path
+) -> None:
+    from rosbags.highlevel import AnyReader
+
+    spec = make_recording("mcap-ros2", n=3)
+    out = tmp_path / "annotated.mcap"
+    with open_recording(spec.path) as rec:
+        write_results(out, _results(3), copy_input=rec)
+    profile, decoded = _decode_all(out)
+    assert profile == "ros2"
+    with AnyReader([out]) as reader:
+        counts: dict[str, int] = {}
+        for conn, _t, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    assert counts == {topic: len(msgs) for topic, msgs in decoded.items()}
+    assert counts["/cam/image"] == 3 and counts["/logproc/localization"] == 3
+
+
+def test_a_ros2_profile_refuses_other_encodings(tmp_path: Path) -> None:
+    from logproc.io import RecordingWriter
+
+    with (
+        pytest.raises(WriterError, match="ros2-profile"),
+        RecordingWriter(tmp_path / "x.mcap", "mcap-ros2") as w,
+    ):
+        w.write_raw(
+            "/a",
+            schema_name="",
+            schema_encoding="",
+            schema_data=b"",
+            message_encoding="json",
+            data=b"{}",
+            log_time_ns=1,
+            publish_time_ns=1,
+        )
+    assert not (tmp_path / "x.mcap").exists()
+
+
 def test_read_results_rejects_other_files(
     make_recording: Callable[..., Spec], tmp_path: Path
 ) -> None:
