@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from typing import Any
@@ -21,8 +22,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--check",
         action="store_true",
-        help="decode every frame and check MCAP chunk CRCs: count corrupt frames, lost messages "
-        "and bad stamps",
+        help="decode every message of every camera, camera-info, IMU, pose and TF topic and check "
+        "MCAP chunk CRCs: count corrupt frames, lost messages and bad stamps",
     )
     add_recording_options(parser, decimation=False)
 
@@ -84,15 +85,11 @@ def _summary(rec: Recording, check: bool, quiet: bool) -> dict[str, Any]:
     except RecordingError as err:
         out["intrinsics"] = None
         out["intrinsics_problem"] = err.message + (f"; {err.hint}" if err.hint else "")
-    if check:  # decodes every frame; an ambiguous or missing camera topic is an error here
-        from logproc.progress import Progress
-
-        n = 0
-        with Progress("check", total=None, quiet=quiet) as progress:
-            for _frame in rec.frames():
-                n += 1
-                progress.advance()
-        out["decoded_frames"] = n
+    if check:
+        out["check"] = _check(rec, quiet)
+        cameras = [t for t, c in out["check"].items() if c["role"] == "camera"]
+        chosen = det.camera or (cameras[0] if len(cameras) == 1 else None)
+        out["decoded_frames"] = out["check"][chosen]["decoded"] if chosen else None
     report = rec.report()
     out["metadata"] = sorted(rec.metadata())
     out["report"] = {
@@ -105,6 +102,158 @@ def _summary(rec: Recording, check: bool, quiet: bool) -> dict[str, Any]:
     }
     out["warnings"] = report.warnings()
     return out
+
+
+@dataclasses.dataclass
+class _Stream:
+    role: str
+    messages: int = 0
+    decoded: int = 0
+    corrupt: int = 0
+
+
+class _Stamps:
+    """Duplicate / out-of-order header stamps of one stream, counted into the read report
+    (raised with ``strict``), as the readers count them."""
+
+    def __init__(self, rec: Recording, topic: str) -> None:
+        self.rec, self.topic = rec, topic
+        self.last: int | None = None
+
+    def keep(self, stamp_ns: int) -> bool:
+        """False for a duplicate stamp (the readers skip those)."""
+        report, last, strict = self.rec.report(), self.last, self.rec.options.strict_stamps
+        if last is not None and stamp_ns == last:
+            if strict:
+                raise RecordingError(
+                    f"{self.topic}: duplicate header stamp {stamp_ns} ns",
+                    path=self.rec.path,
+                    hint="drop --strict-stamps to skip duplicates",
+                )
+            report.duplicate_stamps[self.topic] = report.duplicate_stamps.get(self.topic, 0) + 1
+            return False
+        if last is not None and stamp_ns < last:
+            if strict:
+                raise RecordingError(
+                    f"{self.topic}: header stamp {stamp_ns} ns is earlier than the previous one",
+                    path=self.rec.path,
+                    hint="drop --strict-stamps to read it in log_time order",
+                )
+            report.out_of_order_stamps[self.topic] = (
+                report.out_of_order_stamps.get(self.topic, 0) + 1
+            )
+            return True
+        self.last = stamp_ns
+        return True
+
+
+def _roles(rec: Recording) -> dict[str, str]:
+    from logproc.io.decode import CAMERA_INFO_TYPES, IMAGE_TYPES, IMU_TYPES, POSE_TYPES, TF_TYPES
+
+    groups = (
+        ("camera", IMAGE_TYPES),
+        ("camera_info", CAMERA_INFO_TYPES),
+        ("imu", IMU_TYPES),
+        ("poses", POSE_TYPES),
+        ("tf", TF_TYPES),
+    )
+    out = {}
+    for t in rec.topics():
+        for role, types in groups:
+            if t.msgtype in types:
+                out[t.name] = role
+    return out
+
+
+def _check(rec: Recording, quiet: bool) -> dict[str, dict[str, Any]]:
+    """Decode every message of every stream logproc reads (cameras, camera info, IMU, poses,
+    TF) in one pass; MCAP chunk CRCs are checked by the reader. Per topic: role, messages,
+    decoded, corrupt. Whatever streams there are (none, one or several cameras) are checked;
+    an unknown image encoding, a camera topic with no decodable frame and (``--strict-stamps``)
+    a bad stamp raise RecordingError."""
+    from logproc.errors import GeometryError
+    from logproc.io.decode import (
+        CorruptMessageError,
+        decode_camera,
+        decode_imu,
+        decode_poses,
+        image_fast_path,
+        make_decoder,
+        split_image,
+    )
+    from logproc.io.images import ImageDecodeError, UnknownEncodingError
+    from logproc.progress import Progress
+
+    roles = _roles(rec)
+    report = rec.report()
+    det = rec.detected()
+    stats = {t: _Stream(r) for t, r in roles.items()}
+    stamps = {t: _Stamps(rec, t) for t, r in roles.items() if r in ("camera", "imu", "poses")}
+    decoders: dict[int, Any] = {}
+    intrinsics = rec.camera() if rec.options.calibration_file is not None else None
+    ranged = rec.options.start_ns is not None or rec.options.end_ns is not None
+    total = None if ranged else sum(t.count for t in rec.topics() if t.name in roles)
+
+    def decoder(channel: Any) -> Any:
+        if channel.id not in decoders:
+            fast = roles[channel.topic] == "camera" and image_fast_path(channel)
+            decoders[channel.id] = None if fast else make_decoder(channel, rec.path)
+        return decoders[channel.id]
+
+    with Progress("check", total=total, quiet=quiet, unit="messages") as progress:
+        for msg in rec.raw_messages(sorted(roles)):
+            progress.advance()
+            topic, channel = msg.topic, msg.channel
+            st, role = stats[topic], roles[topic]
+            st.messages += 1
+            try:
+                if role == "camera":
+                    stamp, _frame_id, pixels = split_image(channel, msg.data, decoder(channel))
+                    if not stamps[topic].keep(stamp):
+                        continue
+                    try:
+                        image = pixels()
+                    except UnknownEncodingError as err:
+                        raise RecordingError(f"{topic}: {err}", path=rec.path) from err
+                    except ImageDecodeError:
+                        st.corrupt += 1
+                        report.corrupt_frames += 1
+                        continue
+                    if (
+                        topic == det.camera
+                        and intrinsics is not None
+                        and (intrinsics.width, intrinsics.height) != image.shape[1::-1]
+                    ):
+                        report.frame_size_mismatch += 1
+                elif role == "camera_info":
+                    cam = decode_camera(channel, msg.data, decoder(channel))
+                    if topic == det.camera_info and rec.options.calibration_file is None:
+                        intrinsics = cam or intrinsics
+                elif role == "imu":
+                    sample = decode_imu(channel, msg.data, decoder(channel), msg.log_time_ns)
+                    if not stamps[topic].keep(sample.stamp_ns):
+                        continue
+                else:
+                    samples = decode_poses(channel, msg.data, decoder(channel), msg.log_time_ns)
+                    if role == "poses" and samples and not stamps[topic].keep(samples[0].stamp_ns):
+                        continue
+            except (CorruptMessageError, GeometryError, AttributeError):
+                st.corrupt += 1
+                if role == "camera":
+                    report.corrupt_frames += 1
+                else:
+                    report.corrupt_messages += 1
+                continue
+            st.decoded += 1
+    for topic, st in stats.items():
+        if st.role != "camera" or st.decoded:
+            continue
+        if st.corrupt:
+            raise RecordingError(f"{topic}: all {st.corrupt} frames are corrupt", path=rec.path)
+        if topic == det.camera:
+            where = " in the selected time range" if ranged else ""
+            raise RecordingError(f"{topic}: no frames{where}", path=rec.path)
+    return {t: dataclasses.asdict(st) for t, st in stats.items()}
 
 
 def _rate(value: float | None) -> str:
@@ -160,8 +309,14 @@ def _print_text(s: dict[str, Any]) -> None:
         )
     else:
         p(f"intrinsics:  none ({s['intrinsics_problem']})")
-    if "decoded_frames" in s:
-        p(f"decoded:     {s['decoded_frames']} frames")
+    if "check" in s:
+        p("checked:")
+        cwidth = max((len(t) for t in s["check"]), default=5)
+        for topic, c in s["check"].items():
+            bad = f", {c['corrupt']} corrupt" if c["corrupt"] else ""
+            p(f"  {topic:<{cwidth}}  {c['role']:<11} {c['decoded']}/{c['messages']} decoded{bad}")
+        if s["decoded_frames"] is not None:
+            p(f"decoded:     {s['decoded_frames']} frames")
     if s["metadata"]:
         p(f"metadata:    {', '.join(s['metadata'])}")
 

@@ -212,7 +212,7 @@ def test_several_candidates_name_the_option(
         ) as e:
             list(rec.frames())
     assert "choose one with camera_topic= / --camera-topic" in e.value.one_line()
-    _cli_error(capsys, ["info", str(path), "--check"], "several camera topics", "--camera-topic")
+    assert main(["info", str(path), "--check", "-q"]) == 0  # checks both (test_info_check.py)
     with open_recording(path, camera_topic="/right/image") as rec:
         assert len(list(rec.frames())) == 1
 
