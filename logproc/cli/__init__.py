@@ -1,8 +1,9 @@
 """The ``logproc`` command line: thin, one module per subcommand.
 
-Each subcommand module under ``logproc.cli`` has ``HELP`` (one line), ``configure(parser)``
-and ``run(args) -> int``. Modules are imported only when their command runs, so
-``logproc --help`` stays fast (torch is not imported for it).
+Each subcommand module under ``logproc.cli`` has ``EXAMPLES`` (command lines shown under
+``--help``; tests parse every one), ``configure(parser)`` and ``run(args) -> int``; its one-line
+help is in :data:`SUBCOMMANDS`. Only the chosen command's module is imported, and modules import
+torch, cv2, rerun, pycolmap and h5py inside ``run``, so ``--help`` and ``info`` stay fast.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from logproc.errors import LogprocError
 
 
 class Subcommand(Protocol):
-    HELP: str
+    #: ``logproc ...  # what it does`` lines, shown under "examples:" in the command's --help
+    EXAMPLES: str
 
     def configure(self, parser: argparse.ArgumentParser) -> None: ...
 
@@ -52,22 +54,45 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
 
 
+EXAMPLES = """\
+  logproc info survey.mcap                     # what is in it, which topics were detected
+  logproc map survey.mcap -o site_map          # a map from a posed survey recording
+  logproc localize mission.mcap --map site_map -o localized.mcap --copy-input
+  logproc eval localized.mcap --gt mission_gt.tum --plots plots/
+  logproc view localized.mcap --map site_map --rrd run.rrd
+  logproc demo --out demo_out                  # the built-in example, end to end
+"""
+
+
+def _epilog(examples: str) -> str:
+    return "examples:\n" + examples.rstrip("\n")
+
+
 def build_parser(chosen: str | None = None) -> argparse.ArgumentParser:
     """The parser; only the ``chosen`` command's options are configured (its module imported)."""
     parser = argparse.ArgumentParser(
         prog="logproc",
         description="Localize every camera frame of a robot recording against a map "
         "built from an earlier recording.",
+        epilog=_epilog(EXAMPLES) + "\n\nlogproc COMMAND --help shows a command's options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"logproc {__version__}")
     _common(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(
+            name,
+            help=help_text,
+            description=help_text,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         _common(p)
         p.set_defaults(_module=module)
         if name == chosen:
-            _load(module).configure(p)
+            command = _load(module)
+            command.configure(p)
+            p.epilog = _epilog(command.EXAMPLES)
     return parser
 
 

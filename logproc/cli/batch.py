@@ -6,15 +6,21 @@ import argparse
 import sys
 from pathlib import Path
 
-HELP = "localize and evaluate every mission of a campaign (TOML) against one map, locally or on Ray"
+EXAMPLES = """\
+  logproc batch campaign.toml                  # in this process, one mission after the other
+  logproc batch campaign.toml --executor ray --num-cpus 4
+  logproc batch campaign.toml --executor ray --address HEAD:6379 --chunk-frames 500
+"""
+
+
+#: logproc.batch.executors.EXECUTORS' names (importing it pulls torch in: not for --help).
+EXECUTOR_NAMES = ("local", "ray")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from logproc.batch.executors import EXECUTORS
-
     parser.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml", help="campaign file: a map and [[missions]]")
     parser.add_argument(
-        "--executor", choices=list(EXECUTORS), default="local",
+        "--executor", choices=EXECUTOR_NAMES, default="local",
         help="local: in this process, one mission after the other; ray: one task per mission (or chunk) on Ray",
     )
     parser.add_argument(

@@ -6,7 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-HELP = "run configurations on every benchmark case and print the results table"
+EXAMPLES = """\
+  logproc bench --configs gt                   # every bench case's GT against itself: 100 %
+  logproc bench --configs gt,file:runs/{case}.tum,default --cases temple,dino
+  logproc bench --list
+"""
 
 
 def _csv(text: str) -> list[str]:

@@ -6,7 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
-HELP = "the built-in example: simulate an underwater mission, map, localize, evaluate"
+EXAMPLES = """\
+  logproc demo                                 # into ./demo_out
+  logproc demo --out demo_out --rrd demo.rrd   # also a Rerun recording
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

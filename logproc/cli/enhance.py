@@ -14,7 +14,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-HELP = "write a recording's images enhanced (learned model or CLAHE) as a new image channel"
+EXAMPLES = """\
+  logproc enhance mission.mcap -o enhanced.mcap --model enhancer.pt
+  logproc enhance mission.mcap -o clahe.mcap --method clahe   # or grayworld, blur
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -16,7 +16,11 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from logproc.models.enhancer import Checkpoint
 
-HELP = "train the self-supervised image enhancer on recordings (or show an enhancer file)"
+EXAMPLES = """\
+  logproc enhancer train mission.mcap -o enhancer.pt   # self-supervised, no clean images
+  logproc enhancer train map.mcap mission.bag -o enhancer.pt --epochs 10 --lr 1e-4 --lambda 1
+  logproc enhancer info enhancer.pt            # config, data hashes, loss per epoch
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

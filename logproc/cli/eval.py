@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
+from logproc.cli._json import add_json_option, emit_json, to_stdout
 from logproc.errors import EvalError
 from logproc.geometry import NS_PER_S
 
-HELP = "score estimated poses against ground truth (recall, errors, APE/RPE, plots)"
+EXAMPLES = """\
+  logproc eval out.mcap --gt query_gt.tum --json report.json --markdown report.md --plots plots/
+  logproc eval est.tum --gt map.mcap --gt-topic /gt/camera_pose --thresholds 0.1,5 0.5,15
+  logproc eval out.mcap --gt gt.tum --t-offset 0.02 --json   # the report as JSON on stdout
+"""
 
 
 def _threshold(text: str) -> tuple[float, float]:
@@ -42,7 +48,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "is the GT frame)")
     parser.add_argument("--rpe-delta", type=int, default=1, metavar="N",
                         help="RPE step in associated frames (default: 1)")
-    parser.add_argument("--json", type=Path, metavar="FILE", help="write the report as JSON")
+    add_json_option(parser, "the report")
     parser.add_argument("--markdown", type=Path, metavar="FILE", help="write the markdown tables")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write PNG plots into DIR")
     parser.add_argument("--plot-plane", choices=("auto", "xy", "xz", "yz"), default="auto",
@@ -58,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         evaluate,
         looks_inverted,
     )
-    from logproc.eval.report import result_to_dict, to_markdown, write_json, write_markdown
+    from logproc.eval.report import result_to_dict, to_markdown, write_markdown
     from logproc.eval.sources import load_estimate, load_ground_truth
 
     if args.t_max_diff < 0:
@@ -88,10 +94,13 @@ def run(args: argparse.Namespace) -> int:
     }
     res = evaluate(gt.trajectory, est.trajectory, config, results=est.results, meta=meta)
     if res.n_matched == 0 and len(est.trajectory):
-        print(
-            f"logproc eval: warning: no estimate lies within {args.t_max_diff} s of a GT stamp "
-            "(check --t-offset / --t-max-diff and the time base of both files)",
-            file=sys.stderr,
+        # As evo: nothing to score is an error, not a 0 % report. (An estimate without any
+        # pose, every frame failed, is scored: 0 % recall.)
+        raise EvalError(
+            f"none of the {len(est.trajectory)} estimated poses lies within {args.t_max_diff} s "
+            f"of a GT stamp of {args.gt}",
+            path=args.est,
+            hint="check --t-offset / --t-max-diff and the time base of both files",
         )
     if looks_inverted(gt.trajectory, est.trajectory, res):
         print(
@@ -100,9 +109,10 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     text = to_markdown(res, title=f"{args.est.name} vs {args.gt.name} (thresholds: {origin})")
-    sys.stdout.write(text)
-    if args.json:
-        write_json(args.json, result_to_dict(res))
+    if not to_stdout(args.json):
+        sys.stdout.write(text)
+    if args.json is not None:
+        emit_json(args.json, json.dumps(result_to_dict(res), indent=1, allow_nan=False) + "\n")
     if args.markdown:
         write_markdown(args.markdown, text)
     if args.plots:

@@ -10,7 +10,11 @@ from logproc.errors import RecordingError
 from logproc.io.options import add_recording_options, open_from_args
 from logproc.io.pose_files import POSE_FILE_FORMATS, write_poses
 
-HELP = "export poses of a topic as TUM, KITTI, COLMAP or CSV"
+EXAMPLES = """\
+  logproc export out.mcap --topic /logproc/camera_pose --format tum -o est.tum
+  logproc export run.bag --tf-frames odom base_link --format csv -o odom.csv
+  logproc export out.mcap --topic /logproc/camera_pose --format colmap -o images.txt
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

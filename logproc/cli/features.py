@@ -12,21 +12,28 @@ from logproc.errors import FeatureError
 if TYPE_CHECKING:
     from logproc.stages.features import ExtractorConfig
 
-HELP = "extract local features of a recording's frames into an HDF5 cache (hloc layout)"
+EXAMPLES = """\
+  logproc features map.mcap                    # ./map.features-xfeat-512.h5 (resumes)
+  logproc features map.mcap --preset aliked-1024 -o map_aliked.h5 --overwrite
+"""
+
+
+#: The names in :mod:`logproc.stages.features` (EXTRACTORS, PRESETS), spelled out so that
+#: ``--help`` does not import torch; tests/test_cli_help.py checks they agree.
+EXTRACTOR_NAMES = ("xfeat", "aliked", "aliked-n16rot", "disk", "sift")
+PRESET_NAMES = tuple(sorted(f"{e}-{n}" for e in EXTRACTOR_NAMES for n in (512, 1024, 2048)))
 
 
 def add_extractor_options(parser: argparse.ArgumentParser) -> None:
     """``--preset`` or ``--extractor`` with overrides (shared with ``logproc match``)."""
-    from logproc.stages.features import EXTRACTORS, PRESETS
-
     g = parser.add_argument_group("local features")
     g.add_argument(
         "--preset",
-        choices=sorted(PRESETS),
+        choices=PRESET_NAMES,
         metavar="NAME",
-        help=f"named configuration ({', '.join(sorted(PRESETS))}); default xfeat-512",
+        help=f"named configuration ({', '.join(PRESET_NAMES)}); default xfeat-512",
     )
-    g.add_argument("--extractor", choices=list(EXTRACTORS), help="extractor (instead of a preset)")
+    g.add_argument("--extractor", choices=EXTRACTOR_NAMES, help="extractor (instead of a preset)")
     g.add_argument("--max-keypoints", type=int, metavar="N", help="keypoints per image")
     g.add_argument(
         "--resize-max",

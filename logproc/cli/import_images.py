@@ -15,7 +15,6 @@ import argparse
 import re
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from logproc.errors import RecordingError
@@ -27,7 +26,11 @@ from logproc.io.writer import RECORDING_FORMATS, RecordingWriter
 from logproc.progress import Progress
 from logproc.records import PoseSample
 
-HELP = "turn an image folder (+ intrinsics, poses) into an MCAP"
+EXAMPLES = """\
+  logproc import-images frames/ --intrinsics cam.yaml -o mission.mcap --rate 10
+  logproc import-images frames/ --intrinsics cam.yaml --poses gt.tum -o map.mcap
+  logproc import-images frames/ --intrinsics cam.yaml -o map.bag --format bag1
+"""
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
 _SECONDS = re.compile(r"^\d+\.\d+$")
 _NANOS = re.compile(r"^\d{16,}$")
@@ -71,6 +74,8 @@ def _stamps_from_names(files: list[Path]) -> list[int] | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import cv2
+
     folder: Path = args.images
     if not folder.is_dir():
         raise RecordingError("not a folder of images", path=folder)

@@ -8,17 +8,23 @@ import json
 import sys
 from typing import Any
 
+from logproc.cli._json import add_json_option, emit_json, to_stdout
 from logproc.errors import RecordingError
 from logproc.geometry import sec_text_from_ns
 from logproc.io.options import add_recording_options, open_from_args
 from logproc.io.recording import Recording
 
-HELP = "show topics, counts, rates and detected streams of a recording"
+EXAMPLES = """\
+  logproc info mission.mcap                    # topics, types, counts, rates, detected streams
+  logproc info mission.bag --check             # also decode every stream, check chunk CRCs
+  logproc info run.bag --json                  # one JSON object on stdout (--json FILE.json: a file)
+  logproc info survey.mcap --camera-topic /cam0/image_raw --calibration cam.yaml
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", help="an .mcap / ROS 1 .bag file or a ROS 2 bag folder")
-    parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    add_json_option(parser, "the summary")
     parser.add_argument(
         "--check",
         action="store_true",
@@ -325,9 +331,9 @@ def run(args: argparse.Namespace) -> int:
     args.validate_crcs = args.check
     with open_from_args(args.recording, args) as rec:
         summary = _summary(rec, args.check, args.quiet)
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
+    if args.json is not None:
+        emit_json(args.json, json.dumps(summary, indent=2) + "\n")
+    if not to_stdout(args.json):
         _print_text(summary)
     for line in summary["warnings"]:
         print(f"logproc: warning: {summary['path']}: {line}", file=sys.stderr)

@@ -14,7 +14,11 @@ from logproc.cli._options import (
     recording_options,
 )
 
-HELP = "localize every camera frame of a mission recording against a map; write the output MCAP"
+EXAMPLES = """\
+  logproc localize mission.mcap --map site_map -o localized.mcap
+  logproc localize mission.mcap --map site_map -o localized.mcap --copy-input --rrd run.rrd
+  logproc localize mission.bag --map site_map -o out.mcap --recipe underwater --every-nth 2
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

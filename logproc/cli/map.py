@@ -15,7 +15,11 @@ from logproc.cli._options import (
     recording_options,
 )
 
-HELP = "build a map (3-D points, features, retrieval) from a posed mapping recording"
+EXAMPLES = """\
+  logproc map survey.mcap -o site_map          # poses from the recording's pose topic
+  logproc map survey.bag -o site_map --poses survey_gt.tum --recipe underwater
+  logproc map survey.mcap -o site_map --tf-frames map camera --rrd map.rrd
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -6,12 +6,17 @@ import argparse
 import json
 from pathlib import Path
 
-HELP = "show a map's frames, points, track length, reprojection error and coverage"
+from logproc.cli._json import add_json_option, emit_json, to_stdout
+
+EXAMPLES = """\
+  logproc map-info site_map                    # frames, points, track length, errors
+  logproc map-info site_map --json             # the same as one JSON object on stdout
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("map_dir", type=Path, metavar="MAP_DIR")
-    parser.add_argument("--json", action="store_true", help="print JSON")
+    add_json_option(parser, "the map's statistics")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,8 +43,9 @@ def run(args: argparse.Namespace) -> int:
         "input": the_map.info.get("input", {}),
         "build_seconds": the_map.info.get("timings_s", {}),
     }
-    if args.json:
-        print(json.dumps(info, indent=2))
+    if args.json is not None:
+        emit_json(args.json, json.dumps(info, indent=2) + "\n")
+    if to_stdout(args.json):
         return 0
     for key, value in info.items():
         if isinstance(value, float):

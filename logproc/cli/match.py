@@ -17,11 +17,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc import files
+from logproc.cli._json import add_json_option, emit_json, to_stdout
 from logproc.cli.features import add_extractor_options, add_reading_options, extractor_config_from
 from logproc.errors import FeatureError
 
-HELP = "match frame pairs of one or two recordings: matches, RANSAC inliers, timing"
+EXAMPLES = """\
+  logproc match map.mcap --frames 0 5          # two frames of one recording
+  logproc match map.mcap mission.mcap --frames 12 40 --model homography --json m.json
+  logproc match map.mcap --pairs pairs.txt --extractor sift   # one "I J" per line
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +44,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--model", choices=["fundamental", "homography"], default="fundamental", help="RANSAC model for the inlier count"
     )
     g.add_argument("--ransac-px", type=float, default=3.0, metavar="PX", help="RANSAC inlier threshold")
-    parser.add_argument("--json", type=Path, metavar="OUT.json", help="also write the results as JSON")
+    add_json_option(parser, "the results")
 
 
 def read_pairs(path: Path) -> list[tuple[int, int]]:
@@ -105,10 +109,6 @@ def ransac_inliers(
     return 0 if mask is None else int(np.count_nonzero(mask))
 
 
-def write_json(path: Path, data: Any) -> None:
-    files.write_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
 def run(args: argparse.Namespace) -> int:
     from logproc.stages.features import make_extractor
     from logproc.stages.matching import MatcherConfig, make_matcher, matched_keypoints
@@ -148,7 +148,11 @@ def run(args: argparse.Namespace) -> int:
     features.clear()
     extract_s.clear()
     results = []
-    print(f"{config.label} + {matcher.name}, {args.model} RANSAC at {args.ransac_px:g} px")
+    def say(text: str) -> None:  # bare --json: JSON on stdout replaces the text
+        if not to_stdout(args.json):
+            print(text)
+
+    say(f"{config.label} + {matcher.name}, {args.model} RANSAC at {args.ransac_px:g} px")
     for i, j in pairs:
         fa, fb = features_of(0, i), features_of(1, j)
         start = time.perf_counter()
@@ -167,23 +171,21 @@ def run(args: argparse.Namespace) -> int:
                 "match_ms": round(match_ms, 2),
             }
         )
-        print(
+        say(
             f"{i} {j}: keypoints {len(fa)}/{len(fb)}, matches {len(matches)}, inliers {inliers}, "
             f"match {match_ms:.1f} ms"
         )
     extract_ms = 1000 * float(np.mean(extract_s)) if extract_s else 0.0
-    print(f"extraction {extract_ms:.1f} ms/frame over {len(extract_s)} frames")
-    if args.json:
-        write_json(
-            args.json,
-            {
-                "recordings": [str(p) for p in recordings],
-                "extractor": {"label": config.label, **config.to_dict()},
-                "matcher": matcher.name,
-                "model": args.model,
-                "ransac_px": args.ransac_px,
-                "extract_ms": round(extract_ms, 2),
-                "pairs": results,
-            },
-        )
+    say(f"extraction {extract_ms:.1f} ms/frame over {len(extract_s)} frames")
+    if args.json is not None:
+        doc = {
+            "recordings": [str(p) for p in recordings],
+            "extractor": {"label": config.label, **config.to_dict()},
+            "matcher": matcher.name,
+            "model": args.model,
+            "ransac_px": args.ransac_px,
+            "extract_ms": round(extract_ms, 2),
+            "pairs": results,
+        }
+        emit_json(args.json, json.dumps(doc, indent=2, sort_keys=True) + "\n")
     return 0

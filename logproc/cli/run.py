@@ -9,7 +9,10 @@ from pathlib import Path
 from logproc.cli._options import add_recipe_option, add_viewer_arguments, observer_from
 from logproc.errors import RecipeError
 
-HELP = "map -> localize -> eval (-> viewer) for a map and a mission recording"
+EXAMPLES = """\
+  logproc run underwater --map-recording survey.mcap --mission mission.mcap --gt mission_gt.tum -o run/
+  logproc run my_recipe.toml                   # inputs from the recipe's [run] table
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

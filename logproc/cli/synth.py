@@ -6,7 +6,11 @@ import argparse
 
 from logproc.errors import SynthError
 
-HELP = "simulate a mapping survey + a mission (underwater, planetary, indoor) with exact GT"
+EXAMPLES = """\
+  logproc synth --env underwater --out sim/    # 60 + 60 frames, 640x480, mcap-ros2
+  logproc synth --env planetary --out mars/ --frames 100 --size 480x360 --seed 4
+  logproc synth --env indoor --out hall/ --strength 2 --format bag1
+"""
 
 _ENVS = ("underwater", "planetary", "indoor", "clear")
 _FORMATS = ("mcap-ros2", "mcap-protobuf", "bag1", "bag2")

@@ -8,7 +8,11 @@ from pathlib import Path
 
 from logproc.errors import VizError
 
-HELP = "show results (output MCAP, map, ground truth, IMU) in Rerun or save them as .rrd"
+EXAMPLES = """\
+  logproc view out.mcap --map map_dir --gt query_gt.tum --imu-from mission.mcap --rrd out.rrd
+  logproc view out.mcap --map map_dir --imu-from mission.mcap --spawn --memory-limit 2GB
+  logproc view out.mcap --connect 192.168.1.20:9876 --image-every 5
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

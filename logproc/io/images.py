@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -23,13 +22,13 @@ class UnknownEncodingError(ValueError):
     """The encoding is not one logproc can decode."""
 
 
-#: Bayer pattern -> OpenCV demosaicing code to RGB. OpenCV names the pattern by the second row,
-#: so ROS ``bayer_rggb`` is OpenCV ``BayerBG`` (as in cv_bridge).
+#: Bayer pattern -> OpenCV demosaicing code (its name) to RGB. OpenCV names the pattern by the
+#: second row, so ROS ``bayer_rggb`` is OpenCV ``BayerBG`` (as in cv_bridge).
 _BAYER_TO_RGB = {
-    "rggb": cv2.COLOR_BayerBG2RGB,
-    "bggr": cv2.COLOR_BayerRG2RGB,
-    "gbrg": cv2.COLOR_BayerGR2RGB,
-    "grbg": cv2.COLOR_BayerGB2RGB,
+    "rggb": "COLOR_BayerBG2RGB",
+    "bggr": "COLOR_BayerRG2RGB",
+    "gbrg": "COLOR_BayerGR2RGB",
+    "grbg": "COLOR_BayerGB2RGB",
 }
 
 #: Raw encoding -> (channels, bytes per channel).
@@ -74,6 +73,8 @@ def decode_raw(
     Raises UnknownEncodingError for an encoding not in :data:`RAW_ENCODINGS`, and
     ImageDecodeError when the buffer is too small for ``height * step``.
     """
+    import cv2  # imported on first use: `logproc info` and --help need no OpenCV
+
     enc = encoding.strip()
     if enc not in RAW_ENCODINGS:
         lowered = enc.lower()
@@ -101,7 +102,7 @@ def decode_raw(
         pixels = rows
     if enc.startswith("bayer_"):
         mosaic = np.ascontiguousarray(pixels.reshape(height, width))
-        return np.asarray(cv2.cvtColor(mosaic, _BAYER_TO_RGB[enc[6:10]]), dtype=np.uint8)
+        return np.asarray(cv2.cvtColor(mosaic, getattr(cv2, _BAYER_TO_RGB[enc[6:10]])), dtype=np.uint8)
     if channels == 2:
         packed = np.ascontiguousarray(pixels.reshape(height, width, 2))
         code = cv2.COLOR_YUV2RGB_UYVY if enc in ("yuv422", "uyvy") else cv2.COLOR_YUV2RGB_YUY2
@@ -121,6 +122,8 @@ def encode_raw(image: Image, encoding: str) -> tuple[bytes, int]:
 
     16-bit encodings scale by 257 so that :func:`decode_raw` gives the input back.
     """
+    import cv2
+
     img = _check_image(image)
     h, w = img.shape[:2]
     if encoding not in RAW_ENCODINGS:
@@ -166,6 +169,8 @@ def encode_raw(image: Image, encoding: str) -> tuple[bytes, int]:
 
 def encode_compressed(image: Image, fmt: str, *, jpeg_quality: int = 90) -> bytes:
     """uint8 (H, W) or (H, W, 3) RGB -> JPEG or PNG bytes."""
+    import cv2
+
     img = _check_image(image)
     bgr = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     if fmt == "jpeg":
@@ -224,6 +229,8 @@ def decode_compressed(data: bytes | memoryview | NDArray[Any], fmt: str = "") ->
     Mono JPEGs stay (H, W); colour decodes straight to RGB (no extra conversion pass).
     Raises ImageDecodeError when OpenCV cannot decode the bytes.
     """
+    import cv2
+
     if isinstance(data, np.ndarray):
         # Index as Python ints (uint8 scalars would overflow in the JPEG header parse).
         data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1).tobytes()

@@ -33,14 +33,21 @@ def test_eval_tum_against_tum(tmp_path: Path, gt: Trajectory, gt_tum: Path,
 
 
 def test_eval_thresholds_offset_and_alignment_options(tmp_path: Path, gt: Trajectory,
-                                                      gt_tum: Path) -> None:
+                                                      gt_tum: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
     moved = gt.transformed(np.eye(3), np.array([0.0, 0.0, 0.3]))
     late = (gt.stamps_ns + 100_000_000_000).tolist()  # 100 s later: no overlap
     est = write_tum(tmp_path / "est.tum", late, poses_of(moved))
     out = tmp_path / "r.json"
     args = ["eval", str(est), "--gt", str(gt_tum), "--json", str(out), "--quiet"]
-    assert main(args) == 0
-    assert json.loads(out.read_text())["counts"]["associated"] == 0
+    capsys.readouterr()
+    assert main(args) == 1  # nothing matched a GT stamp: an error, as in evo
+    captured = capsys.readouterr()
+    assert captured.out == "" and not out.exists()
+    assert captured.err.splitlines() == [
+        f"logproc: error: {est}: none of the 40 estimated poses lies within 0.001 s of a GT "
+        f"stamp of {gt_tum} (check --t-offset / --t-max-diff and the time base of both files)"
+    ]
     assert main([*args, "--t-offset", "-100", "--thresholds", "0.2,5", "0.4,5"]) == 0
     doc = json.loads(out.read_text())
     assert [r["recall"] for r in doc["recall"]] == [0.0, 1.0]
