@@ -77,7 +77,14 @@ def test_results_round_trip_logproc(tmp_path: Path) -> None:
         topics = {t.name: t.count for t in rec.topics()}
     assert meta["config"] == {"recipe": "default"}
     assert meta["logproc.results"]["localized"] == "5"
-    assert topics == {"/logproc/camera_pose": 5, "/logproc/localization": 6, "/tf": 5}
+    assert topics == {
+        "/logproc/camera_pose": 5,
+        "/logproc/localization": 6,
+        "/tf": 5,
+        "/logproc/trajectory": 1,  # Foxglove channels (tests/io/test_results_foxglove.py)
+        "/logproc/events": 1,
+        "/logproc/log": 1,
+    }
 
 
 def test_results_read_with_rosbags_and_mcap(tmp_path: Path) -> None:
