@@ -67,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         where = f" -> {args.rrd}" if args.rrd else ""
         print(
-            f"view: {counts.results} results ({counts.frames_with_image} with image), "
+            f"view: {counts.results} results ({counts.frames_with_image} with image, "
+            f"{counts.annotated} with keypoints/matches), "
             f"{counts.map_points} map points, {counts.map_cameras} map cameras, "
             f"{counts.gt_poses} GT poses, {counts.imu_samples} IMU samples{where}",
             file=sys.stderr,

@@ -43,8 +43,8 @@ def default_layout(*, show_enhanced: bool = False, show_imu: bool = True) -> Con
 
     Left: the 3-D view (map points, map path, trajectory by status, ground truth, the mission
     camera with its image) over the per-frame stats. Right: the camera image with keypoints
-    and inliers (beside the enhanced image when ``show_enhanced``), the IMU plots and the
-    status log.
+    and inliers (beside the enhanced image when ``show_enhanced``), the IMU plots and, in tabs,
+    the failed stretches and the status log.
     """
     images: ContainerSpec | ViewSpec = ViewSpec("spatial2d", ent.IMAGE, "camera (raw)")
     if show_enhanced:
@@ -59,7 +59,15 @@ def default_layout(*, show_enhanced: bool = False, show_imu: bool = True) -> Con
             ViewSpec("timeseries", ent.IMU_GYRO, "IMU gyroscope (rad/s)"),
         ]
         shares += [1.0, 1.0]
-    right.append(ViewSpec("textlog", ent.STATUS_LOG, "status"))
+    right.append(
+        ContainerSpec(
+            "tabs",
+            (
+                ViewSpec("textlog", ent.EVENTS, "failed stretches"),
+                ViewSpec("textlog", ent.STATUS_LOG, "status"),
+            ),
+        )
+    )
     shares.append(1.0)
     left = ContainerSpec(
         "vertical",

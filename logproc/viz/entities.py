@@ -28,6 +28,7 @@ Entity tree (``/`` is the map frame, id ``map``)::
     stats/matches                      Scalars per frame
     stats/status                       Scalars per frame: status code (0 failed .. 3 refined)
     status                             TextLog per frame: "frame 12: anchor, 83 inliers"
+    events                             TextLog (WARN) per failed stretch, at its first frame
 
 Time: every non-static row is on the ``log_time`` timeline (timestamp, integer ns from the
 recording, never the wall clock); frame-wise rows are also on the ``frame`` sequence
@@ -71,6 +72,7 @@ STATS_INLIERS = "stats/inliers"
 STATS_MATCHES = "stats/matches"
 STATS_STATUS = "stats/status"
 STATUS_LOG = "status"
+EVENTS = "events"
 
 #: Timeline names.
 LOG_TIME = "log_time"

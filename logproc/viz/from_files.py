@@ -1,6 +1,7 @@
 """Rebuild a Rerun recording from result files (``logproc view``).
 
-Inputs: the output MCAP (``/logproc/localization`` per frame, see the output contract), and
+Inputs: the output MCAP (``/logproc/localization`` per frame, see the output contract, and the
+keypoint / inlier / match channels when the run wrote them), and
 optionally the map directory, a ground-truth pose file (TUM), the mission recording for IMU,
 and a recording with the mission images (the mission recording, or the output MCAP when it
 carries the input channels). Everything goes through the same :class:`RerunLogger` the
@@ -23,6 +24,7 @@ from logproc.errors import LogprocError, MapError, RecordingError
 from logproc.geometry import FloatArray, Pose
 from logproc.io.pose_files import read_tum
 from logproc.io.recording import open_recording
+from logproc.io.results import FrameAnnotations, read_annotations
 from logproc.io.results import read_results as read_result_messages
 from logproc.progress import Progress
 from logproc.records import Frame, ImuSample, LocalizationResult, PoseSample
@@ -48,6 +50,7 @@ class ViewCounts:
 
     results: int
     frames_with_image: int
+    annotated: int  # results with keypoints / inliers / matches in the output MCAP
     map_points: int
     map_cameras: int
     imu_samples: int
@@ -165,7 +168,9 @@ def build_recording(
     the camera.
     """
     results = read_results(results_path)
-    counts = dict(map_points=0, map_cameras=0, imu_samples=0, gt_poses=0, frames_with_image=0)
+    counts = dict(
+        map_points=0, map_cameras=0, imu_samples=0, gt_poses=0, frames_with_image=0, annotated=0
+    )
     if map_dir is not None:
         content = load_map(map_dir)
         logger.log_map(content.points_xyz, content.colors_rgb, content.world_from_cams, content.stamps_ns)
@@ -177,6 +182,8 @@ def build_recording(
         counts["gt_poses"] = len(gt)
 
     by_stamp = {r.stamp_ns: r for r in results}
+    notes = read_annotations(results_path)
+    counts["annotated"] = sum(r.stamp_ns in notes for r in results)
     shown: set[int] = set()
     source = images_from or imu_from or results_path
     frames = _frames(source, explicit=images_from is not None)
@@ -186,12 +193,20 @@ def build_recording(
             if result is None or result.frame_index in shown:
                 continue
             shown.add(result.frame_index)
-            logger.log_frame(dataclasses.replace(frame, index=result.frame_index), result)
+            note = notes.get(result.stamp_ns, FrameAnnotations())
+            logger.log_frame(
+                dataclasses.replace(frame, index=result.frame_index),
+                result,
+                keypoints_xy=note.keypoints_xy,
+                inlier_keypoints_xy=note.inliers_xy,
+                inlier_points_xyz=note.inlier_points_xyz,
+            )
             counts["frames_with_image"] += 1
             progress.advance()
         for result in results:
             if result.frame_index not in shown:
-                logger.log_result(result)
+                note = notes.get(result.stamp_ns, FrameAnnotations())
+                logger.log_result(result, inlier_points_xyz=note.inlier_points_xyz)
                 progress.advance()
     logger.log_trajectory(results)
     logger.log_stats(results)

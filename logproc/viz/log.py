@@ -393,10 +393,35 @@ class RerunLogger:
                         ),
                     )
 
+        self._log_matches(pose, inlier_points_xyz)
+        self._log_status(result)
+
+    def log_result(
+        self,
+        result: LocalizationResult,
+        camera: Camera | None = None,
+        *,
+        inlier_points_xyz: FloatArray | None = None,
+    ) -> None:
+        """A result without its image (``logproc view`` without the mission images): the
+        camera pose, its pinhole when ``camera`` is known, the match lines to
+        ``inlier_points_xyz`` (M, 3) and the status line."""
+        self._set_frame_time(result.frame_index, result.log_time_ns)
+        pose = self._log_pose(result)
+        if camera is not None:
+            self._pinhole(camera, (camera.width, camera.height), self._status_color(result))
+        self._log_matches(pose, inlier_points_xyz)
+        self._log_status(result)
+
+    def _log_matches(self, pose: Pose | None, inlier_points_xyz: FloatArray | None) -> None:
+        """Lines from the camera centre to the matched map points (at most MAX_MATCH_LINES,
+        spread over them); cleared on a frame without any."""
+        import rerun as rr
+
         if pose is not None and inlier_points_xyz is not None and len(inlier_points_xyz):
             pts = np.asarray(inlier_points_xyz, dtype=np.float64).reshape(-1, 3)
-            step = max(1, int(np.ceil(len(pts) / MAX_MATCH_LINES)))
-            pts = pts[::step]
+            if len(pts) > MAX_MATCH_LINES:
+                pts = pts[np.linspace(0, len(pts) - 1, MAX_MATCH_LINES).round().astype(int)]
             centre = np.broadcast_to(pose.translation, pts.shape)
             strips = np.stack([centre, pts], axis=1).astype(np.float32)  # (M, 2, 3)
             self.rec.log(
@@ -407,22 +432,6 @@ class RerunLogger:
         elif self._matches_shown:
             self.rec.log(ent.MATCHES, rr.Clear(recursive=False))
             self._matches_shown = False
-
-        self._log_status(result)
-
-    def log_result(self, result: LocalizationResult, camera: Camera | None = None) -> None:
-        """A result without its image (``logproc view`` without the mission images): the
-        camera pose, its pinhole when ``camera`` is known, and the status line."""
-        self._set_frame_time(result.frame_index, result.log_time_ns)
-        self._log_pose(result)
-        if camera is not None:
-            self._pinhole(camera, (camera.width, camera.height), self._status_color(result))
-        if self._matches_shown:
-            import rerun as rr
-
-            self.rec.log(ent.MATCHES, rr.Clear(recursive=False))
-            self._matches_shown = False
-        self._log_status(result)
 
     def log_trajectory(self, results: Sequence[LocalizationResult]) -> None:
         """The estimated trajectory (static): points classed by status, path, failed markers.
@@ -516,7 +525,9 @@ class RerunLogger:
             )
 
     def log_stats(self, results: Sequence[LocalizationResult]) -> None:
-        """Per-frame inliers, matches and status code, on ``frame`` and ``log_time`` (bulk).
+        """Per-frame inliers, matches and status code, on ``frame`` and ``log_time`` (bulk),
+        and one ``events`` line per failed stretch at its start (what the output MCAP's
+        ``/logproc/log`` says).
 
         Call it once with the final results (calling twice logs the frames twice).
         """
@@ -524,6 +535,7 @@ class RerunLogger:
 
         if not results:
             return
+        self.log_events(results)
         ordered = sorted(results, key=lambda r: r.frame_index)
         indexes = [
             rr.TimeColumn(ent.FRAME, sequence=[r.frame_index for r in ordered]),
@@ -549,6 +561,16 @@ class RerunLogger:
             self.rec.send_columns(
                 path, indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(values, float))
             )
+
+    def log_events(self, results: Sequence[LocalizationResult]) -> None:
+        """A WARN line on ``events`` per failed stretch, at its first frame's time."""
+        import rerun as rr
+
+        from logproc.io.results import failed_stretches
+
+        for stretch in failed_stretches(results):
+            self._set_frame_time(stretch.first.frame_index, stretch.first.log_time_ns)
+            self.rec.log(ent.EVENTS, rr.TextLog(stretch.text(), level="WARN"))
 
     def close(self) -> None:
         """Flush, close the sinks and move the .rrd into place. Safe to call twice."""

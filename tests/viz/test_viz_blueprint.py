@@ -13,7 +13,7 @@ def test_default_layout_shows_3d_image_imu_and_stats() -> None:
     assert ("spatial2d", ent.IMAGE) in kinds
     assert ("timeseries", ent.IMU_ACCEL) in kinds and ("timeseries", ent.IMU_GYRO) in kinds
     assert ("timeseries", ent.STATS_INLIERS) in kinds
-    assert ("textlog", ent.STATUS_LOG) in kinds
+    assert ("textlog", ent.STATUS_LOG) in kinds and ("textlog", ent.EVENTS) in kinds
     assert ("spatial2d", ent.ENHANCED) not in kinds
 
 

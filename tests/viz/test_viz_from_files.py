@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Mission, camera_pose, make_mission, write_reconstruction
+from conftest import CAM, Mission, camera_pose, make_mission, write_reconstruction
 
 from logproc.cli import main
 from logproc.errors import LogprocError, MapError, RecordingError
@@ -95,6 +95,7 @@ def _fake_io(monkeypatch: pytest.MonkeyPatch, mission: Mission, results_file: Pa
     monkeypatch.setattr(from_files, "read_result_messages", lambda path: list(reversed(mission.results)))
     monkeypatch.setattr(from_files, "open_recording", lambda path: recordings[str(path)])
     monkeypatch.setattr(from_files, "read_tum", lambda path: list(mission.gt))
+    monkeypatch.setattr(from_files, "read_annotations", lambda path: {})
 
 
 def test_build_recording_matches_frames_to_results_by_stamp(
@@ -147,7 +148,7 @@ def test_view_command_writes_an_rrd(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     rrd = tmp_path / "out.rrd"
     code = main(["view", str(results_file), "--imu-from", str(mission_file), "--rrd", str(rrd), "--image-every", "2"])
     assert code == 0
-    assert "8 results (8 with image)" in capsys.readouterr().err
+    assert "8 results (8 with image, 0 with keypoints/matches)" in capsys.readouterr().err
     summary = read_rrd(rrd)
     assert summary.times(ent.IMAGE, ent.FRAME, "EncodedImage:blob") == [0, 2, 4, 6]
     assert summary.entities[ent.CAMERA].temporal_rows == 6
@@ -241,3 +242,50 @@ def test_gt_file_errors_name_the_line(tmp_path: Path) -> None:
     (sample,) = from_files.read_ground_truth(gt)
     assert sample.stamp_ns == 1_700_000_000_100_000_000
     np.testing.assert_allclose(sample.parent_from_child.translation, [1, 2, 3])
+
+
+def test_view_shows_keypoints_inliers_matches_and_failed_stretches(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Real files end to end: a mission MCAP, an output MCAP with the annotation channels."""
+    from logproc.io import RecordingWriter
+    from logproc.io.results import FrameAnnotations, write_results
+
+    mission = make_mission()
+    mission_file, out, rrd = tmp_path / "mission.mcap", tmp_path / "out.mcap", tmp_path / "v.rrd"
+    with RecordingWriter(mission_file, "mcap-ros2") as w:
+        for f in mission.frames:
+            w.write_camera_info("/cam/camera_info", f.stamp_ns, f.log_time_ns, CAM, "camera")
+            w.write_image("/cam/image", f.stamp_ns, f.log_time_ns, f.image, "camera", encoding="png")
+    rng = np.random.default_rng(5)
+    points = {r.frame_index: rng.normal(size=(len(mission.inliers[r.frame_index]), 3)) for r in mission.results}
+    notes = {
+        r.frame_index: FrameAnnotations(
+            mission.keypoints[r.frame_index], mission.inliers[r.frame_index], points[r.frame_index]
+        )
+        for r in mission.results
+        if r.world_from_cam is not None
+    }
+    write_results(out, mission.results, annotations=notes)
+    assert main(["view", str(out), "--images-from", str(mission_file), "--rrd", str(rrd)]) == 0
+    assert "8 results (8 with image, 6 with keypoints/matches)" in capsys.readouterr().err
+    summary = read_rrd(rrd)
+    localized = sorted(notes)
+    assert summary.times(ent.KEYPOINTS, ent.FRAME, "Points2D:positions") == localized
+    assert summary.times(ent.INLIERS, ent.FRAME, "Points2D:positions") == localized
+    assert summary.times(ent.MATCHES, ent.FRAME, "LineStrips3D:strips") == localized
+    kp = summary.values(ent.KEYPOINTS, "Points2D:positions")
+    first = localized[0]
+    np.testing.assert_allclose(np.array(kp[0]), mission.keypoints[first] + 0.5, atol=1e-4)  # Rerun pixels
+    inl = summary.values(ent.INLIERS, "Points2D:positions")
+    np.testing.assert_allclose(np.array(inl[0]), mission.inliers[first] + 0.5, atol=1e-4)
+    strips = np.array(summary.values(ent.MATCHES, "LineStrips3D:strips")[0], dtype=np.float64)
+    centre = mission.results[first].world_from_cam.translation  # type: ignore[union-attr]
+    np.testing.assert_allclose(strips[:, 0], np.broadcast_to(centre, strips[:, 0].shape), atol=1e-5)
+    np.testing.assert_allclose(strips[:, 1], points[first], atol=1e-5)
+    # The failed frames 0 and 4 are two stretches: one events line each, at their frame.
+    assert summary.times(ent.EVENTS, ent.FRAME, "TextLog:text") == [0, 4]
+    lines = summary.values(ent.EVENTS, "TextLog:text")
+    assert [line[0] if isinstance(line, list) else line for line in lines][1].startswith(
+        "localization failed for 1 frame(s), frame 4"
+    )

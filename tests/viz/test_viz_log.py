@@ -72,6 +72,8 @@ def test_rrd_round_trip_entities_counts_and_timelines(tmp_path: Path, mission: M
     assert e[ent.CAMERA].temporal_rows == len(localized)
     assert e[ent.CAMERA].timelines == {ent.LOG_TIME, ent.FRAME}
     assert e[ent.STATUS_LOG].temporal_rows == n
+    # log_stats: one line per failed stretch (frames 0 and 4), at its frame.
+    assert summary.times(ent.EVENTS, ent.FRAME, "TextLog:text") == [r.frame_index for r in failed]
     images = [row for row in summary.values(ent.IMAGE, "EncodedImage:blob")]
     assert len(images) == n
     assert len(summary.values(ent.KEYPOINTS, "Points2D:positions")) == n
