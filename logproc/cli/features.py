@@ -90,7 +90,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from logproc.io import open_recording
-    from logproc.progress import Progress
+    from logproc.progress import Progress, estimate_frames
     from logproc.stages.feature_cache import FeatureCache, default_name
     from logproc.stages.features import config_fingerprint, extractor_versions, make_extractor
 
@@ -112,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         ) as cache,
         Progress(f"features {config.label}", quiet=args.quiet) as progress,
     ):
+        progress.set_total(estimate_frames(rec), estimated=True)
         for frame in rec.frames():
             name = default_name(frame)
             if name in cache:
