@@ -58,7 +58,7 @@ def enhanced_topic(camera_topic: str) -> str:
 def run(args: argparse.Namespace) -> int:
     from logproc.errors import EnhanceError
     from logproc.io.options import open_from_args
-    from logproc.io.writer import RecordingFormat, RecordingWriter
+    from logproc.io.writer import RecordingFormat, RecordingWriter, mcap_profile
     from logproc.models.enhancer import versions
     from logproc.progress import Progress
     from logproc.stages.enhance import EnhanceConfig, enhance_frames, make_enhancer
@@ -98,7 +98,12 @@ def run(args: argparse.Namespace) -> int:
         meta = {"method": method, **enhancer.describe(), **versions()}
         frames = enhance_frames(frames_rec.frames(), enhancer)
         written = 0
-        with RecordingWriter(args.output, fmt, profile_metadata={"role": "enhanced"}) as w:
+        encodings = {"protobuf" if protobuf else "cdr"} | (
+            set() if args.no_copy else {"cdr" if t.encoding == "ros1" else t.encoding for t in copy_rec.topics()}
+        )
+        with RecordingWriter(
+            args.output, fmt, profile_metadata={"role": "enhanced"}, profile=mcap_profile(encodings)
+        ) as w:
             w.write_metadata("logproc.enhance", {k: str(v) for k, v in meta.items()})
             copy = iter(()) if args.no_copy else _copy_stream(copy_rec)
             with Progress("enhance", total=total, quiet=args.quiet) as progress:
