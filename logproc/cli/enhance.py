@@ -14,7 +14,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, cast
 
-HELP = "write a recording's images enhanced (learned model or CLAHE) as a new image channel"
+EXAMPLES = """\
+  logproc enhance mission.mcap -o enhanced.mcap --model enhancer.pt
+  logproc enhance mission.mcap -o clahe.mcap --method clahe   # or grayworld, blur
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -58,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from logproc.frontend.config import EnhanceConfig, EnhanceMethod
     from logproc.frontend.enhance.apply import enhance_frames, make_enhancer
     from logproc.io.options import open_from_args
-    from logproc.io.writer import RecordingFormat, RecordingWriter
+    from logproc.io.writer import RecordingFormat, RecordingWriter, mcap_profile
     from logproc.progress import Progress
     from logproc.provenance import versions
 
@@ -96,7 +99,12 @@ def run(args: argparse.Namespace) -> int:
         meta = {"method": method, **enhancer.describe(), **versions()}
         frames = enhance_frames(frames_rec.frames(), enhancer)
         written = 0
-        with RecordingWriter(args.output, fmt, profile_metadata={"role": "enhanced"}) as w:
+        encodings = {"protobuf" if protobuf else "cdr"} | (
+            set() if args.no_copy else {"cdr" if t.encoding == "ros1" else t.encoding for t in copy_rec.topics()}
+        )
+        with RecordingWriter(
+            args.output, fmt, profile_metadata={"role": "enhanced"}, profile=mcap_profile(encodings)
+        ) as w:
             w.write_metadata("logproc.enhance", {k: str(v) for k, v in meta.items()})
             copy = iter(()) if args.no_copy else _copy_stream(copy_rec)
             with Progress("enhance", total=total, quiet=args.quiet) as progress:

@@ -4,29 +4,38 @@ from __future__ import annotations
 
 import argparse
 import time
+import typing
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from logproc.errors import FeatureError
+from logproc.frontend.config import ExtractorName
 
 if TYPE_CHECKING:
     from logproc.frontend.config import FeaturesConfig
 
-HELP = "extract local features of a recording's frames into an HDF5 cache (hloc layout)"
+EXAMPLES = """\
+  logproc features map.mcap                    # ./map.features-xfeat-512.h5 (resumes)
+  logproc features map.mcap --preset aliked-1024 -o map_aliked.h5 --overwrite
+"""
+
+
+#: The names in :mod:`logproc.frontend.features` (EXTRACTORS, PRESETS), from the light config
+#: module so that ``--help`` does not import torch; tests/test_cli_help.py checks they agree.
+EXTRACTOR_NAMES: tuple[str, ...] = typing.get_args(ExtractorName)
+PRESET_NAMES = tuple(sorted(f"{e}-{n}" for e in EXTRACTOR_NAMES for n in (512, 1024, 2048)))
 
 
 def add_extractor_options(parser: argparse.ArgumentParser) -> None:
     """``--preset`` or ``--extractor`` with overrides (shared with ``logproc match``)."""
-    from logproc.frontend.features import EXTRACTORS, PRESETS
-
     g = parser.add_argument_group("local features")
     g.add_argument(
         "--preset",
-        choices=sorted(PRESETS),
+        choices=PRESET_NAMES,
         metavar="NAME",
-        help=f"named configuration ({', '.join(sorted(PRESETS))}); default xfeat-512",
+        help=f"named configuration ({', '.join(PRESET_NAMES)}); default xfeat-512",
     )
-    g.add_argument("--extractor", choices=list(EXTRACTORS), help="extractor (instead of a preset)")
+    g.add_argument("--extractor", choices=EXTRACTOR_NAMES, help="extractor (instead of a preset)")
     g.add_argument("--max-keypoints", type=int, metavar="N", help="keypoints per image")
     g.add_argument(
         "--resize-max",
@@ -86,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     from logproc.frontend.feature_cache import FeatureCache, default_name
     from logproc.frontend.features import config_fingerprint, extractor_versions, make_extractor
     from logproc.io import open_recording
-    from logproc.progress import Progress
+    from logproc.progress import Progress, estimate_frames
 
     config = extractor_config_from(args)
     stem = args.recording.name.split(".")[0] or "recording"
@@ -107,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         ) as cache,
         Progress(f"features {config.label}", quiet=args.quiet) as progress,
     ):
+        progress.set_total(estimate_frames(rec), estimated=True)
         for frame in rec.frames():
             name = default_name(frame)
             if name in cache:

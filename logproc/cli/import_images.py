@@ -16,7 +16,6 @@ import re
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -36,7 +35,11 @@ from logproc.io.writer import RECORDING_FORMATS, RecordingWriter
 from logproc.progress import Progress
 from logproc.records import PoseSample
 
-HELP = "turn an image folder (+ intrinsics, poses) into an MCAP"
+EXAMPLES = """\
+  logproc import-images frames/ --intrinsics cam.yaml -o mission.mcap --rate 10
+  logproc import-images frames/ --intrinsics cam.yaml --poses gt.tum -o map.mcap
+  logproc import-images frames/ --intrinsics cam.yaml -o map.bag --format bag1
+"""
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm")
 _SECONDS = re.compile(r"^\d+\.\d+$")
 _NANOS = re.compile(r"^\d{16,}$")
@@ -82,6 +85,8 @@ def _stamps_from_names(files: list[Path]) -> list[int] | None:
 def _decode(path: Path, data: bytes) -> NDArray[Any]:
     """An image file's pixels (OpenCV's layout); RecordingError naming it when it is empty,
     damaged, or larger than the pixel limit (checked on the header, before decoding)."""
+    import cv2
+
     if not data:
         raise RecordingError("empty image file (0 bytes)", path=path)
     try:
@@ -103,6 +108,8 @@ def _decode(path: Path, data: bytes) -> NDArray[Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import cv2
+
     folder: Path = args.images
     if not folder.is_dir():
         raise RecordingError("not a folder of images", path=folder)

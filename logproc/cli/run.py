@@ -17,7 +17,10 @@ from logproc.errors import RecipeError
 from logproc.files import check_outputs
 from logproc.io.recording import watch_recordings
 
-HELP = "map -> localize -> eval (-> viewer) for a map and a mission recording"
+EXAMPLES = """\
+  logproc run underwater --map-recording survey.mcap --mission mission.mcap --gt mission_gt.tum -o run/
+  logproc run my_recipe.toml                   # inputs from the recipe's [run] table
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -9,7 +9,11 @@ from pathlib import Path
 from logproc.errors import VizError
 from logproc.files import check_outputs
 
-HELP = "show results (output MCAP, map, ground truth, IMU) in Rerun or save them as .rrd"
+EXAMPLES = """\
+  logproc view out.mcap --map map_dir --gt query_gt.tum --imu-from mission.mcap --rrd out.rrd
+  logproc view out.mcap --map map_dir --imu-from mission.mcap --spawn --memory-limit 2GB
+  logproc view out.mcap --connect 192.168.1.20:9876 --image-every 5
+"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -65,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         where = f" -> {args.rrd}" if args.rrd else ""
         print(
-            f"view: {counts.results} results ({counts.frames_with_image} with image), "
+            f"view: {counts.results} results ({counts.frames_with_image} with image, "
+            f"{counts.annotated} with keypoints/matches), "
             f"{counts.map_points} map points, {counts.map_cameras} map cameras, "
             f"{counts.gt_poses} GT poses, {counts.imu_samples} IMU samples{where}",
             file=sys.stderr,
