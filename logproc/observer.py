@@ -30,6 +30,7 @@ class Observer(Protocol):
         keypoints_xy: NDArray[np.float64] | None = None,
         inlier_keypoints_xy: NDArray[np.float64] | None = None,
         enhanced: NDArray[np.uint8] | None = None,
+        inlier_points_xyz: NDArray[np.float64] | None = None,
     ) -> None: ...
 
     def log_trajectory(self, results: Sequence[LocalizationResult]) -> None: ...

@@ -8,6 +8,7 @@ time), ``log_time_ns`` the MCAP/bag ``log_time`` (recorder time). Poses are name
 from __future__ import annotations
 
 import enum
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +53,13 @@ class Frame:
     @property
     def width(self) -> int:
         return int(self.image.shape[1])
+
+    def content_digest(self) -> str:
+        """A digest of the decoded image (shape and pixels): caches keyed by stamps check it,
+        so that another recording with the same stamps is not served stale results."""
+        digest = hashlib.blake2b(str(self.image.shape).encode(), digest_size=16)
+        digest.update(np.ascontiguousarray(self.image).data)
+        return digest.hexdigest()
 
     def rgb(self) -> Image:
         """(H, W, 3) uint8 RGB."""

@@ -301,6 +301,7 @@ def run_mission(job: MissionJob, parts: MapParts, quiet: bool = True) -> Mission
             cache_path = job.cache_dir / loc.feature_cache_name()
             with job.options.open(job.mission) as rec, loc.feature_cache(cache_path, overwrite=job.overwrite) as cache:
                 phase = global_phase(loc, rec.frames(), cache, mission=job.mission, quiet=quiet)
+                phase.read = rec.report()
             result = _finish(job, parts, loc, [phase], quiet=quiet)
             return complete(job, result, watch.spent(), chunks=0)
     except Exception as err:
@@ -341,6 +342,7 @@ def localize_chunk(job: MissionJob, parts: MapParts, chunk: ChunkSpec) -> ChunkD
                 phase = global_phase(
                     loc, planned_frames(rec.frames(), chunk, job.mission), cache, mission=job.mission, quiet=True
                 )
+                phase.read = rec.report()
         return ChunkDone(phase, watch.spent())
     except Exception as err:
         return failure_of(err)

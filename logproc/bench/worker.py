@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from logproc.errors import LogprocError
+from logproc.threads import configure_threads
 from logproc.eval.manifest import BenchCase
 from logproc.eval.metrics import EvalConfig, Threshold
 
@@ -89,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m logproc.bench.worker SPEC.json", file=sys.stderr)
         return 2
     spec = json.loads(Path(argv[0]).read_text())
+    configure_threads()  # the parent's choice arrives through OMP_NUM_THREADS
     result_path = Path(spec["result"])
     try:
         doc = run_spec(spec)

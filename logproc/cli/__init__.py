@@ -17,6 +17,7 @@ from typing import Protocol, cast
 from logproc import __version__
 from logproc.errors import LogprocError
 from logproc.files import LOCK_HINT, describe_os_error, lock_held
+from logproc.threads import configure_threads
 
 
 class Subcommand(Protocol):
@@ -53,6 +54,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 def _common(parser: argparse.ArgumentParser, default: object = False) -> None:
     parser.add_argument("--quiet", "-q", action="store_true", default=default, help="no progress output")
     parser.add_argument("--debug", action="store_true", default=default, help="show tracebacks on errors")
+    parser.add_argument(
+        "--threads", type=int, metavar="N", default=None if default is False else default,
+        help="CPU threads for the numeric libraries (default: the CPUs this process may use)",
+    )
 
 
 EXAMPLES = """\
@@ -118,6 +123,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    if args.threads is not None and args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    configure_threads(args.threads)
     try:
         return _load(args._module).run(args)
     except LogprocError as err:

@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,7 +19,6 @@ from logproc.recipes import Recipe, load_recipe, preset_names
 from logproc.viz.options import add_viewer_arguments, logger_from_args
 
 if TYPE_CHECKING:
-    from logproc.io.recording import Recording
     from logproc.viz.log import RerunLogger
 
 __all__ = [
@@ -32,7 +30,6 @@ __all__ = [
     "read_options",
     "recipe_file",
     "recipe_from",
-    "report_reads",
 ]
 
 
@@ -49,21 +46,6 @@ def add_recipe_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--recipe", default="default", help=f"a preset ({', '.join(preset_names())}) or a TOML file"
     )
-
-
-def report_reads(opened: Sequence[Recording], *, quiet: bool) -> dict[Path, int]:
-    """Print the read warnings of the recordings a command opened (each line once per file,
-    unless ``quiet``); return the camera frames each file dropped while being read."""
-    dropped: dict[Path, int] = {}
-    said: set[tuple[Path, str]] = set()
-    for rec in opened:
-        report = rec.report()
-        dropped[rec.path] = max(dropped.get(rec.path, 0), report.frames_dropped())
-        for line in report.warnings():
-            if (rec.path, line) not in said and not quiet:
-                print(f"logproc: warning: {rec.path}: {line}", file=sys.stderr)
-            said.add((rec.path, line))
-    return dropped
 
 
 @contextlib.contextmanager

@@ -44,7 +44,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--jpeg-quality", type=int, default=95, help="JPEG quality (default 95)")
     parser.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
-    parser.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
     add_recording_options(parser)
 
 
@@ -68,10 +67,6 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(
         [args.recording, args.model, args.calibration], files=[args.output], error=EnhanceError
     )
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
     method = "learned" if args.model is not None else args.method
     enhancer = make_enhancer(
         EnhanceConfig(

@@ -117,12 +117,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     train.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
     train.add_argument(
-        "--threads",
-        type=int,
-        default=None,
-        help="CPU threads for torch (default: torch's; on a busy machine 1 is often fastest)",
-    )
-    train.add_argument(
         "--no-resume", action="store_true", help="start over even if the output exists"
     )
     info = actions.add_parser("info", help="show an enhancer file's configuration and data")
@@ -143,10 +137,6 @@ def run(args: argparse.Namespace) -> int:
     from logproc.models.enhancer import EnhancerConfig, load_checkpoint
 
     check_outputs(args.recordings, files=[args.output], error=EnhanceError)
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
     extra = {} if args.detection_weight is None else {"detection_weight": args.detection_weight}
     config = TrainConfig(
         **extra,

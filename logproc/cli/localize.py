@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from logproc.cli._options import (
@@ -14,9 +15,7 @@ from logproc.cli._options import (
     read_options,
     recipe_file,
     recipe_from,
-    report_reads,
 )
-from logproc.io.recording import watch_recordings
 
 EXAMPLES = """\
   logproc localize mission.mcap --map site_map -o localized.mcap
@@ -33,6 +32,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_recording_options(parser)
     add_viewer_arguments(parser, rerun_flag=True)
     parser.add_argument("--copy-input", action="store_true", help="copy every input channel into the output")
+    parser.add_argument(
+        "--annotate", action="store_true",
+        help="also write each frame's keypoints, inliers and matched map points (for `logproc view`)",
+    )
     parser.add_argument("--cache-dir", type=Path, help="caches (default: OUT.mcap.cache beside the output)")
     parser.add_argument("--overwrite", action="store_true", help="redo everything, ignoring caches")
 
@@ -50,31 +53,34 @@ def run(args: argparse.Namespace) -> int:
     )
     observer = observer_from(args, f"localize {args.mission.name}")
     try:
-        with watch_recordings() as opened, name_frames_file(args.mission):
+        with name_frames_file(args.mission):
             loc = localize(
                 args.mission, args.map, args.output, recipe_from(args), read_options(args),
-                copy_input=args.copy_input, cache_dir=args.cache_dir, overwrite=args.overwrite,
+                copy_input=args.copy_input, annotate=args.annotate, cache_dir=args.cache_dir, overwrite=args.overwrite,
                 quiet=args.quiet, observer=observer,
             )
     finally:
         if observer is not None:
             observer.close()
-    dropped = report_reads(opened, quiet=args.quiet)
-    print_summary(loc, dropped=sum(dropped.values()))
+    print_summary(loc, quiet=args.quiet)
     return 0
 
 
-def print_summary(loc: object, *, dropped: int = 0) -> None:
-    """The result line; ``dropped``: frames the reader could not hand out (counted as not
-    localized)."""
+def print_summary(loc: object, *, quiet: bool = False) -> None:
+    """The warnings (unless ``quiet``), then the result line (frames the reader dropped count
+    as not localized)."""
     from logproc.localization.run import Localization
 
     assert isinstance(loc, Localization)
+    if not quiet:
+        for line in loc.warnings:
+            print(f"logproc: warning: {line}", file=sys.stderr)
     n = max(1, loc.num_frames)
     counts = ", ".join(f"{k} {v}" for k, v in loc.counts.items())
-    if dropped:
-        counts += f"; dropped while reading {dropped}"
-    total = loc.num_frames + dropped
+    if loc.dropped:
+        counts += f"; dropped while reading {loc.dropped}"
+    unread_listed = sum(r.stage == "read" for r in loc.results)
+    total = loc.num_frames + loc.dropped - unread_listed
     print(f"localized {loc.num_frames - loc.counts.get('failed', 0)}/{total} frames ({counts}) -> {loc.output}")
     stages = ", ".join(f"{k} {v / n:.3f}" for k, v in loc.timings_s.items())
     print(f"  seconds per frame: {stages}; total {sum(loc.timings_s.values()) / n:.3f}")

@@ -15,9 +15,7 @@ from logproc.cli._options import (
     read_options,
     recipe_file,
     recipe_from,
-    report_reads,
 )
-from logproc.io.recording import watch_recordings
 
 EXAMPLES = """\
   logproc map survey.mcap -o site_map          # poses from the recording's pose topic
@@ -54,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     )
     observer = observer_from(args, f"map {args.recording.name}")
     try:
-        with watch_recordings() as opened, name_frames_file(args.recording):
+        with name_frames_file(args.recording):
             built = build_map(
                 args.recording, args.output, recipe_from(args), read_options(args),
                 overwrite=args.overwrite, quiet=args.quiet, observer=observer, sfm=args.sfm,
@@ -62,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if observer is not None:
             observer.close()
-    dropped = sum(report_reads(opened, quiet=args.quiet).values())
+    if not args.quiet:
+        for line in built.warnings:
+            print(f"logproc: warning: {line}", file=sys.stderr)
+    dropped = built.frames_dropped
     s = built.statistics
     state = "reused (same inputs and config)" if built.reused else "built"
     lost = f" ({dropped} frames dropped while reading the recording)" if dropped else ""

@@ -11,11 +11,9 @@ from logproc.cli._options import (
     add_viewer_arguments,
     observer_from,
     recipe_file,
-    report_reads,
 )
 from logproc.errors import RecipeError
 from logproc.files import check_outputs
-from logproc.io.recording import watch_recordings
 
 EXAMPLES = """\
   logproc run underwater --map-recording survey.mcap --mission mission.mcap --gt mission_gt.tum -o run/
@@ -32,6 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--poses", type=Path, metavar="FILE.tum", help="map poses from a TUM file instead of a topic")
     parser.add_argument("-o", "--work-dir", type=Path, help="output folder (or [run] work_dir; default: run-<recipe>)")
     parser.add_argument("--copy-input", action="store_true", help="copy every input channel into the output")
+    parser.add_argument("--annotate", action="store_true", help="also write keypoints, inliers and matches")
     parser.add_argument("--overwrite", action="store_true", help="redo everything, ignoring caches")
     add_viewer_arguments(parser, rerun_flag=True)
 
@@ -70,27 +69,28 @@ def run(args: argparse.Namespace) -> int:
     work.mkdir(parents=True, exist_ok=True)
     observer = observer_from(args, f"run {recipe.name}")
     try:
-        with watch_recordings() as opened:
-            built = build_map(
-                map_rec, work / "map", recipe, ReadOptions(pose_file=args.poses),
-                overwrite=args.overwrite, quiet=args.quiet, observer=observer,
-            )
-        map_dropped = sum(report_reads(opened, quiet=args.quiet).values())
+        built = build_map(
+            map_rec, work / "map", recipe, ReadOptions(pose_file=args.poses),
+            overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+        )
+        if not args.quiet:
+            for line in built.warnings:
+                print(f"logproc: warning: {line}", file=sys.stderr)
+        map_dropped = built.frames_dropped
         s = built.statistics
         lost = f", {map_dropped} frames dropped while reading" if map_dropped else ""
         print(f"map: {s.num_frames} frames, {s.num_points} points, reprojection error {s.mean_reprojection_error_px:.3f} px{lost}")
-        with watch_recordings() as opened:
-            loc = localize(
-                mission, work / "map", work / "localized.mcap", recipe, copy_input=args.copy_input,
-                overwrite=args.overwrite, quiet=args.quiet, observer=observer,
-            )
+        loc = localize(
+            mission, work / "map", work / "localized.mcap", recipe, copy_input=args.copy_input,
+            annotate=args.annotate, overwrite=args.overwrite, quiet=args.quiet, observer=observer,
+        )
     finally:
         if observer is not None:
             observer.close()
     from logproc.cli.localize import print_summary
     from logproc.eval.files import evaluate_files
 
-    print_summary(loc, dropped=sum(report_reads(opened, quiet=args.quiet).values()))
+    print_summary(loc, quiet=args.quiet)
     if gt is not None:
         sys.stdout.write(evaluate_files(loc.output, gt, work))
     return 0

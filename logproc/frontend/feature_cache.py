@@ -35,6 +35,7 @@ from logproc.records import Frame
 __all__ = ["FeatureCache", "default_name", "extract_features"]
 
 _COMPLETE = "logproc_complete"
+_SOURCE = "logproc_source"  # digest of the image the features come from
 
 
 def default_name(frame: Frame) -> str:
@@ -141,8 +142,14 @@ class FeatureCache:
             image_size=(int(image_size[0]), int(image_size[1])),
         )
 
-    def put(self, name: str, features: Features) -> None:
-        """Store (or replace) one frame's features and flush them to disk."""
+    def holds(self, name: str, source: str) -> bool:
+        """Whether the cache has complete features of ``name`` made from the image whose
+        digest is ``source`` (features of another image under the same name do not count)."""
+        return name in self and str(self._file[name].attrs.get(_SOURCE, "")) == source
+
+    def put(self, name: str, features: Features, *, source: str = "") -> None:
+        """Store (or replace) one frame's features and flush them to disk; ``source`` is the
+        digest of the image they were extracted from (see :meth:`holds`)."""
         if self.readonly:
             raise FeatureError("the feature cache is open read-only", path=self.path)
         if name in self._file:
@@ -152,6 +159,7 @@ class FeatureCache:
         group.create_dataset("descriptors", data=np.ascontiguousarray(features.descriptors.T))
         group.create_dataset("scores", data=features.scores)
         group.create_dataset("image_size", data=np.asarray(features.image_size, dtype=np.int64))
+        group.attrs[_SOURCE] = source
         # marked complete last: a frame cut off mid-write is redone on resume
         group.attrs[_COMPLETE] = True
         self._file.flush()

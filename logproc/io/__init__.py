@@ -24,7 +24,7 @@ from logproc.io.pose_files import (
     write_poses,
     write_tum,
 )
-from logproc.io.recording import Recording, open_recording, watch_recordings
+from logproc.io.recording import Recording, open_recording
 from logproc.io.results import read_results, write_results
 from logproc.io.writer import RECORDING_FORMATS, RecordingFormat, RecordingWriter
 
@@ -47,7 +47,6 @@ __all__ = [
     "read_kitti",
     "read_results",
     "read_tum",
-    "watch_recordings",
     "write_calibration",
     "write_colmap_images",
     "write_csv",

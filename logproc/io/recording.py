@@ -12,8 +12,6 @@ lists them and names the option to pass. The time range ``[start_ns, end_ns)`` i
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import dataclasses
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -162,30 +160,10 @@ def open_recording(path: str | Path, options: ReadOptions | None = None, **field
         options = dataclasses.replace(options, calibration_file=Path(options.calibration_file))
     source = _open_source(Path(path), options.validate_crcs)
     try:
-        rec = Recording(source, options)
+        return Recording(source, options)
     except BaseException:
         source.close()
         raise
-    for watcher in _WATCHERS.get():
-        watcher.append(rec)
-    return rec
-
-
-_WATCHERS: contextvars.ContextVar[tuple[list[Recording], ...]] = contextvars.ContextVar(
-    "logproc_recording_watchers", default=()
-)
-
-
-@contextlib.contextmanager
-def watch_recordings() -> Iterator[list[Recording]]:
-    """Every recording :func:`open_recording` opens inside the block, in order: so that a
-    caller (the CLI) can show the read reports of recordings a library call opened itself."""
-    opened: list[Recording] = []
-    token = _WATCHERS.set((*_WATCHERS.get(), opened))
-    try:
-        yield opened
-    finally:
-        _WATCHERS.reset(token)
 
 
 class _StampCheck:
@@ -444,18 +422,6 @@ class Recording:
         """The camera topic frames come from (RecordingError when ambiguous or missing)."""
         d = self._detected
         return self._need("camera", "camera_topic= / --camera-topic", d.camera, d.camera_candidates)
-
-    def expected_frames(self) -> int | None:
-        """How many frames :meth:`frames` yields at most, when known without reading them
-        (no time range, no decimation): the camera topic's message count."""
-        o = self.options
-        if o.start_ns is not None or o.end_ns is not None or o.every_nth != 1 or o.max_rate_hz is not None:
-            return None
-        try:
-            topic = self.camera_topic()
-        except RecordingError:
-            return None
-        return next((t.count for t in self.topics() if t.name == topic), None)
 
     def frames(self) -> Iterator[Frame]:
         """Decoded frames in log_time order; corrupt payloads skipped and counted.

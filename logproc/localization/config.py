@@ -60,7 +60,13 @@ class TrackingConfig:
     :mod:`logproc.localization.tracking`); global matching only where tracking fails."""
 
     enabled: bool = False
-    map_frames: int = 6  # map frames nearest the prediction whose points are projected
+    #: matcher: the image matcher against the map frames that saw what the previous frames
+    #: saw; projection: map points projected from the prediction, matched by descriptor
+    method: Literal["matcher", "projection"] = "matcher"
+    match_frames: int = 2  # map frames the matcher tries, one at a time
+    #: the matcher stops at a pose with this many inliers; below, the next frame's links join
+    confident_inliers: int = 150
+    map_frames: int = 6  # map frames nearest the prediction (candidates; projection: all used)
     radius_px: float = 24.0  # search radius around each projected point, x3 per retry
     attempts: int = 2
     #: rounds of matching again around the new pose within this radius (and RANSAC threshold)
@@ -75,8 +81,9 @@ class TrackingConfig:
     max_translation: float = 0.3
 
     def __post_init__(self) -> None:
+        check_choices(self)
         check_ranges(
-            self, positive=("map_frames", "radius_px", "attempts", "ratio", "max_gap", "max_rotation_deg",
+            self, positive=("match_frames", "confident_inliers", "map_frames", "radius_px", "attempts", "ratio", "max_gap", "max_rotation_deg",
                             "max_translation", "refine_radius_px"),
             non_negative=("refine_rounds",),
             fraction=("min_similarity",),

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +23,16 @@ import numpy as np
 
 from logproc.errors import LocalizationError
 from logproc.frontend.feature_cache import FeatureCache, FrameNamer
+from logproc.geometry import Camera
+from logproc.io.base import ReadReport
 from logproc.io.recording import ReadOptions, Recording
+from logproc.io.results import FrameAnnotations
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
 from logproc.localization.state import FrameState, QueryFrame
 from logproc.mapping.store import read_map_json
 from logproc.observer import Observer
-from logproc.progress import Progress
+from logproc.progress import Progress, estimate_frames
 from logproc.provenance import content_digest, versions
 from logproc.recipes import Recipe
 from logproc.records import Frame, ImuSample, LocalizationResult, LocalizationStatus
@@ -38,12 +41,16 @@ from logproc.timings import Timings
 
 @dataclass(frozen=True)
 class Localization:
-    """What a localization produced."""
+    """What a localization produced. ``results`` has one entry per frame, read or not: frames
+    the reader dropped are failed, stage ``read`` (``dropped`` counts them); ``read_warnings``
+    says what went wrong while reading."""
 
     output: Path
     results: list[LocalizationResult]
     timings_s: dict[str, float]
     counts: dict[str, int]
+    dropped: int = 0
+    warnings: tuple[str, ...] = ()
 
     @property
     def num_frames(self) -> int:
@@ -59,6 +66,9 @@ class GlobalPhase:
     states: list[FrameState]
     feature_file: Path
     timings_s: dict[str, float]
+    #: what the reader lost or skipped in these frames' time range
+    read: ReadReport = field(default_factory=ReadReport)
+    warnings: list[str] = field(default_factory=list)
 
 
 def localize(
@@ -69,12 +79,14 @@ def localize(
     options: ReadOptions | None = None,
     *,
     copy_input: bool = False,
+    annotate: bool = False,
     cache_dir: Path | None = None,
     overwrite: bool = False,
     quiet: bool = False,
     observer: Observer | None = None,
 ) -> Localization:
-    """Localize every frame of a mission recording against a map; write the output MCAP."""
+    """Localize every frame of a mission recording against a map; write the output MCAP
+    (``annotate``: with each frame's keypoints, inliers and matched map points)."""
     options = options or ReadOptions()
     mission, map_dir, output = Path(mission), Path(map_dir), Path(output)
     cache_dir = Path(cache_dir) if cache_dir is not None else output.with_name(output.name + ".cache")
@@ -87,11 +99,12 @@ def localize(
         observer.log_map(m.points_xyz, m.points_rgb, [f.world_from_cam for f in m.frames], [f.stamp_ns for f in m.frames])
     with options.open(mission) as rec, loc.feature_cache(cache_dir / loc.feature_cache_name(), overwrite=overwrite) as cache:
         phase = global_phase(
-            loc, rec.frames(), cache, mission=mission, quiet=quiet, observer=observer, total=rec.expected_frames()
+            loc, rec.frames(), cache, mission=mission, quiet=quiet, observer=observer, total=estimate_frames(rec)
         )
+        phase.read = rec.report()
     return finish_mission(
         loc, [phase], mission=mission, options=options, output=output, map_dir=map_dir,
-        copy_input=copy_input, quiet=quiet, observer=observer, timings=timings,
+        copy_input=copy_input, annotate=annotate, quiet=quiet, observer=observer, timings=timings,
     )
 
 
@@ -115,7 +128,8 @@ def global_phase(
     source = WindowedFeatures([])
     recipe = loc.recipe
     lost = _Lost(recipe.global_match.lost_after, recipe.global_match.lost_stride)
-    with Progress(label, total=total, quiet=quiet) as progress:
+    warnings: list[str] = []
+    with Progress(label, total=total, estimated=True, quiet=quiet) as progress:
         namer = FrameNamer()
         for frame in frames:
             if frame.camera is None:
@@ -124,6 +138,8 @@ def global_phase(
                     path=mission,
                     hint="give --camera-info-topic or --calibration FILE.yaml",
                 )
+            if not queries:
+                warnings.extend(camera_warnings(frame.camera, [f.camera for f in loc.the_map.frames]))
             name = namer(frame.stamp_ns)
             query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
             queries.append(query)
@@ -139,10 +155,11 @@ def global_phase(
                 with timings.clock("plane"):
                     save_image(kept_images_dir(cache.path), name, image)
             with timings.clock("features"):
-                todo = [v for v in loc.variants if variant_name(name, v) not in cache]
+                digest = frame.content_digest()
+                todo = [v for v in loc.variants if not cache.holds(variant_name(name, v), digest)]
                 if todo:
                     for v, f in extract_variants(loc.extractor, image, todo).items():
-                        cache.put(variant_name(name, v), f)
+                        cache.put(variant_name(name, v), f, source=digest)
             state = _tracked(loc, queries, states, source, timings)
             if state is None and lost.skip():
                 state = FrameState(stage="lost")
@@ -165,9 +182,10 @@ def global_phase(
                     keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
                     inlier_keypoints_xy=state.link_xy if state.localized else None,
                     enhanced=image if loc.enhancer is not None else None,
+                    inlier_points_xyz=state.link_xyz if state.localized else None,
                 )
             progress.advance(note=f"{sum(s.localized for s in states)} anchors")
-    return GlobalPhase(queries, states, cache.path, dict(timings.seconds))
+    return GlobalPhase(queries, states, cache.path, dict(timings.seconds), warnings=warnings)
 
 
 def _tracked(
@@ -185,10 +203,11 @@ def _tracked(
     predicted = predict(frames, states, frame.index, config.max_gap)
     if predicted is None:
         return None
+    previous = next((s for s in reversed(states) if s.localized), None)
     with timings.clock("tracking"):
         return track_frame(
-            frame, source.features(frame.index, 0), predicted, loc.the_map, loc.points, config,
-            loc.recipe.global_match, seed=loc.recipe.seed,
+            frame, source.features(frame.index, 0), predicted, loc.the_map, loc.points, loc.matcher, config,
+            loc.recipe.global_match, support=previous.map_support if previous else None, seed=loc.recipe.seed,
         )
 
 
@@ -219,12 +238,14 @@ def finish_mission(
     output: Path,
     map_dir: Path,
     copy_input: bool = False,
+    annotate: bool = False,
     quiet: bool = False,
     observer: Observer | None = None,
     timings: Timings | None = None,
 ) -> Localization:
     """The whole-mission part after the per-frame ``phases`` (in time order): plane stage,
-    temporal matching, refinement, then the output MCAP (temp file + rename)."""
+    temporal matching, refinement, then the output MCAP (temp file + rename); ``annotate``
+    adds each frame's keypoints, inliers and matched points to it."""
     timings = timings if timings is not None else Timings()
     for phase in phases:
         timings.merge(phase.timings_s)
@@ -249,6 +270,7 @@ def finish_mission(
             result = write_localization(
                 loc, frames, states, output, mission=mission, map_dir=map_dir, timings=timings,
                 copy_input=rec if copy_input else None, stages=report,
+                read=[p.read for p in phases], warnings=[w for p in phases for w in p.warnings], annotations=_annotations(frames, states, source) if annotate else None,
             )
     finally:
         source.close()
@@ -331,19 +353,79 @@ def write_localization(
     timings: Timings,
     copy_input: Recording | None = None,
     stages: Mapping[str, Any] | None = None,
+    read: Sequence[ReadReport] = (),
+    warnings: Sequence[str] = (),
+    annotations: Mapping[int, FrameAnnotations] | None = None,
 ) -> Localization:
-    """Results per frame -> the output MCAP, with config, timings and what optional stages
-    did (``stages``: JSON-able per stage name)."""
+    """Results per frame -> the output MCAP, with config, timings, what optional stages did
+    (``stages``: JSON-able per stage name) and what the reader lost (``read``: a failed
+    result for each frame it dropped, merged in log_time order)."""
     from logproc.io import write_results
 
     results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
+    unread = _unread_results(read)
+    if unread:
+        results = sorted([*results, *unread], key=lambda r: r.log_time_ns)
     counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
+    said = (*(f"{mission}: {w}" for report in read for w in report.warnings()), *dict.fromkeys(warnings))
     metadata = _output_metadata(loc.recipe, mission, map_dir, timings, len(frames), counts)
+    metadata["logproc.read"] = {
+        "frames_dropped": str(sum(r.frames_dropped() for r in read)),
+        "frames_without_result": str(sum(r.lost_frames for r in read)),
+    }
+    metadata["logproc.warnings"] = {"warnings": json.dumps(list(said))}
     if stages:
         metadata["logproc.stages"] = {k: json.dumps(v, sort_keys=True) for k, v in stages.items()}
     with timings.clock("write"):
-        write_results(output, results, copy_input=copy_input, metadata=metadata)
-    return Localization(output, results, dict(timings.seconds), counts)
+        write_results(output, results, copy_input=copy_input, metadata=metadata, annotations=annotations)
+    dropped = sum(r.frames_dropped() for r in read)
+    return Localization(output, results, dict(timings.seconds), counts, dropped, said)
+
+
+def camera_warnings(mission: Camera, map_cameras: Sequence[Camera], tolerance: float = 0.1) -> list[str]:
+    """A warning when the mission's intrinsics match none of the map's within ``tolerance``
+    (relative focal length) at the same image size: if both recordings come from one camera,
+    one calibration is wrong, and every pose with it."""
+    if not map_cameras:
+        return []
+    for cam in map_cameras:
+        scale = mission.width / cam.width
+        if abs(mission.height / cam.height - scale) > 1e-3:
+            continue
+        if abs(mission.fx / (cam.fx * scale) - 1) <= tolerance and abs(mission.fy / (cam.fy * scale) - 1) <= tolerance:
+            return []
+    ref = map_cameras[0]
+    return [
+        f"the mission camera ({mission.width}x{mission.height}, fx {mission.fx:.1f}, fy {mission.fy:.1f}) "
+        f"differs from the map's ({ref.width}x{ref.height}, fx {ref.fx:.1f}, fy {ref.fy:.1f}): if both "
+        "recordings come from one camera, one calibration is wrong (check --calibration / camera_info)"
+    ]
+
+
+def _unread_results(reports: Sequence[ReadReport]) -> list[LocalizationResult]:
+    """A failed result, stage ``read``, for each frame a reader dropped whose log_time is
+    known (a duplicate stamp is not a frame lost: its twin was read)."""
+    out = []
+    for report in reports:
+        for d in report.dropped:
+            if d.log_time_ns is None or d.reason == "duplicate header stamp":
+                continue
+            stamp = d.stamp_ns if d.stamp_ns is not None else d.log_time_ns
+            out.append(LocalizationResult(-1, stamp, d.log_time_ns, LocalizationStatus.FAILED, 0, 0, "read"))
+    return out
+
+
+def _annotations(
+    frames: Sequence[QueryFrame], states: Sequence[FrameState], source: WindowedFeatures
+) -> dict[int, FrameAnnotations]:
+    return {
+        f.index: FrameAnnotations(
+            source.features(f.index, 0).keypoints.astype(np.float64),
+            st.link_xy if st.localized else None,
+            st.link_xyz if st.localized else None,
+        )
+        for f, st in zip(frames, states, strict=True)
+    }
 
 
 def _output_metadata(

@@ -1,11 +1,18 @@
 """Tracking: localize a mission frame from where the frames before it put it, no retrieval.
 
 Missions are sequences. Once frames are localized, the next pose is predicted (constant
-velocity of the last two localized frames), the map points seen by the map frames nearest
-that prediction are projected into the frame, and each keypoint is matched by descriptor to
-the projected points near it: 2D-3D directly, no image matcher. PnP + RANSAC gives the pose,
-which must pass the anchors' guards (``s`` inliers, the inlier-ratio guard) and stay near
-the prediction; a frame that does not track goes to global matching.
+velocity of the last two localized frames) and the frame is matched against the few map
+frames that see what the prediction sees, instead of the retrieved ones:
+
+* ``matcher`` (the default): the image matcher against the map frames that supported the
+  previous frame (then the ones nearest the prediction), one at a time until one gives a pose;
+* ``projection``: the map points of the map frames nearest the prediction are projected into
+  the frame and each keypoint is matched by descriptor to the points near it (2D-3D directly,
+  no image matcher: an order of magnitude cheaper, and only as good as the prediction).
+
+PnP + RANSAC gives the pose, which must pass the anchors' guards (``s`` inliers, the
+inlier-ratio guard) and stay near the prediction; a frame that does not track goes to global
+matching.
 
 Pixels: projections ignore distortion, so they are compared with the keypoints undistorted
 (same K); PnP gets the keypoints as they are, with the camera's distortion.
@@ -13,16 +20,21 @@ Pixels: projections ignore distortion, so they are compared with the keypoints u
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from logproc.frontend.features import Features
+from logproc.frontend.matching import Matcher
 from logproc.geometry import Camera, FloatArray, Pose, rotation_error_deg
 from logproc.localization.config import GlobalMatchConfig, TrackingConfig
-from logproc.localization.global_match import passes_ratio_guard, state_from_estimate
+from logproc.localization.global_match import (
+    match_map_frames,
+    passes_ratio_guard,
+    state_from_estimate,
+)
 from logproc.localization.pose_estimation import Correspondences, PoseEstimate, estimate_pose
 from logproc.localization.state import FrameState, QueryFrame
 from logproc.mapping.store import Map
@@ -162,13 +174,79 @@ def track_frame(
     predicted: Pose,
     the_map: Map,
     points: MapPoints,
+    matcher: Matcher,
     config: TrackingConfig,
     global_config: GlobalMatchConfig,
     *,
+    support: Mapping[int, int] | None = None,
     seed: int = 0,
 ) -> FrameState | None:
-    """The frame's state tracked from ``predicted`` (``cam_from_world``), or None when no
-    search radius gives a pose that passes the anchors' guards near the prediction."""
+    """The frame's state tracked from ``predicted`` (``cam_from_world``), or None when no pose
+    passes the anchors' guards near the prediction. ``support``: inliers per map frame of the
+    frames before (their ``map_support``), which the matcher tries first."""
+    if config.method == "projection":
+        return _track_by_projection(frame, query, predicted, the_map, points, config, global_config, seed)
+    world_from_cam = predicted.inverse()
+    nearest = nearest_map_frames(points, world_from_cam, config.map_frames)
+    ranked = sorted((support or {}).items(), key=lambda kv: (-kv[1], kv[0]))
+    order = list(dict.fromkeys([j for j, _ in ranked] + nearest))[: config.match_frames]
+    parts: list[Correspondences] = []
+    sources: list[IntArray] = []
+    best: FrameState | None = None
+    for j in order:
+        c, sj = match_map_frames(query, the_map, [j], matcher)
+        parts.append(c)
+        sources.append(sj)
+        corr = Correspondences.concat(parts)
+        src = np.concatenate(sources)
+        keep = corr.unique_index()
+        corr, src = corr.select(keep), src[keep]
+        if len(corr) < global_config.min_inliers:
+            continue
+        estimate = estimate_pose(corr, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
+        accepted = _accept(estimate, corr, predicted, config, global_config)
+        if accepted is None:
+            continue
+        best = state_from_estimate(accepted, corr, src, status=LocalizationStatus.ANCHOR, stage="tracking", variant=0)
+        # a pose from few inliers gets the next map frame's links too, as global matching's
+        # early stop would
+        if accepted.num_inliers >= config.confident_inliers:
+            break
+    return best
+
+
+def _accept(
+    estimate: PoseEstimate | None,
+    corr: Correspondences,
+    predicted: Pose,
+    config: TrackingConfig,
+    global_config: GlobalMatchConfig,
+) -> PoseEstimate | None:
+    """``estimate`` when it passes the anchors' guards and stays near the prediction: a pose
+    far from it, relative to how far the camera looks, is a jump (aliasing), not a track."""
+    if estimate is None or estimate.num_inliers < global_config.min_inliers:
+        return None
+    if not passes_ratio_guard(estimate, global_config):
+        return None
+    centre = predicted.inverse().translation
+    depth = float(np.median(np.linalg.norm(corr.points_xyz - centre, axis=1)))
+    moved = float(np.linalg.norm(estimate.world_from_cam.translation - centre))
+    turned = rotation_error_deg(estimate.cam_from_world, predicted)
+    if turned > config.max_rotation_deg or moved > config.max_translation * depth:
+        return None
+    return estimate
+
+
+def _track_by_projection(
+    frame: QueryFrame,
+    query: Features,
+    predicted: Pose,
+    the_map: Map,
+    points: MapPoints,
+    config: TrackingConfig,
+    global_config: GlobalMatchConfig,
+    seed: int,
+) -> FrameState | None:
     world_from_cam = predicted.inverse()
     map_frames = nearest_map_frames(points, world_from_cam, config.map_frames)
     for attempt in range(config.attempts):
@@ -189,14 +267,7 @@ def track_frame(
                 break
             found = again
         estimate, corr, src = found
-        if estimate.num_inliers < global_config.min_inliers or not passes_ratio_guard(estimate, global_config):
-            continue
-        # a pose far from the prediction, relative to how far the camera looks, is a jump
-        # (aliasing), not a track
-        depth = float(np.median(np.linalg.norm(corr.points_xyz - world_from_cam.translation, axis=1)))
-        moved = float(np.linalg.norm(estimate.world_from_cam.translation - world_from_cam.translation))
-        turned = rotation_error_deg(estimate.cam_from_world, predicted)
-        if turned > config.max_rotation_deg or moved > config.max_translation * depth:
+        if _accept(estimate, corr, predicted, config, global_config) is None:
             continue
         return state_from_estimate(
             estimate, corr, src, status=LocalizationStatus.ANCHOR, stage="tracking", variant=0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.errors import LogprocError, MapError
+from logproc.errors import MapError
 from logproc.frontend import retrieve
 from logproc.frontend.enhance.apply import Enhancer, recipe_enhancer
 from logproc.frontend.feature_cache import FeatureCache, FrameNamer
@@ -41,7 +42,7 @@ from logproc.mapping.triangulation import (
     triangulate_map,
 )
 from logproc.observer import Observer
-from logproc.progress import Progress
+from logproc.progress import Progress, estimate_frames
 from logproc.provenance import content_digest, versions
 from logproc.recipes import Recipe
 from logproc.records import PoseSample
@@ -53,11 +54,16 @@ MAP_SECTIONS = ("features", "matching", "enhance", "map", "retrieval")
 
 @dataclass(frozen=True)
 class MapBuild:
+    """What ``build_map`` did; ``frames_dropped`` the frames the reader lost, ``warnings``
+    what went wrong while reading."""
+
     map_dir: Path
     statistics: MapStatistics
     frames_skipped_no_pose: int
     timings_s: dict[str, float]
     reused: bool
+    frames_dropped: int = 0
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass
@@ -111,10 +117,12 @@ def build_map(
             )
         enhancer = recipe_enhancer(recipe.enhance, [recording], map_dir / "cache", seed=recipe.seed, quiet=quiet)
         extracted = _extract(
-            rec, track, enhancer, recipe, map_dir, digest,
+            rec, track, enhancer, recipe, map_dir,
             sfm=sfm, tolerance_ns=pose_tolerance_ns, max_gap_ns=pose_max_gap_ns,
             overwrite=overwrite, quiet=quiet, timings=timings,
         )
+        read = rec.report()
+    read_warnings = tuple(f"{recording}: {w}" for w in read.warnings())
     if len(extracted.frames) < 2:
         raise MapError(
             f"only {len(extracted.frames)} frames have a pose: a map needs at least 2",
@@ -161,6 +169,7 @@ def build_map(
             bundle_adjust_points(rec_colmap)
             drop_bad_points(rec_colmap, recipe.map.max_reprojection_error_px)
     point_index, xyz, rgb = point_index_from_reconstruction(rec_colmap, frames, features)
+    _check_map(recording, frames, len(xyz), len(pair_list), int(sum(len(m) for m in matches)))
     stats = statistics(rec_colmap, len(pair_list), int(sum(len(m) for m in matches)))
     skipped = extracted.skipped + int(sfm_info.get("frames_not_registered", 0))
     info = {
@@ -170,6 +179,7 @@ def build_map(
         "versions": versions(),
         "statistics": stats.to_json(),
         "frames_skipped_no_pose": skipped,
+        "read": {"frames_dropped": read.frames_dropped(), "warnings": list(read_warnings)},
         "poses": {"source": "sfm", **sfm_info} if sfm else {"source": "recording"},
         "enhancer": enhancer.describe() if enhancer is not None else {"method": "none"},
         "timings_s": dict(timings.seconds),
@@ -177,17 +187,39 @@ def build_map(
     save_map(map_dir, frames, rec_colmap, point_index, xyz, rgb, info)
     if observer is not None:
         observer.log_map(xyz, rgb, [f.world_from_cam for f in frames], [f.stamp_ns for f in frames])
-    return MapBuild(map_dir, stats, skipped, dict(timings.seconds), False)
+    return MapBuild(map_dir, stats, skipped, dict(timings.seconds), False, read.frames_dropped(), read_warnings)
+
+
+#: fewer 3-D points than this cannot localize anything (PnP needs s = 50 inliers)
+MIN_MAP_POINTS = 50
+
+
+def _check_map(recording: Path, frames: Sequence[MapFrame], points: int, pairs: int, matches: int) -> None:
+    """Refuse a map that cannot localize, saying why: poses that do not move, no matches."""
+    centres = np.stack([f.world_from_cam.translation for f in frames])
+    baseline = float(np.max(np.linalg.norm(centres - centres[0], axis=1)))
+    if points >= MIN_MAP_POINTS:
+        return
+    if baseline <= 1e-6 * max(1.0, float(np.max(np.abs(centres)))):
+        why, hint = "the map poses do not move: no baseline to triangulate from", "check the pose topic or TUM file (every pose is the same)"
+    elif matches == 0:
+        why, hint = f"no verified matches in {pairs} frame pairs", "check that the frames overlap and that the poses belong to these images"
+    else:
+        why, hint = f"{matches} verified matches give only {points} 3-D points", "check the poses (world_from_cam of the optical frame) and the intrinsics"
+    raise MapError(f"{why}; a map needs at least {MIN_MAP_POINTS} points", path=recording, hint=hint)
 
 
 def _reusable(map_dir: Path, digest: str, fingerprint: str) -> MapBuild | None:
     """The finished map in ``map_dir`` when it was built from this input and configuration."""
     if not (map_dir / "map.json").is_file():
         return None
-    info = read_map_json(map_dir)
-    if info.get("input", {}).get("sha256") != digest or info.get("fingerprint") != fingerprint:
-        return None
-    stats = MapStatistics(**info["statistics"])
+    try:
+        info = read_map_json(map_dir)
+        if info.get("input", {}).get("sha256") != digest or info.get("fingerprint") != fingerprint:
+            return None
+        stats = MapStatistics.from_json(info.get("statistics"), map_dir / "map.json")
+    except MapError:
+        return None  # a damaged map is rebuilt
     return MapBuild(map_dir, stats, int(info.get("frames_skipped_no_pose", 0)), {}, True)
 
 
@@ -207,7 +239,6 @@ def _extract(
     enhancer: Enhancer | None,
     recipe: Recipe,
     map_dir: Path,
-    digest: str,
     *,
     sfm: bool,
     tolerance_ns: int,
@@ -216,17 +247,14 @@ def _extract(
     quiet: bool,
     timings: Timings,
 ) -> _Extracted:
-    """Enhance and extract (cached in ``features.h5``) every frame that has a pose."""
+    """Enhance and extract every frame that has a pose (cached in ``features.h5`` by frame
+    name and image digest, so a rebuild from another recording does not reuse them)."""
     extractor = make_extractor(recipe.features)
     out = _Extracted([], [], [], 0)
-    # The cache records its input: features of another recording with the same stamps
-    # must not be reused.
-    cache_config = {**recipe.features.to_dict(), "input_sha256": digest}
-    cache_path = map_dir / "features.h5"
-    fresh = overwrite or not _cache_holds(cache_path, digest)
     with FeatureCache(
-        cache_path, config_fingerprint(recipe.features), mode="w" if fresh else "a", config=cache_config
-    ) as cache, Progress("map: features", total=rec.expected_frames(), quiet=quiet) as progress:
+        map_dir / "features.h5", config_fingerprint(recipe.features), mode="w" if overwrite else "a",
+        config=recipe.features.to_dict(),
+    ) as cache, Progress("map: features", total=estimate_frames(rec), estimated=True, quiet=quiet) as progress:
         namer = FrameNamer()
         for frame in rec.frames():
             pose: Pose | None = (
@@ -244,11 +272,12 @@ def _extract(
                 with timings.clock("enhance"):
                     image = enhancer.enhance(image)
             with timings.clock("features"):
-                if name in cache:
+                digest = frame.content_digest()
+                if cache.holds(name, digest):
                     feats = cache.get(name)
                 else:
                     feats = extractor.extract(image)
-                    cache.put(name, feats)
+                    cache.put(name, feats, source=digest)
             if recipe.map.keep_images:
                 save_image(map_dir / "images", name, image)
             out.frames.append(
@@ -258,17 +287,6 @@ def _extract(
             out.colors.append(sample_colors(image, feats.keypoints))
             progress.advance()
     return out
-
-
-def _cache_holds(cache_path: Path, digest: str) -> bool:
-    """Whether the feature cache at ``cache_path`` was made from the input ``digest``."""
-    if not cache_path.is_file():
-        return True
-    try:
-        with FeatureCache(cache_path, None, mode="r") as cache:
-            return cache.config.get("input_sha256") == digest
-    except LogprocError:  # a damaged cache is rebuilt
-        return False
 
 
 def _poses_by_sfm(

@@ -13,6 +13,7 @@ Map directory layout (read by localization and the viewer)::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from collections.abc import Callable, Sequence
@@ -23,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.errors import MapError
+from logproc.errors import LogprocError, MapError
 from logproc.frontend.features import Features
 from logproc.geometry import Camera, FloatArray, Pose
 
@@ -135,6 +136,17 @@ class MapStatistics:
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
+    @staticmethod
+    def from_json(data: Any, path: Path) -> MapStatistics:
+        """From map.json's ``statistics``; MapError naming ``path`` when a field is missing or
+        not a number."""
+        try:
+            types = {f.name: f.type for f in dataclasses.fields(MapStatistics)}
+            values: dict[str, Any] = {k: (int if types[k] == "int" else float)(data[k]) for k in data if k in types}
+            return MapStatistics(**values)
+        except (KeyError, TypeError, ValueError) as err:
+            raise MapError(f"map.json has unusable statistics ({err})", path=path, hint="rebuild the map") from err
+
 
 def save_map(
     map_dir: Path,
@@ -185,6 +197,8 @@ def read_map_json(map_dir: Path) -> dict[str, Any]:
         data: dict[str, Any] = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as err:
         raise MapError(f"cannot read map.json: {err}", path=path) from err
+    if not isinstance(data, dict) or not isinstance(data.get("frames", []), list):
+        raise MapError("map.json is not a map description", path=path, hint="rebuild the map")
     if data.get("format_version") != MAP_FORMAT_VERSION:
         raise MapError(
             f"map format {data.get('format_version')} is not {MAP_FORMAT_VERSION}",
@@ -198,15 +212,24 @@ def load_map(map_dir: Path, load_features: Callable[[Path, Sequence[str]], list[
     """Load a map; ``load_features(path, names)`` reads the features file."""
     map_dir = Path(map_dir)
     info = read_map_json(map_dir)
-    frames = [MapFrame.from_json(f) for f in info.pop("frames")]
+    try:
+        frames = [MapFrame.from_json(f) for f in info.pop("frames")]
+    except (KeyError, TypeError, ValueError, LogprocError) as err:
+        raise MapError(
+            f"map.json has an unusable frame entry ({type(err).__name__}: {err})",
+            path=map_dir / "map.json", hint="rebuild the map with `logproc map REC -o DIR`",
+        ) from err
     try:
         with np.load(map_dir / "points.npz") as data:
             xyz = np.asarray(data["points_xyz"], dtype=np.float64)
             rgb = np.asarray(data["points_rgb"], dtype=np.uint8)
             flat = np.asarray(data["point_index"], dtype=np.int64)
             offsets = np.asarray(data["offsets"], dtype=np.int64)
-    except (OSError, KeyError, ValueError) as err:
-        raise MapError(f"cannot read points.npz: {err}", path=map_dir / "points.npz") from err
+    except (OSError, KeyError, ValueError, EOFError) as err:
+        raise MapError(
+            f"cannot read points.npz ({type(err).__name__}: {err})", path=map_dir / "points.npz",
+            hint="rebuild the map with `logproc map REC -o DIR --overwrite`",
+        ) from err
     features = load_features(map_dir / "features.h5", [f.name for f in frames])
     point_index = [flat[offsets[i] : offsets[i + 1]] for i in range(len(frames))]
     for f, feats, idx in zip(frames, features, point_index, strict=True):

@@ -487,19 +487,23 @@ def test_localize_says_what_the_reader_dropped(
     assert _digest(mission) == before
 
 
-def test_quiet_keeps_the_read_warnings_back(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+def test_quiet_keeps_the_read_warnings_back_and_the_output_counts_them(
+    simulated_map: object, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from logproc.cli._options import report_reads
+    from logproc.io import read_results
+    from logproc.io.recording import open_recording as _open
 
-    path = tmp_path / "rec.mcap"
-    faults.write_seed(path, "mcap-ros2", faults={2: "corrupt"})
-    with open_recording(path) as rec:
-        list(rec.frames())
-        assert report_reads([rec, rec], quiet=True) == {path: 1}
-        assert capsys.readouterr().err == ""
-        assert report_reads([rec, rec], quiet=False) == {path: 1}
-    assert capsys.readouterr().err.splitlines() == [f"logproc: warning: {path}: 1 corrupt image payload(s) skipped"]
+    mission = tmp_path / "rec.mcap"
+    faults.write_seed(mission, "mcap-ros2", faults={2: "corrupt"})
+    out = tmp_path / "out.mcap"
+    argv = ["--quiet", "localize", str(mission), "--map", str(simulated_map.map_dir), "-o", str(out)]  # type: ignore[attr-defined]
+    assert main(argv) == 0
+    assert capsys.readouterr().err == ""
+    with _open(out) as rec:
+        read = rec.metadata()["logproc.read"]
+    assert read["frames_dropped"] == "1"
+    unread = [r for r in read_results(out) if r.stage == "read"]
+    assert len(unread) == 1 and unread[0].world_from_cam is None
 
 
 def test_localize_names_the_file_of_a_1x1_frame(
