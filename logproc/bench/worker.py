@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from logproc.errors import LogprocError
-from logproc.threads import configure_threads
 from logproc.eval.manifest import BenchCase
 from logproc.eval.metrics import EvalConfig, Threshold
+from logproc.threads import configure_threads
 
 
 def _case(doc: dict[str, Any]) -> BenchCase:

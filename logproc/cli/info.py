@@ -187,7 +187,7 @@ def _check(rec: Recording, quiet: bool) -> dict[str, dict[str, Any]]:
         make_decoder,
         split_image,
     )
-    from logproc.io.images import ImageDecodeError, UnknownEncodingError
+    from logproc.io.images import ImageDecodeError, ImageTooLargeError, UnknownEncodingError
     from logproc.progress import Progress
 
     roles = _roles(rec)
@@ -214,13 +214,20 @@ def _check(rec: Recording, quiet: bool) -> dict[str, dict[str, Any]]:
             st.messages += 1
             try:
                 if role == "camera":
-                    stamp, _frame_id, pixels = split_image(channel, msg.data, decoder(channel))
+                    stamp, _frame_id, pixels = split_image(
+                        channel, msg.data, decoder(channel), max_pixels=rec.options.max_image_pixels
+                    )
                     if not stamps[topic].keep(stamp):
                         continue
                     try:
                         image = pixels()
                     except UnknownEncodingError as err:
                         raise RecordingError(f"{topic}: {err}", path=rec.path) from err
+                    except ImageTooLargeError as err:
+                        raise RecordingError(
+                            f"{topic}: the frame logged at {msg.log_time_ns} ns: {err}", path=rec.path,
+                            hint="raise the limit with --max-image-pixels N",
+                        ) from err
                     except ImageDecodeError:
                         st.corrupt += 1
                         report.corrupt_frames += 1
@@ -257,6 +264,10 @@ def _check(rec: Recording, quiet: bool) -> dict[str, dict[str, Any]]:
         if st.corrupt:
             raise RecordingError(f"{topic}: all {st.corrupt} frames are corrupt", path=rec.path)
         if topic == det.camera:
+            read = rec.report()
+            if read.has_losses():
+                why = "; ".join(read.warnings()[:3])
+                raise RecordingError(f"{topic}: no frame could be read ({why})", path=rec.path)
             where = " in the selected time range" if ranged else ""
             raise RecordingError(f"{topic}: no frames{where}", path=rec.path)
     return {t: dataclasses.asdict(st) for t, st in stats.items()}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import typing
 from pathlib import Path
 
 import cv2
@@ -12,7 +13,7 @@ import torch
 from numpy.typing import NDArray
 
 from logproc.errors import EnhanceError, RecipeError
-from logproc.frontend.config import EnhanceConfig
+from logproc.frontend.config import EnhanceConfig, EnhanceMethod
 from logproc.frontend.enhance.apply import (
     ENHANCERS,
     ClaheEnhancer,
@@ -93,10 +94,11 @@ def front_end() -> torch.nn.Module:
 
 def test_registry_names_the_methods() -> None:
     assert list(ENHANCERS) == ["none", "clahe", "grayworld", "blur", "learned"]
+    assert list(ENHANCERS) == list(typing.get_args(EnhanceMethod))  # the recipe's choices
     image = _murky()
     assert make_enhancer(EnhanceConfig()).enhance(image) is image
-    with pytest.raises(EnhanceError, match="unknown enhancement method"):
-        make_enhancer(EnhanceConfig(method="sharpen"))
+    with pytest.raises(RecipeError, match="unknown method"):
+        EnhanceConfig(method="sharpen")  # type: ignore[arg-type]
     with pytest.raises(EnhanceError) as excinfo:
         make_enhancer(EnhanceConfig(method="learned"))
     assert "logproc enhancer train" in excinfo.value.one_line()

@@ -61,10 +61,16 @@ def inputs(make_recording: Callable[..., Spec], tmp_path: Path) -> dict[str, Pat
     map_dir = tmp_path / "map"
     map_dir.mkdir()
     (map_dir / "map.json").write_text("{}")
+    est = _tum(tmp_path / "est.tum")
+    # --json takes FILE.json only: a .json name that links to an input is the way to hit one
+    (tmp_path / "est_alias.json").symlink_to(est)
+    (tmp_path / "rec_alias.json").symlink_to(rec)
     return {
         "rec": rec,
         "link": link,
-        "est": _tum(tmp_path / "est.tum"),
+        "est_json": tmp_path / "est_alias.json",
+        "rec_json": tmp_path / "rec_alias.json",
+        "est": est,
         "gt": _tum(tmp_path / "gt.tum"),
         "images": images,
         "calib": calib,
@@ -78,7 +84,7 @@ _SAME_FILE_CASES = {
     "localize --rrd mission": lambda p: ["localize", p["rec"], "--map", p["map"], "-o", p["map"].parent / "o.mcap", "--rrd", p["rec"]],
     "export -o recording": lambda p: ["export", p["rec"], "-o", p["rec"]],
     "export -o link to it": lambda p: ["export", p["rec"], "-o", p["link"]],
-    "eval --json EST": lambda p: ["eval", p["est"], "--gt", p["gt"], "--json", p["est"]],
+    "eval --json EST": lambda p: ["eval", p["est"], "--gt", p["gt"], "--json", p["est_json"]],
     "eval --markdown GT": lambda p: ["eval", p["est"], "--gt", p["gt"], "--markdown", p["gt"]],
     "view --rrd GT": lambda p: ["view", p["rec"], "--gt", p["gt"], "--rrd", p["gt"]],
     "import-images -o an image": lambda p: ["import-images", p["images"], "--intrinsics", p["calib"], "-o", p["images"] / "f000.png"],
@@ -86,7 +92,7 @@ _SAME_FILE_CASES = {
     "import-images bag2 -o the folder's parent": lambda p: ["import-images", p["images"], "--intrinsics", p["calib"], "--format", "bag2", "-o", p["images"].parent],
     "enhance -o recording": lambda p: ["enhance", p["rec"], "--method", "clahe", "-o", p["link"]],
     "features -o recording": lambda p: ["features", p["rec"], "-o", p["rec"]],
-    "match --json recording": lambda p: ["match", p["rec"], "--json", p["rec"]],
+    "match --json recording": lambda p: ["match", p["rec"], "--json", p["rec_json"]],
     "map -o recording": lambda p: ["map", p["rec"], "-o", p["rec"]],
     "map --rrd recording": lambda p: ["map", p["rec"], "-o", p["map"].parent / "m2", "--rrd", p["link"]],
     "enhancer train -o recording": lambda p: ["enhancer", "train", p["rec"], "-o", p["rec"]],

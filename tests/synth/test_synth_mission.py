@@ -90,7 +90,7 @@ def test_scene_json_records_config_and_no_clock(small_sim: SynthOutput) -> None:
     record = json.loads(small_sim.scene_json.read_text())
     assert record["seed"] == 3 and record["strength"] == 1.0
     assert record["camera"]["fx"] == pytest.approx(small_sim.camera.fx)
-    assert {"logproc", "numpy", "opencv", "numba"} <= set(record["versions"])
+    assert {"logproc", "numpy", "opencv-python-headless", "numba"} <= set(record["versions"])
     assert load_config(small_sim.out_dir) == SynthConfig(env="underwater", frames=20, width=320, height=240, seed=3)
     text = small_sim.scene_json.read_text()
     assert "time.time" not in text and "date" not in text.lower()
