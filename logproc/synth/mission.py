@@ -33,7 +33,7 @@ from logproc.synth.environment import ENVIRONMENTS, FrameContext, srgb8_from_lin
 from logproc.synth.imu import ImuData, ImuNoise, simulate_imu
 from logproc.synth.render import render
 from logproc.synth.scene import F64, Scene
-from logproc.synth.terrain import build_scene
+from logproc.synth.terrain import TERRAINS, build_scene
 from logproc.synth.trajectory import (
     PassPlan,
     Trajectory,
@@ -49,6 +49,9 @@ CAMERA_FRAME = "camera"
 WORLD_FRAME = "map"
 SCENE_JSON = "scene.json"
 TEXEL_BUDGET = 16_000_000
+MISSION_PATTERNS = ("loop", "reverse", "cross")
+#: least height (m) of a camera above the terrain under it.
+MIN_CLEARANCE_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,15 @@ class SynthConfig:
     ``strength`` for the map too. ``strength_variation`` > 0 makes the mission's strength vary
     smoothly over time (passing turbidity, dust, dimmer aisles): frame j gets
     ``strength * (1 + strength_variation * v_j)``, ``v`` seeded, smooth (~1 s), in [-1, 1].
+
+    The ground: ``terrain`` names a builder of ``terrain.TERRAINS`` (None: the environment's
+    own), ``relief`` scales its large-scale relief, ``boulders`` adds big rocks per m^2.
+    ``texture`` is a photo or several (a mosaic, see ``terrain.build_scene``), laid at
+    ``texture_m_per_px``, rectified to a top view when ``texture_oblique`` (the photos' hfov
+    and pitch below the horizon, degrees) and cut to ``texture_crop`` (x0, y0, x1, y1 fractions).
+    ``mission_pattern``: ``loop`` circles the surveyed block (legs along and across the
+    lanes); ``reverse`` flies the survey's lanes backwards; ``cross`` flies lanes across
+    them. The last two aim the mission's view (tilt) at the ground the survey looked at.
     """
 
     env: str = "underwater"
@@ -90,7 +102,7 @@ class SynthConfig:
     map_strength: float | None = None
     strength_variation: float = 0.0
     fmt: str = "mcap-ros2"
-    texture: str | None = None
+    texture: str | tuple[str, ...] | None = None
     rate_hz: float = 5.0
     imu_rate_hz: float = 100.0
     hfov_deg: float = 70.0
@@ -103,6 +115,13 @@ class SynthConfig:
     map_tilt_deg: float = 0.0
     mission_tilt_deg: float = 12.0
     imu_noise: ImuNoise = field(default_factory=ImuNoise)
+    terrain: str | None = None
+    relief: float = 1.0
+    boulders: float = 0.0
+    texture_m_per_px: float | None = None
+    texture_crop: tuple[float, float, float, float] | None = None
+    texture_oblique: tuple[float, float] | None = None
+    mission_pattern: str = "loop"
 
     def validate(self) -> None:
         if self.env not in ENVIRONMENTS:
@@ -127,8 +146,38 @@ class SynthConfig:
             raise SynthError("altitudes must be at least 0.8 m (the terrain has 0.5 m rocks)")
         if not 1 <= self.jpeg_quality <= 100:
             raise SynthError(f"jpeg quality {self.jpeg_quality} outside 1-100")
-        if self.texture is not None and not Path(self.texture).is_file():
-            raise SynthError("texture image not found", path=self.texture, hint="give an existing image file")
+        for photo in self.textures:
+            if not Path(photo).is_file():
+                raise SynthError("texture image not found", path=photo, hint="give an existing image file")
+        if self.terrain is not None and self.terrain not in TERRAINS:
+            raise SynthError(f"unknown terrain {self.terrain!r}", hint=f"use one of {', '.join(TERRAINS)}")
+        if not 0.0 <= self.relief <= 5.0:
+            raise SynthError(f"relief {self.relief} outside 0-5")
+        if not 0.0 <= self.boulders <= 2.0:
+            raise SynthError(f"boulders {self.boulders} per m^2 outside 0-2")
+        if self.texture_m_per_px is not None and not 1e-4 <= self.texture_m_per_px <= 0.1:
+            raise SynthError(f"texture_m_per_px {self.texture_m_per_px} outside 0.0001-0.1")
+        if self.texture_crop is not None:
+            x0, y0, x1, y1 = self.texture_crop
+            if not (0.0 <= x0 < x1 <= 1.0 and 0.0 <= y0 < y1 <= 1.0):
+                raise SynthError(f"texture_crop {list(self.texture_crop)} is not 0 <= x0 < x1 <= 1, 0 <= y0 < y1 <= 1")
+        if self.texture_oblique is not None:
+            hfov, pitch = self.texture_oblique
+            if not (10.0 <= hfov <= 150.0 and 5.0 <= pitch <= 90.0):
+                raise SynthError(f"texture_oblique {list(self.texture_oblique)}: hfov 10-150 deg, pitch 5-90 deg")
+        if self.mission_pattern not in MISSION_PATTERNS:
+            raise SynthError(f"unknown mission pattern {self.mission_pattern!r}", hint=f"use one of {', '.join(MISSION_PATTERNS)}")
+
+    @property
+    def textures(self) -> tuple[str, ...]:
+        """The texture photos (none, one or several)."""
+        if self.texture is None:
+            return ()
+        return (self.texture,) if isinstance(self.texture, str) else tuple(self.texture)
+
+    @property
+    def resolved_terrain(self) -> str:
+        return ENVIRONMENTS[self.env].terrain if self.terrain is None else self.terrain
 
     @property
     def resolved_strength(self) -> float:
@@ -169,6 +218,9 @@ class SynthConfig:
         values = dict(data)
         if isinstance(values.get("imu_noise"), dict):
             values["imu_noise"] = ImuNoise(**values["imu_noise"])
+        for key in ("texture", "texture_crop", "texture_oblique"):  # JSON lists back to the tuples they were
+            if isinstance(values.get(key), list):
+                values[key] = tuple(values[key])
         return SynthConfig(**values)
 
     def digest(self) -> str:
@@ -237,6 +289,24 @@ def _footprint_bounds(camera: Camera, poses: list[Pose], ground_z: float) -> tup
     return float(allp[:, 0].min()), float(allp[:, 1].min()), float(allp[:, 0].max()), float(allp[:, 1].max())
 
 
+def _look_offset(altitude_m: float, tilt_deg: float, heading_deg: float) -> F64:
+    """Where a camera tilted forward looks (xy, from the camera's foot) over flat ground."""
+    h = np.radians(heading_deg)
+    return np.asarray(altitude_m * np.tan(np.radians(tilt_deg)) * np.array([np.cos(h), np.sin(h)]), dtype=np.float64)
+
+
+def _cross_waypoints(n_lanes: int, lane: float, spacing: float, footprint_w: float, length: float) -> F64:
+    """Lanes along y across a survey of ``n_lanes`` lanes along x (local frame), spread over
+    the lanes' length, as many as a path of ``length`` metres flies (2 to 10)."""
+    half = 0.5 * (n_lanes - 1) * spacing + 0.25 * footprint_w
+    count = int(np.clip(round((length - 0.8 * lane) / (2.0 * half)), 2, 10))
+    pts = []
+    for k, x in enumerate(np.linspace(-0.4 * lane, 0.4 * lane, count)):
+        ya, yb = (-half, half) if k % 2 == 0 else (half, -half)
+        pts += [(x, ya), (x, yb)]
+    return np.asarray(pts, dtype=np.float64)
+
+
 def plan_simulation(config: SynthConfig) -> SynthPlan:
     """Camera, trajectories and site bounds for ``config`` (cheap; no rendering)."""
     config.validate()
@@ -260,7 +330,16 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     # higher, at another heading, camera tilted forward.
     half_x = max(0.35 * lane, 1.5 * step)
     half_y = max(0.4 * (n_lanes - 1) * spacing, 1.5 * step)
-    mission_wp = loop_waypoints(half_x, half_y, laps=int(np.ceil((n - 1) * step / (4 * (half_x + half_y)))) + 1) @ turn.T
+    if config.mission_pattern == "loop":
+        mission_wp = loop_waypoints(half_x, half_y, laps=int(np.ceil((n - 1) * step / (4 * (half_x + half_y)))) + 1) @ turn.T
+    else:
+        if config.mission_pattern == "reverse":
+            local_wp = lawnmower_waypoints(n_lanes, lane, spacing)[::-1]
+        else:
+            local_wp = _cross_waypoints(n_lanes, lane, spacing, footprint_w, (n - 1) * step)
+        mission_wp = local_wp @ turn.T + _look_offset(config.map_altitude_m, config.map_tilt_deg, config.map_heading_deg) - _look_offset(
+            config.mission_altitude_m, config.mission_tilt_deg, config.map_heading_deg + config.mission_heading_deg
+        )
     mission_plan = PassPlan(
         config.mission_altitude_m, config.speed_mps,
         config.map_heading_deg + config.mission_heading_deg, config.mission_tilt_deg,
@@ -286,6 +365,7 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     area = (bounds[2] - bounds[0]) * (bounds[3] - bounds[1])
     texel = max(texel, float(np.sqrt(area / TEXEL_BUDGET)))
     layout = {
+        "mission_pattern": config.mission_pattern,
         "survey_lanes": n_lanes,
         "lane_length_m": lane,
         "lane_spacing_m": spacing,
@@ -301,11 +381,35 @@ def build_site(plan: SynthPlan) -> Scene:
     cfg = plan.config
     env = ENVIRONMENTS[cfg.env]
     scene = build_scene(
-        env.terrain, plan.bounds_xy, plan.survey_xy, texel_m=plan.texel_m, seed=cfg.seed,
-        texture=None if cfg.texture is None else Path(cfg.texture),
+        cfg.resolved_terrain, plan.bounds_xy, plan.survey_xy, texel_m=plan.texel_m, seed=cfg.seed,
+        texture=[Path(p) for p in cfg.textures] or None, texture_m_per_px=cfg.texture_m_per_px,
+        texture_crop=cfg.texture_crop, texture_oblique=cfg.texture_oblique, relief=cfg.relief, boulders=cfg.boulders,
     )
+    scene.env = cfg.env
+    scene.info["terrain"] = cfg.resolved_terrain
     scene.sky_rgb = env.sky_rgb
     return scene
+
+
+def check_clearance(scene: Scene, plan: SynthPlan) -> None:
+    """Refuse a plan whose cameras come closer than ``MIN_CLEARANCE_M`` to the terrain."""
+    for label, poses in (("map", plan.map_poses()), ("mission", plan.mission_poses())):
+        centres = np.array([p.translation for p in poses])
+        clearance = centres[:, 2] - scene.height_at(centres[:, :2])
+        worst = int(np.argmin(clearance))
+        if clearance[worst] < MIN_CLEARANCE_M:
+            raise SynthError(
+                f"the {label} pass's camera {clearance[worst]:.2f} m above the terrain at frame {worst}",
+                hint=f"fly higher or use less relief (at least {MIN_CLEARANCE_M} m)",
+            )
+
+
+def optical_axis_ranges(scene: Scene, poses: list[Pose]) -> F64:
+    """Distance (m) from each camera centre to the terrain point on its optical axis (inf: none)."""
+    origins = np.array([p.translation for p in poses])
+    axes = np.array([p.rotation[:, 2] for p in poses])
+    t, _hit = scene.surface_point(origins, axes)
+    return np.asarray(t, dtype=np.float64)
 
 
 def render_frame(
@@ -402,11 +506,12 @@ def simulate(
 
     if not overwrite and _done(paths, cfg):
         return result(True)
+    scene = build_site(plan)
+    check_clearance(scene, plan)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise SynthError(f"cannot create output folder: {err.strerror}", path=out) from err
-    scene = build_site(plan)
     topics = TOPICS[cfg.fmt]
     meta = {"generator": "logproc synth", "env": cfg.env, "seed": str(cfg.seed), "config_digest": cfg.digest()}
     fmt = cast(Any, cfg.fmt)
@@ -446,9 +551,15 @@ def simulate(
     return result(False)
 
 
+def _ranges(values: F64) -> list[float | None]:
+    return [round(float(v), 6) if np.isfinite(v) else None for v in values]
+
+
 def _scene_record(plan: SynthPlan, scene: Scene, imu: ImuData, paths: dict[str, Path]) -> dict[str, Any]:
     cfg = plan.config
     cam = plan.camera
+    map_ranges = _ranges(optical_axis_ranges(scene, plan.map_poses()))
+    mission_ranges = _ranges(optical_axis_ranges(scene, plan.mission_poses()))
     return {
         "generator": "logproc synth",
         "config": cfg.as_dict(),
@@ -469,11 +580,11 @@ def _scene_record(plan: SynthPlan, scene: Scene, imu: ImuData, paths: dict[str, 
         "camera_axes": "OpenCV optical frame (x right, y down, z forward); poses are world_from_cam",
         "map": {
             "first_stamp_ns": MAP_EPOCH_NS, "frames": len(plan.map_times_s), "rate_hz": cfg.rate_hz,
-            **plan.map_traj.info,
+            "optical_axis_range_m": map_ranges, **plan.map_traj.info,
         },
         "mission": {
             "first_stamp_ns": MISSION_EPOCH_NS, "frames": len(plan.mission_times_s), "rate_hz": cfg.rate_hz,
-            **plan.mission_traj.info,
+            "optical_axis_range_m": mission_ranges, **plan.mission_traj.info,
         },
         "imu": {
             "topic": TOPICS[cfg.fmt].imu, "rate_hz": cfg.imu_rate_hz, "samples": len(imu.times_s),
