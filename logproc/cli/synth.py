@@ -10,6 +10,8 @@ HELP = "simulate a mapping survey + a mission (underwater, planetary, indoor) wi
 
 _ENVS = ("underwater", "planetary", "indoor", "clear")
 _FORMATS = ("mcap-ros2", "mcap-protobuf", "bag1", "bag2")
+_TERRAINS = ("underwater", "planetary", "indoor", "clear", "tiles", "hall", "rubble", "plain")
+_PATTERNS = ("loop", "reverse", "cross")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +30,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="0-1: the mission's strength varies smoothly by up to this fraction (default 0)",
     )
     parser.add_argument("--format", dest="fmt", choices=_FORMATS, default="mcap-ros2", help="container (default mcap-ros2)")
-    parser.add_argument("--texture", default=None, metavar="IMAGE", help="a photo to use as the ground texture")
+    parser.add_argument("--terrain", choices=_TERRAINS, default=None, help="the ground (default: the environment's own)")
+    parser.add_argument("--relief", type=float, default=1.0, metavar="X", help="scale of the large-scale relief, 0-5 (default 1)")
+    parser.add_argument("--boulders", type=float, default=0.0, metavar="N", help="big rocks per m^2, 0-2 (default 0)")
+    parser.add_argument(
+        "--texture", nargs="+", default=None, metavar="IMAGE",
+        help="a photo to use as the ground texture (several: a mosaic of them)",
+    )
+    parser.add_argument("--texture-scale", type=float, default=None, metavar="M", help="metres per photo pixel (lays the photos as a mosaic)")
+    parser.add_argument(
+        "--texture-oblique", default=None, metavar="HFOV,PITCH",
+        help="the photos were taken at PITCH deg below the horizon with a HFOV deg lens: rectify them to a top view",
+    )
+    parser.add_argument("--map-altitude", type=float, default=2.0, metavar="M", help="survey altitude (default 2.0)")
+    parser.add_argument("--mission-altitude", type=float, default=2.6, metavar="M", help="mission altitude (default 2.6)")
+    parser.add_argument("--map-tilt", type=float, default=0.0, metavar="DEG", help="survey camera tilt from nadir (default 0)")
+    parser.add_argument("--mission-tilt", type=float, default=12.0, metavar="DEG", help="mission camera tilt from nadir (default 12)")
+    parser.add_argument("--mission-pattern", choices=_PATTERNS, default="loop", help="mission path: loop, reverse (the survey's lanes backwards) or cross (default loop)")
     parser.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="camera rate, 5-20 Hz (default 5)")
     parser.add_argument("--imu-rate", type=float, default=100.0, metavar="HZ", help="IMU rate in Hz (default 100)")
     parser.add_argument("--mission-heading", type=float, default=15.0, metavar="DEG", help="mission heading off the survey's, degrees (default 15)")
@@ -46,10 +64,22 @@ def parse_size(text: str) -> tuple[int, int]:
     return width, height
 
 
+def parse_pair(text: str | None, option: str) -> tuple[float, float] | None:
+    """``"55,18"`` -> (55.0, 18.0); None stays None."""
+    if text is None:
+        return None
+    try:
+        a, b = (float(p) for p in text.split(","))
+    except ValueError as err:
+        raise SynthError(f"bad {option} {text!r}", hint="write two numbers, e.g. 55,18") from err
+    return a, b
+
+
 def run(args: argparse.Namespace) -> int:
     from logproc.synth.mission import SynthConfig, simulate
 
     width, height = parse_size(args.size)
+    texture = None if not args.texture else (args.texture[0] if len(args.texture) == 1 else tuple(args.texture))
     config = SynthConfig(
         env=args.env,
         frames=args.frames,
@@ -60,7 +90,17 @@ def run(args: argparse.Namespace) -> int:
         map_strength=args.map_strength,
         strength_variation=args.strength_variation,
         fmt=args.fmt,
-        texture=args.texture,
+        texture=texture,
+        texture_m_per_px=args.texture_scale,
+        texture_oblique=parse_pair(args.texture_oblique, "--texture-oblique"),
+        terrain=args.terrain,
+        relief=args.relief,
+        boulders=args.boulders,
+        map_altitude_m=args.map_altitude,
+        mission_altitude_m=args.mission_altitude,
+        map_tilt_deg=args.map_tilt,
+        mission_tilt_deg=args.mission_tilt,
+        mission_pattern=args.mission_pattern,
         rate_hz=args.rate,
         imu_rate_hz=args.imu_rate,
         mission_heading_deg=args.mission_heading,
