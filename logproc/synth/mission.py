@@ -91,6 +91,7 @@ class SynthConfig:
     ``mission_pattern``: ``loop`` circles the surveyed block (legs along and across the
     lanes); ``reverse`` flies the survey's lanes backwards; ``cross`` flies lanes across
     them. The last two aim the mission's view (tilt) at the ground the survey looked at.
+    ``survey_lanes`` fixes the survey's lane count (None: ~sqrt(frames / 12), 2 to 6).
     """
 
     env: str = "underwater"
@@ -122,6 +123,7 @@ class SynthConfig:
     texture_crop: tuple[float, float, float, float] | None = None
     texture_oblique: tuple[float, float] | None = None
     mission_pattern: str = "loop"
+    survey_lanes: int | None = None
 
     def validate(self) -> None:
         if self.env not in ENVIRONMENTS:
@@ -165,6 +167,8 @@ class SynthConfig:
             hfov, pitch = self.texture_oblique
             if not (10.0 <= hfov <= 150.0 and 5.0 <= pitch <= 90.0):
                 raise SynthError(f"texture_oblique {list(self.texture_oblique)}: hfov 10-150 deg, pitch 5-90 deg")
+        if self.survey_lanes is not None and not 2 <= self.survey_lanes <= 8:
+            raise SynthError(f"survey_lanes {self.survey_lanes} outside 2-8")
         if self.mission_pattern not in MISSION_PATTERNS:
             raise SynthError(f"unknown mission pattern {self.mission_pattern!r}", hint=f"use one of {', '.join(MISSION_PATTERNS)}")
 
@@ -297,8 +301,9 @@ def _look_offset(altitude_m: float, tilt_deg: float, heading_deg: float) -> F64:
 
 def _cross_waypoints(n_lanes: int, lane: float, spacing: float, footprint_w: float, length: float) -> F64:
     """Lanes along y across a survey of ``n_lanes`` lanes along x (local frame), spread over
-    the lanes' length, as many as a path of ``length`` metres flies (2 to 10)."""
-    half = 0.5 * (n_lanes - 1) * spacing + 0.25 * footprint_w
+    the lanes' length, as many as a path of ``length`` metres flies (2 to 10); they end a
+    little inside the outer lanes, so the mission's wider view stays on surveyed ground."""
+    half = max(0.5 * (n_lanes - 1) * spacing - 0.1 * footprint_w, 0.2 * footprint_w)
     count = int(np.clip(round((length - 0.8 * lane) / (2.0 * half)), 2, 10))
     pts = []
     for k, x in enumerate(np.linspace(-0.4 * lane, 0.4 * lane, count)):
@@ -318,7 +323,7 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     # Survey: lanes along the map heading with ~55 % side overlap at the map altitude.
     footprint_w = 2.0 * config.map_altitude_m * np.tan(np.radians(config.hfov_deg) / 2.0)
     spacing = 0.45 * footprint_w
-    n_lanes = int(np.clip(round(np.sqrt(n / 12.0)), 2, 6))
+    n_lanes = int(np.clip(round(np.sqrt(n / 12.0)), 2, 6)) if config.survey_lanes is None else config.survey_lanes
     lane = max(((n - 1) * step - (n_lanes - 1) * spacing) / n_lanes, 2.0 * step)
     rot = np.radians(config.map_heading_deg)
     c, s = np.cos(rot), np.sin(rot)

@@ -43,7 +43,7 @@ COVERAGE_JSON = "coverage.json"
 _CONFIG_KEYS = (
     "env", "terrain", "relief", "boulders", "texture_m_per_px", "map_altitude_m", "map_heading_deg",
     "map_tilt_deg", "mission_altitude_m", "mission_heading_deg", "mission_tilt_deg", "mission_pattern",
-    "map_strength", "strength", "strength_variation",
+    "map_strength", "strength", "strength_variation", "survey_lanes", "speed_mps",
 )
 _PAIR_KEYS = ("texture_oblique",)
 _QUAD_KEYS = ("texture_crop",)
@@ -86,7 +86,7 @@ class SuiteScene:
         texture: tuple[str, ...] | None = None
         if self.texture:
             if data_dir is None:
-                raise SynthError(f"scene {self.name!r} has photo textures", hint="give the data folder (--data-dir)")
+                raise SynthError(f"scene {self.name!r} has photo textures: it needs the data folder", hint="give it with --data-dir")
             texture = tuple(str(Path(data_dir) / t) for t in self.texture)
         return SynthConfig(
             frames=frames or self.frames, width=width, height=height, seed=self.seed + offset,

@@ -122,8 +122,8 @@ def _blob_field(grid: GridSpec, blobs: list[Blob], lumps: F32 | None) -> F32:
         u = (dx * ca + dy * sa) / b.ra
         v = (-dx * sa + dy * ca) / b.rb
         d = np.sqrt(u * u + v * v)
-        if lumps is not None:
-            d = d * (1.0 + 0.18 * lumps[rs, cs])
+        if lumps is not None:  # clipped: a deep noise trough must not turn the radius negative
+            d = d * np.maximum(1.0 + 0.18 * lumps[rs, cs], 0.1)
         prof = (b.height * np.exp(-(d**b.sharpness))).astype(np.float32)
         np.maximum(out[rs, cs], prof, out=out[rs, cs])
     return out
