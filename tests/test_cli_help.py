@@ -120,3 +120,14 @@ def test_eval_json_alone_is_the_report_on_stdout(
     assert main(["eval", str(gt), "--gt", str(gt), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)  # JSON only: no markdown table before it
     assert doc["counts"]["associated"] == 5
+
+
+def test_global_options_before_the_command() -> None:
+    from logproc.cli import _selected, build_parser
+
+    argv = ["--threads", "2", "--quiet", "info", "rec.mcap"]
+    assert _selected(argv) == "info"
+    args = build_parser("info").parse_args(argv)
+    assert args.threads == 2 and args.quiet and args.command == "info"
+    after = build_parser("info").parse_args(["info", "rec.mcap", "--threads", "3"])
+    assert after.threads == 3

@@ -106,10 +106,21 @@ def _load(module: str) -> Subcommand:
     return cast(Subcommand, importlib.import_module(f"logproc.cli.{module}"))
 
 
+#: options before the command that take a value (skipped when looking for the command)
+_VALUED = ("--threads",)
+
+
 def _selected(argv: Sequence[str]) -> str | None:
+    skip = False
     for arg in argv:
+        if skip:
+            skip = False
+            continue
         if arg in SUBCOMMANDS:
             return arg
+        if arg in _VALUED:
+            skip = True
+            continue
         if not arg.startswith("-"):
             return None
     return None

@@ -30,7 +30,8 @@ class FeaturesConfig:
     ALIKED and DISK: top-``max_keypoints`` maxima; SIFT contrast threshold 0.02).
     ``device``: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``, ``"cuda:1"``…
     ``query_rotations_deg``: in-plane rotations (multiples of 90) of each mission frame tried
-    in global matching, for extractors that are not rotation invariant.
+    in global matching, for extractors that are not rotation invariant; with
+    ``rotate_on_failure`` only for frames the upright image does not localize.
     """
 
     extractor: ExtractorName = "xfeat"
@@ -39,6 +40,7 @@ class FeaturesConfig:
     detection_threshold: float | None = None
     device: str = "auto"
     query_rotations_deg: tuple[int, ...] = (0,)
+    rotate_on_failure: bool = False
 
     def __post_init__(self) -> None:
         from logproc.errors import RecipeError
@@ -63,8 +65,8 @@ class FeaturesConfig:
     def to_dict(self) -> dict[str, Any]:
         """The fields that change a frame's features (not ``device``, not the query rotations)."""
         data = dataclasses.asdict(self)
-        data.pop("device")
-        data.pop("query_rotations_deg")
+        for key in ("device", "query_rotations_deg", "rotate_on_failure"):
+            data.pop(key)
         return data
 
 

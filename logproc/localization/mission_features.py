@@ -42,6 +42,10 @@ class WindowedFeatures:
     def features(self, index: int, variant: int) -> Features:
         return self._kept((index, variant))
 
+    def has(self, index: int, variant: int) -> bool:
+        cache, name = self.entries[index]
+        return variant_name(name, variant) in cache
+
     def _load(self, key: tuple[int, int]) -> Features:
         index, variant = key
         cache, name = self.entries[index]

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from logproc.errors import LocalizationError
 from logproc.frontend.feature_cache import FeatureCache, FrameNamer
@@ -119,9 +120,7 @@ def global_phase(
     label: str = "localize: global matching",
     total: int | None = None,
 ) -> GlobalPhase:
-    """Enhance, extract (cached), retrieve and globally match each frame."""
-    from logproc.localization.global_match import global_match
-
+    """Enhance, extract (cached), track or retrieve and globally match each frame."""
     timings = Timings()
     queries: list[QueryFrame] = []
     states: list[FrameState] = []
@@ -154,25 +153,20 @@ def global_phase(
 
                 with timings.clock("plane"):
                     save_image(kept_images_dir(cache.path), name, image)
-            with timings.clock("features"):
-                digest = frame.content_digest()
-                todo = [v for v in loc.variants if not cache.holds(variant_name(name, v), digest)]
-                if todo:
-                    for v, f in extract_variants(loc.extractor, image, todo).items():
-                        cache.put(variant_name(name, v), f, source=digest)
+            digest = frame.content_digest()
+            later = recipe.features.rotate_on_failure
+            _extract(loc, cache, name, image, digest, [0] if later else loc.variants, timings)
             state = _tracked(loc, queries, states, source, timings)
             if state is None and lost.skip():
                 state = FrameState(stage="lost")
             if state is None:
-                with timings.clock("retrieval"):
-                    scores = {}
-                    for v in loc.variants:
-                        idx, sim = loc.index.query([source.features(query.index, v)], recipe.retrieval.top_k)
-                        scores[v] = (idx[0], sim[0])
-                with timings.clock("global_match"):
-                    state = global_match(
-                        query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed
-                    )
+                state = _global(loc, query, source, [0] if later else loc.variants, timings)
+                if later and not state.localized and len(loc.variants) > 1:
+                    turned = [v for v in loc.variants if v != 0]
+                    _extract(loc, cache, name, image, digest, turned, timings)
+                    again = _global(loc, query, source, turned, timings)
+                    if again.localized or again.best_failed_inliers > state.best_failed_inliers:
+                        state = again
             lost.update(state)
             states.append(state)
             if observer is not None:
@@ -186,6 +180,34 @@ def global_phase(
                 )
             progress.advance(note=f"{sum(s.localized for s in states)} anchors")
     return GlobalPhase(queries, states, cache.path, dict(timings.seconds), warnings=warnings)
+
+
+def _extract(
+    loc: Localizer, cache: FeatureCache, name: str, image: NDArray[np.uint8], digest: str,
+    variants: Sequence[int], timings: Timings,
+) -> None:
+    """Features of the frame's rotation ``variants`` into the cache, unless there already."""
+    with timings.clock("features"):
+        todo = [v for v in variants if not cache.holds(variant_name(name, v), digest)]
+        if todo:
+            for v, f in extract_variants(loc.extractor, image, todo).items():
+                cache.put(variant_name(name, v), f, source=digest)
+
+
+def _global(
+    loc: Localizer, query: QueryFrame, source: WindowedFeatures, variants: Sequence[int], timings: Timings
+) -> FrameState:
+    """Retrieval and global matching of the frame's rotation ``variants``."""
+    from logproc.localization.global_match import global_match
+
+    recipe = loc.recipe
+    with timings.clock("retrieval"):
+        scores = {}
+        for v in variants:
+            idx, sim = loc.index.query([source.features(query.index, v)], recipe.retrieval.top_k)
+            scores[v] = (idx[0], sim[0])
+    with timings.clock("global_match"):
+        return global_match(query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed)
 
 
 def _tracked(

@@ -23,9 +23,12 @@ IntArray = NDArray[np.int64]
 
 
 class FeatureSource(Protocol):
-    """Features of mission frame ``index`` for rotation ``variant`` (degrees)."""
+    """Features of mission frame ``index`` for rotation ``variant`` (degrees); a frame has
+    the upright variant and, where they were extracted, the rotated ones (``has``)."""
 
     def features(self, index: int, variant: int) -> Features: ...
+
+    def has(self, index: int, variant: int) -> bool: ...
 
 
 @dataclass(frozen=True)

@@ -70,8 +70,10 @@ def localize_from_neighbours(
     """Links of a frame through anchors and their supporting map frames.
 
     Returns (correspondences, source map frame per link or -1, variant, number of matches)."""
-    variant = Counter(states[a].variant for a in anchors).most_common(1)[0][0]
-    same = [a for a in anchors if states[a].variant == variant]
+    # the rotation most anchors were found in, among those the frame has features of
+    usable = [a for a in anchors if source.has(frame.index, states[a].variant)] or list(anchors)
+    variant = Counter(states[a].variant for a in usable).most_common(1)[0][0]
+    same = [a for a in usable if states[a].variant == variant]
     query = source.features(frame.index, variant)
     all_matches = matcher.match_many(query, [source.features(a, variant) for a in same])
     parts = [anchor_correspondences(m, states[a], query.keypoints) for a, m in zip(same, all_matches, strict=True)]
