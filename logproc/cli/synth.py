@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from logproc.files import check_outputs
     from logproc.synth.mission import SynthConfig, simulate
 
-    check_outputs([args.texture], folders=[args.out], error=SynthError)
+    check_outputs(list(args.texture or []), folders=[args.out], error=SynthError)
     width, height = parse_size(args.size)
     texture = None if not args.texture else (args.texture[0] if len(args.texture) == 1 else tuple(args.texture))
     config = SynthConfig(

@@ -70,6 +70,8 @@ class GlobalPhase:
     #: what the reader lost or skipped in these frames' time range
     read: ReadReport = field(default_factory=ReadReport)
     warnings: list[str] = field(default_factory=list)
+    #: frames per stage that settled them (tracking, global_match, lost) and rotated retries
+    counts: dict[str, int] = field(default_factory=dict)
 
 
 def localize(
@@ -128,6 +130,7 @@ def global_phase(
     recipe = loc.recipe
     lost = _Lost(recipe.global_match.lost_after, recipe.global_match.lost_stride)
     warnings: list[str] = []
+    counts = {"turned": 0}  # frames per stage that settled them here, and rotated retries
     with Progress(label, total=total, estimated=True, quiet=quiet) as progress:
         namer = FrameNamer()
         for frame in frames:
@@ -165,8 +168,10 @@ def global_phase(
                     turned = [v for v in loc.variants if v != 0]
                     _extract(loc, cache, name, image, digest, turned, timings)
                     again = _global(loc, query, source, turned, timings)
+                    counts["turned"] += 1
                     if again.localized or again.best_failed_inliers > state.best_failed_inliers:
                         state = again
+            counts[state.stage] = counts.get(state.stage, 0) + 1
             lost.update(state)
             states.append(state)
             if observer is not None:
@@ -179,7 +184,7 @@ def global_phase(
                     inlier_points_xyz=state.link_xyz if state.localized else None,
                 )
             progress.advance(note=f"{sum(s.localized for s in states)} anchors")
-    return GlobalPhase(queries, states, cache.path, dict(timings.seconds), warnings=warnings)
+    return GlobalPhase(queries, states, cache.path, dict(timings.seconds), warnings=warnings, counts=counts)
 
 
 def _extract(
@@ -277,7 +282,7 @@ def finish_mission(
     imu: list[ImuSample] = []
     try:
         with options.open(mission) as rec:
-            report: dict[str, Any] = {}
+            report: dict[str, Any] = {"per_frame": _summed([p.counts for p in phases])}
             if loc.recipe.plane.mode != "off":
                 from logproc.localization.plane.phase import plane_inputs_for
 
@@ -385,7 +390,7 @@ def write_localization(
     from logproc.io import write_results
 
     results = [s.to_result(f) for f, s in zip(frames, states, strict=True)]
-    unread = _unread_results(read)
+    unread = _unread_results(read, first_index=len(frames))
     if unread:
         results = sorted([*results, *unread], key=lambda r: r.log_time_ns)
     counts = {status.value: sum(r.status is status for r in results) for status in LocalizationStatus}
@@ -424,16 +429,26 @@ def camera_warnings(mission: Camera, map_cameras: Sequence[Camera], tolerance: f
     ]
 
 
-def _unread_results(reports: Sequence[ReadReport]) -> list[LocalizationResult]:
+def _summed(counts: Sequence[Mapping[str, int]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for k, v in c.items():
+            out[k] = out.get(k, 0) + v
+    return out
+
+
+def _unread_results(reports: Sequence[ReadReport], first_index: int) -> list[LocalizationResult]:
     """A failed result, stage ``read``, for each frame a reader dropped whose log_time is
-    known (a duplicate stamp is not a frame lost: its twin was read)."""
+    known (a duplicate stamp is not a frame lost: its twin was read); their frame indices
+    follow the read frames' from ``first_index``."""
     out = []
     for report in reports:
         for d in report.dropped:
             if d.log_time_ns is None or d.reason == "duplicate header stamp":
                 continue
             stamp = d.stamp_ns if d.stamp_ns is not None else d.log_time_ns
-            out.append(LocalizationResult(-1, stamp, d.log_time_ns, LocalizationStatus.FAILED, 0, 0, "read"))
+            index = first_index + len(out)
+            out.append(LocalizationResult(index, stamp, d.log_time_ns, LocalizationStatus.FAILED, 0, 0, "read"))
     return out
 
 

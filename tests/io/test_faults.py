@@ -502,7 +502,9 @@ def test_quiet_keeps_the_read_warnings_back_and_the_output_counts_them(
     mission = tmp_path / "rec.mcap"
     faults.write_seed(mission, "mcap-ros2", faults={2: "corrupt"})
     out = tmp_path / "out.mcap"
-    argv = ["--quiet", "localize", str(mission), "--map", str(simulated_map.map_dir), "-o", str(out)]  # type: ignore[attr-defined]
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text(_recipe_text())
+    argv = ["--quiet", "localize", str(mission), "--map", str(simulated_map.map_dir), "-o", str(out), "--recipe", str(recipe)]  # type: ignore[attr-defined]
     assert main(argv) == 0
     assert capsys.readouterr().err == ""
     with _open(out) as rec:

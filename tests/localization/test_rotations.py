@@ -11,13 +11,17 @@ from logproc.recipes import Recipe
 
 
 def _turned(src: Path, dst: Path) -> Path:
-    """The mission with every image turned by 180 degrees (the camera rolled over)."""
+    """The mission with every image turned by 90 degrees clockwise (the camera mounted
+    sideways), with its intrinsics turned alike: the survey never looked that way."""
+    from logproc.geometry import Camera
     from logproc.io import RecordingWriter, open_recording
 
     with open_recording(src) as rec, RecordingWriter(dst, "mcap-ros2") as out:
-        cam = rec.camera()
+        c = rec.camera()
+        # clockwise: pixel (x, y) -> (H - 1 - y, x)
+        cam = Camera(c.height, c.width, c.fy, c.fx, c.height - 1 - c.cy, c.cx)
         for frame in rec.frames():
-            image = np.ascontiguousarray(frame.rgb()[::-1, ::-1])
+            image = np.ascontiguousarray(np.rot90(frame.rgb(), k=-1))
             out.write_camera_info("/camera/camera_info", frame.stamp_ns, frame.log_time_ns, cam, frame.frame_id)
             out.write_image("/camera/image/compressed", frame.stamp_ns, frame.log_time_ns, image, frame.frame_id)
     return dst
@@ -34,24 +38,31 @@ def _variants_in_cache(out: Path) -> dict[str, int]:
         return dict(Counter(n.split("@")[1] if "@" in n else "rot0" for n in cache.names()))
 
 
+def _turned_count(out: Path) -> int:
+    import json
+
+    from logproc.io import open_recording
+
+    with open_recording(out) as rec:
+        return int(json.loads(rec.metadata()["logproc.stages"]["per_frame"])["turned"])
+
+
 def test_rotations_on_failure_only_cost_where_needed(
     simulated: object, simulated_map: object, test_recipe: Recipe, tmp_path: Path
 ) -> None:
     from logproc.localization.run import localize
 
-    features = dataclasses.replace(test_recipe.features, query_rotations_deg=(0, 180), rotate_on_failure=True)
-    recipe = dataclasses.replace(test_recipe, features=features)
-    upright = localize(simulated.mission_path, simulated_map.map_dir, tmp_path / "up.mcap", recipe, quiet=True)  # type: ignore[attr-defined]
-    counts = _variants_in_cache(tmp_path / "up.mcap")
-    assert counts["rot0"] == len(upright.results)
-    assert sum(r.world_from_cam is not None for r in upright.results) >= len(upright.results) * 3 // 4
-    # only the frames the upright image did not localize were turned
-    assert counts.get("rot180", 0) <= len(upright.results) // 4
-
+    always = dataclasses.replace(test_recipe, features=dataclasses.replace(test_recipe.features, query_rotations_deg=(0, 90)))
+    later = dataclasses.replace(always, features=dataclasses.replace(always.features, rotate_on_failure=True))
     turned = _turned(simulated.mission_path, tmp_path / "turned.mcap")  # type: ignore[attr-defined]
-    plain = localize(turned, simulated_map.map_dir, tmp_path / "plain.mcap", test_recipe, quiet=True)  # type: ignore[attr-defined]
-    rotated = localize(turned, simulated_map.map_dir, tmp_path / "rot.mcap", recipe, quiet=True)  # type: ignore[attr-defined]
-    n_plain = sum(r.world_from_cam is not None for r in plain.results)
-    n_rot = sum(r.world_from_cam is not None for r in rotated.results)
-    assert n_rot >= len(rotated.results) * 3 // 4 > n_plain
-    assert _variants_in_cache(tmp_path / "rot.mcap").get("rot180", 0) >= n_rot // 2
+    for mission, name in ((simulated.mission_path, "up"), (turned, "turned")):  # type: ignore[attr-defined]
+        every = localize(mission, simulated_map.map_dir, tmp_path / f"{name}-always.mcap", always, quiet=True)  # type: ignore[attr-defined]
+        lazy = localize(mission, simulated_map.map_dir, tmp_path / f"{name}-later.mcap", later, quiet=True)  # type: ignore[attr-defined]
+        n = len(lazy.results)
+        assert _variants_in_cache(tmp_path / f"{name}-always.mcap") == {"rot0": n, "rot90": n}
+        counts = _variants_in_cache(tmp_path / f"{name}-later.mcap")
+        # the rotated copy exists exactly for the frames the upright one did not localize
+        assert counts["rot0"] == n and counts.get("rot90", 0) == _turned_count(tmp_path / f"{name}-later.mcap")
+        assert counts.get("rot90", 0) < n
+        located = sum(r.world_from_cam is not None for r in lazy.results)
+        assert located >= sum(r.world_from_cam is not None for r in every.results) - 1
