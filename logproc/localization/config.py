@@ -66,6 +66,10 @@ class TrackingConfig:
     match_frames: int = 2  # map frames the matcher tries, one at a time
     #: the matcher stops at a pose with this many inliers; below, the next frame's links join
     confident_inliers: int = 150
+    #: a tracked pose needs this many inliers (more than an anchor's ``s``: one or two map
+    #: frames give fewer links, and a pose from few of them can be a confident mistake);
+    #: fewer, and the frame goes to global matching
+    min_inliers: int = 100
     map_frames: int = 6  # map frames nearest the prediction (candidates; projection: all used)
     radius_px: float = 24.0  # search radius around each projected point, x3 per retry
     attempts: int = 2
@@ -83,7 +87,7 @@ class TrackingConfig:
     def __post_init__(self) -> None:
         check_choices(self)
         check_ranges(
-            self, positive=("match_frames", "confident_inliers", "map_frames", "radius_px", "attempts", "ratio", "max_gap", "max_rotation_deg",
+            self, positive=("match_frames", "confident_inliers", "min_inliers", "map_frames", "radius_px", "attempts", "ratio", "max_gap", "max_rotation_deg",
                             "max_translation", "refine_radius_px"),
             non_negative=("refine_rounds",),
             fraction=("min_similarity",),

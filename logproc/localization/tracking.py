@@ -224,7 +224,7 @@ def _accept(
 ) -> PoseEstimate | None:
     """``estimate`` when it passes the anchors' guards and stays near the prediction: a pose
     far from it, relative to how far the camera looks, is a jump (aliasing), not a track."""
-    if estimate is None or estimate.num_inliers < global_config.min_inliers:
+    if estimate is None or estimate.num_inliers < max(global_config.min_inliers, config.min_inliers):
         return None
     if not passes_ratio_guard(estimate, global_config):
         return None
