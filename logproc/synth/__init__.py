@@ -2,7 +2,8 @@
 
 Entry point: :func:`simulate` (config -> recordings in a folder); :func:`load_scene` rebuilds
 the exact site of a simulation from its ``scene.json``. Modules: ``scene`` (height field +
-texture, ray casting), ``terrain`` (procedural sites per environment), ``render``,
+texture, ray casting), ``terrain`` (procedural sites per environment; builders in
+``sites_outdoor`` and ``sites_indoor``, shared shapes in ``site_layers``), ``render``,
 ``trajectory``, ``imu``, ``environment`` (degradation models), ``mission``. (The renderer is
 ``logproc.synth.render.render``; it is not re-exported, so the module name stays importable.)
 """
