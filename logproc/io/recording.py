@@ -107,7 +107,8 @@ class ReadOptions:
 
 def _open_source(path: Path, validate_crcs: bool = True) -> Source:
     from logproc.io.bag_source import BagSource
-    from logproc.io.mcap_source import MAGIC, McapSource
+    from logproc.io.mcap_format import MAGIC
+    from logproc.io.mcap_source import McapSource
 
     hint = "give an .mcap file, a ROS 1 .bag file or a ROS 2 bag folder (with metadata.yaml)"
     if not path.exists():

@@ -444,7 +444,8 @@ def write_results(
 
 def read_results(path: str | Path) -> list[LocalizationResult]:
     """The LocalizationResult messages of a results MCAP, in log_time order."""
-    from logproc.io.mcap_source import McapSource, looks_like_mcap
+    from logproc.io.mcap_format import looks_like_mcap
+    from logproc.io.mcap_source import McapSource
 
     path = Path(path)
     if not path.is_file() or not looks_like_mcap(path):
