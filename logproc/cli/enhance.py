@@ -59,8 +59,9 @@ def run(args: argparse.Namespace) -> int:
     from logproc.files import check_outputs
     from logproc.frontend.config import EnhanceConfig, EnhanceMethod
     from logproc.frontend.enhance.apply import enhance_frames, make_enhancer
+    from logproc.io.container_writer import RecordingFormat
     from logproc.io.options import open_from_args
-    from logproc.io.writer import RecordingFormat, RecordingWriter, mcap_profile
+    from logproc.io.writer import RecordingWriter, mcap_profile
     from logproc.progress import Progress
     from logproc.provenance import versions
 

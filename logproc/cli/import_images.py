@@ -23,6 +23,7 @@ from logproc.errors import RecordingError
 from logproc.files import check_outputs
 from logproc.geometry import NS_PER_S
 from logproc.io.calibration import read_calibration
+from logproc.io.container_writer import RECORDING_FORMATS
 from logproc.io.images import (
     ImageDecodeError,
     ImageTooLargeError,
@@ -31,7 +32,7 @@ from logproc.io.images import (
     encode_compressed,
 )
 from logproc.io.pose_files import parse_seconds, read_tum
-from logproc.io.writer import RECORDING_FORMATS, RecordingWriter
+from logproc.io.writer import RecordingWriter
 from logproc.progress import Progress
 from logproc.records import PoseSample
 

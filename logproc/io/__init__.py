@@ -12,6 +12,7 @@ from logproc.io.base import (
     TopicInfo,
 )
 from logproc.io.calibration import read_calibration, write_calibration
+from logproc.io.container_writer import RECORDING_FORMATS, RecordingFormat
 from logproc.io.pose_files import (
     POSE_FILE_FORMATS,
     read_colmap_images,
@@ -26,7 +27,7 @@ from logproc.io.pose_files import (
 )
 from logproc.io.recording import Recording, open_recording
 from logproc.io.results import read_results, write_results
-from logproc.io.writer import RECORDING_FORMATS, RecordingFormat, RecordingWriter
+from logproc.io.writer import RecordingWriter
 
 __all__ = [
     "POSE_FILE_FORMATS",
