@@ -12,8 +12,9 @@ from conftest import CAM, Mission, camera_pose, make_mission
 from logproc.errors import VizError
 from logproc.records import LocalizationResult, LocalizationStatus
 from logproc.viz import entities as ent
-from logproc.viz.log import RerunLogger, check_memory_limit, grpc_url
+from logproc.viz.log import RerunLogger
 from logproc.viz.readback import RrdSummary, read_rrd
+from logproc.viz.rerun_session import check_memory_limit, grpc_url
 
 
 def _translations(results: list[LocalizationResult]) -> np.ndarray:
