@@ -16,7 +16,8 @@ import cv2
 import numpy as np
 
 from logproc.synth.environment import ENVIRONMENTS
-from logproc.synth.mission import SynthConfig, build_site, plan_simulation, render_frame
+from logproc.synth.mission import SynthConfig, render_frame
+from logproc.synth.plan import build_site, plan_simulation
 
 MAX_BYTES = 500_000
 

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from logproc.synth.mission import SynthConfig, build_site, plan_simulation, render_frame
+from logproc.synth.mission import SynthConfig, render_frame
+from logproc.synth.plan import build_site, plan_simulation
 from logproc.synth.render import render
 
 

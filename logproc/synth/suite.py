@@ -23,17 +23,10 @@ import numpy as np
 
 from logproc import files
 from logproc.errors import SynthError
+from logproc.synth.config import SynthConfig
 from logproc.synth.coverage import mission_coverage
-from logproc.synth.mission import (
-    MAP_EPOCH_NS,
-    MISSION_EPOCH_NS,
-    SCENE_JSON,
-    SynthConfig,
-    SynthOutput,
-    build_site,
-    plan_simulation,
-    simulate,
-)
+from logproc.synth.mission import MAP_EPOCH_NS, MISSION_EPOCH_NS, SCENE_JSON, SynthOutput, simulate
+from logproc.synth.plan import build_site, plan_simulation
 
 SEED_SETS = ("tune", "report")
 MANIFEST_NAME = "manifest.json"

@@ -15,8 +15,8 @@ from logproc.cli import main
 from logproc.cli.synth import _PATTERNS, _TERRAINS
 from logproc.errors import SynthError
 from logproc.synth import SynthConfig, build_site, plan_simulation, simulate
+from logproc.synth.config import MISSION_PATTERNS
 from logproc.synth.coverage import mission_coverage
-from logproc.synth.mission import MISSION_PATTERNS
 from logproc.synth.terrain import TERRAINS, build_scene, rectify_oblique
 
 BOUNDS = (-2.0, -1.5, 2.0, 1.5)
