@@ -39,7 +39,7 @@ def main() -> int:
     torch.set_num_threads(args.threads)
 
     from logproc.frontend.enhance.apply import ClaheEnhancer, GaussianBlurEnhancer
-    from logproc.frontend.enhance.train import estimate_noise_std
+    from logproc.frontend.enhance.training_data import estimate_noise_std
 
     bench = bench_dir(args.bench_dir)
     args.work_dir.mkdir(parents=True, exist_ok=True)

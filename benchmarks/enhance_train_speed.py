@@ -27,7 +27,8 @@ from enhance_common import write_result
 
 def step_split(config: object, image: np.ndarray, repeats: int = 8) -> dict[str, float]:
     """Median seconds of the parts of one training step (default config)."""
-    from logproc.frontend.enhance.train import TrainConfig, _to_tensor, random_homography_pair
+    from logproc.frontend.enhance.train import TrainConfig, _to_tensor
+    from logproc.frontend.enhance.training_data import random_homography_pair
     from logproc.models.differentiable import (
         FrontEndConfig,
         assignment_nll,
@@ -83,7 +84,8 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
-    from logproc.frontend.enhance.train import TrainConfig, load_training_frames, train_enhancer
+    from logproc.frontend.enhance.train import TrainConfig, train_enhancer
+    from logproc.frontend.enhance.training_data import load_training_frames
     from logproc.synth.mission import SynthConfig, simulate
 
     sim_dir = args.work_dir / f"underwater-{args.frames}"

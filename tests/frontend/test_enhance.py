@@ -25,12 +25,14 @@ from logproc.frontend.enhance.apply import (
 from logproc.frontend.enhance.train import (
     TrainConfig,
     _EpochSelection,
-    estimate_noise_std,
     pair_loss,
-    random_homography_pair,
     train_enhancer_on_images,
-    training_source,
     training_step,
+)
+from logproc.frontend.enhance.training_data import (
+    estimate_noise_std,
+    random_homography_pair,
+    training_source,
 )
 from logproc.models.differentiable import FrontEndConfig, make_front_end
 from logproc.models.enhancer import (
