@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from logproc.synth.mission import SynthConfig, simulate, software_versions
+from logproc.provenance import versions
+from logproc.synth.mission import SynthConfig, simulate
 
 
 def run_case(cfg: SynthConfig) -> dict[str, Any]:
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python benchmarks/synth_speed.py "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
-        "versions": software_versions(),
+        "versions": versions(),
         "results": results,
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

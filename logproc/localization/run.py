@@ -441,7 +441,7 @@ def _unread_results(reports: Sequence[ReadReport], first_index: int) -> list[Loc
     """A failed result, stage ``read``, for each frame a reader dropped whose log_time is
     known (a duplicate stamp is not a frame lost: its twin was read); their frame indices
     follow the read frames' from ``first_index``."""
-    out = []
+    out: list[LocalizationResult] = []
     for report in reports:
         for d in report.dropped:
             if d.log_time_ns is None or d.reason == "duplicate header stamp":
