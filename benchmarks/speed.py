@@ -13,8 +13,9 @@ CPU-bound processes that keep N cores busy, and prints:
 * loaded / quiet throughput of each configuration;
 * each configuration's throughput against ``plain``'s, quiet.
 
-Maps are built once per configuration (the bench reuses them), so the loaded run times
-localization only. Results go to ``benchmarks/results/speed.json`` and ``.md``.
+Maps are built once per configuration (the bench reuses them) and the timed runs start from
+no mission cache: they time localization from the map loaded to the output written. Results
+go to ``benchmarks/results/speed.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -43,9 +44,13 @@ def _burn(stop: Any) -> None:
             x = x * 1.0000001 + 1e-9
 
 
-def _bench(config: str, cases: list[str] | None, work: Path, out: Path, bench_dir: Path | None) -> dict[str, Any]:
+def _bench(
+    config: str, cases: list[str] | None, work: Path, out: Path, bench_dir: Path | None, *, fresh: bool = True
+) -> dict[str, Any]:
+    """One ``logproc bench`` run; ``fresh`` drops the runs' folders first (mission features
+    are recomputed; the maps, kept apart, are reused)."""
     cmd = [sys.executable, "-m", "logproc", "--quiet", "bench", "--configs", config, "--work-dir", str(work),
-           "--out", str(out)]
+           "--out", str(out)] + (["--overwrite"] if fresh else [])
     if (RECIPES / f"{config}.toml").is_file():
         cmd += ["--recipes-dir", str(RECIPES)]
     if cases:
@@ -95,7 +100,7 @@ def main() -> int:
     result: dict[str, Any] = {"command": " ".join(sys.argv), "cpus": len(os.sched_getaffinity(0)), "quiet": {}, "loaded": {}}
     for config in configs:
         # the first run builds the map; the second, timed, reuses it
-        _bench(config, cases, args.work_dir, args.work_dir / f"{config}-warm.json", args.bench_dir)
+        _bench(config, cases, args.work_dir, args.work_dir / f"{config}-warm.json", args.bench_dir, fresh=False)
         doc = _bench(config, cases, args.work_dir, args.work_dir / f"{config}-quiet.json", args.bench_dir)
         warm = json.loads((args.work_dir / f"{config}-warm.json").read_text())
         rows = _rows(doc, config)

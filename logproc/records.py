@@ -145,6 +145,9 @@ class LocalizationResult:
     world_from_cam: Pose | None = None
     camera_frame_id: str = "camera"
     extra: dict[str, float] = field(default_factory=dict)
+    #: covariance of ``world_from_cam``, 36 values row-major in ROS ``PoseWithCovariance``
+    #: order (x, y, z in the map frame, then rotations about its x, y, z axes); None: unknown
+    covariance: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         failed = self.status is LocalizationStatus.FAILED

@@ -25,3 +25,7 @@ bool has_pose
 geometry_msgs/Pose pose
 # frame_id of the source image (the child frame of the /tf transform).
 string camera_frame_id
+# Covariance of the pose: 6x6 row-major in geometry_msgs/PoseWithCovariance order (x, y, z
+# in "map", then rotations about its x, y, z axes); meaningful only when has_covariance.
+bool has_covariance
+float64[36] covariance

@@ -7,6 +7,8 @@ Channels (cdr; the header's profile is ``ros2`` unless non-ROS input channels ar
 - ``/logproc/localization`` ``logproc/msg/LocalizationResult`` (``schemas/LocalizationResult.msg``,
   the single source of truth, registered from there), one per input frame, localized or not.
 - ``/tf`` ``tf2_msgs/msg/TFMessage`` ``map -> <camera frame>`` per localized frame.
+- ``/logproc/camera_pose_covariance`` ``geometry_msgs/msg/PoseWithCovarianceStamped``: the
+  same poses with their covariance, where the stage that found them gives one.
 
 Beside them, for Foxglove (its ROS 2 schemas, ``schemas/foxglove_msgs/``) and scripts:
 
@@ -48,6 +50,7 @@ from logproc.records import LocalizationResult, LocalizationStatus
 
 RESULT_TYPE = "logproc/msg/LocalizationResult"
 POSE_TOPIC = "/logproc/camera_pose"
+POSE_COVARIANCE_TOPIC = "/logproc/camera_pose_covariance"
 LOCALIZATION_TOPIC = "/logproc/localization"
 TF_TOPIC = "/tf"
 TRAJECTORY_TOPIC = "/logproc/trajectory"
@@ -169,6 +172,8 @@ def _result_message(w: RecordingWriter, r: LocalizationResult) -> Any:
         has_pose=pose is not None,
         pose=_ros.ros_pose(2, pose if pose is not None else Pose.identity()),
         camera_frame_id=r.camera_frame_id,
+        has_covariance=r.covariance is not None,
+        covariance=np.asarray(r.covariance if r.covariance is not None else np.zeros(36), dtype=np.float64),
     )
 
 
@@ -211,6 +216,19 @@ class _ResultChannels:
             ),
             r.log_time_ns,
         )
+        if r.covariance is not None:
+            w.write_ros(
+                POSE_COVARIANCE_TOPIC,
+                "geometry_msgs/msg/PoseWithCovarianceStamped",
+                t["geometry_msgs/msg/PoseWithCovarianceStamped"](
+                    header=header,
+                    pose=t["geometry_msgs/msg/PoseWithCovariance"](
+                        pose=_ros.ros_pose(2, r.world_from_cam),
+                        covariance=np.asarray(r.covariance, dtype=np.float64),
+                    ),
+                ),
+                r.log_time_ns,
+            )
         tf = t["geometry_msgs/msg/TransformStamped"](
             header=header,
             child_frame_id=r.camera_frame_id,
@@ -475,6 +493,9 @@ def read_results(path: str | Path) -> list[LocalizationResult]:
                     stage=str(m.stage),
                     world_from_cam=pose,
                     camera_frame_id=str(m.camera_frame_id),
+                    covariance=tuple(float(x) for x in m.covariance)
+                    if pose is not None and getattr(m, "has_covariance", False)
+                    else None,
                 )
             )
         if source.report.truncated:

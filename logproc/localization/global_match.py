@@ -10,8 +10,14 @@ from numpy.typing import NDArray
 
 from logproc.frontend.features import Features
 from logproc.frontend.matching import Matcher, Matches
+from logproc.geometry import Camera
 from logproc.localization.config import GlobalMatchConfig
-from logproc.localization.pose_estimation import Correspondences, PoseEstimate, estimate_pose
+from logproc.localization.pose_estimation import (
+    Correspondences,
+    PoseEstimate,
+    estimate_pose,
+    pose_covariance,
+)
 from logproc.localization.state import FeatureSource, FrameState, QueryFrame
 from logproc.mapping.store import Map
 from logproc.records import LocalizationStatus
@@ -43,10 +49,12 @@ def state_from_estimate(
     status: LocalizationStatus,
     stage: str,
     variant: int,
+    camera: Camera | None = None,
 ) -> FrameState:
     """A localized state; its links are the inlier correspondences (one per keypoint).
 
-    ``sources`` (M,) tells for each correspondence the map frame it came through (-1: none)."""
+    ``sources`` (M,) tells for each correspondence the map frame it came through (-1: none);
+    with the frame's ``camera``, the pose's covariance comes from the inlier links."""
     inl = np.flatnonzero(estimate.inliers)
     _, first = np.unique(corr.keypoint_idx[inl], return_index=True)
     keep = inl[first]
@@ -66,6 +74,9 @@ def state_from_estimate(
         link_xyz=corr.points_xyz[keep],
         link_xy=corr.points_xy[keep],
         map_support=support,
+        covariance=pose_covariance(camera, estimate.cam_from_world, corr.points_xy[keep], corr.points_xyz[keep])
+        if camera is not None
+        else None,
     )
 
 
@@ -196,7 +207,7 @@ def global_match(
                 continue
             if estimate.num_inliers >= config.min_inliers and passes_ratio_guard(estimate, config):
                 return state_from_estimate(
-                    estimate, used, used_src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant
+                    estimate, used, used_src, status=LocalizationStatus.ANCHOR, stage="global_match", variant=variant, camera=frame.camera
                 )
             if best is None or estimate.num_inliers > best.best_failed_inliers:
                 best = FrameState(

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.geometry import Camera, FloatArray, Pose, colmap_from_opencv_pixels
+from logproc.geometry import Camera, FloatArray, Pose, colmap_from_opencv_pixels, exp_so3
 
 
 @dataclass(frozen=True)
@@ -114,3 +114,40 @@ def estimate_pose(
         num_matches=num_matches,
         inliers=inliers,
     )
+
+
+def pose_covariance(
+    camera: Camera, cam_from_world: Pose, points_xy: FloatArray, points_xyz: FloatArray, step: float = 1e-6
+) -> FloatArray | None:
+    """Covariance (6, 6) of ``world_from_cam`` from the inlier links it rests on: ``points_xy``
+    (K, 2) pixels, ``points_xyz`` (K, 3) world points. Order and convention of ROS
+    ``PoseWithCovariance``: the camera centre x, y, z in the world frame (m), then small
+    rotations about the world's x, y, z axes (rad). First order, Gauss-Newton:
+    ``sigma^2 (J^T J)^-1`` with the links' own residual variance ``sigma^2``; map points are
+    taken as exact, so it is a lower bound (benchmarks/pose_covariance.py measures how often
+    the true error falls inside its 95 % ellipsoid). None with fewer than 7 links or a
+    singular problem."""
+    if len(points_xy) < 7:
+        return None
+    observed = camera.undistort_points(np.asarray(points_xy, dtype=np.float64))
+    world_from_cam = cam_from_world.inverse()
+
+    def residuals(delta: FloatArray) -> FloatArray:
+        rotation = exp_so3(delta[3:]) @ world_from_cam.rotation
+        moved = Pose(rotation, world_from_cam.translation + delta[:3]).inverse()
+        uv, _ = camera.project(moved, points_xyz)
+        return np.asarray(uv - observed, dtype=np.float64).reshape(-1)
+
+    base = residuals(np.zeros(6))
+    jac = np.empty((len(base), 6))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = step
+        jac[:, k] = (residuals(d) - residuals(-d)) / (2 * step)
+    sigma2 = float(base @ base) / (len(base) - 6)
+    try:
+        cov = sigma2 * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return None
+    cov = 0.5 * (cov + cov.T)
+    return cov if np.all(np.isfinite(cov)) else None

@@ -182,7 +182,7 @@ def refine(
                 states[i].stage = "refine"
                 continue
             states[i] = state_from_estimate(
-                estimate, corr, src, status=LocalizationStatus.REFINED, stage="refine", variant=variant
+                estimate, corr, src, status=LocalizationStatus.REFINED, stage="refine", variant=variant, camera=frames[i].camera
             )
             refined.append(i)
             new += 1

@@ -65,6 +65,8 @@ class FrameState:
     map_support: dict[int, int] = field(default_factory=dict)
     #: best inlier count reached so far by a failed attempt (diagnostics only)
     best_failed_inliers: int = 0
+    #: covariance (6, 6) of world_from_cam, ROS PoseWithCovariance order (None: not known)
+    covariance: NDArray[np.float64] | None = None
 
     @property
     def localized(self) -> bool:
@@ -82,4 +84,5 @@ class FrameState:
             stage=self.stage,
             world_from_cam=pose,
             camera_frame_id=frame.frame_id,
+            covariance=None if pose is None or self.covariance is None else tuple(self.covariance.reshape(-1).tolist()),
         )

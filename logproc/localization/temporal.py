@@ -139,7 +139,7 @@ def temporal_match(
                 and not jumps_away(i, states, estimate.world_from_cam.translation, max_jump_steps, config.window)
             ):
                 states[i] = state_from_estimate(
-                    estimate, corr, src, status=LocalizationStatus.TEMPORAL, stage="temporal", variant=variant
+                    estimate, corr, src, status=LocalizationStatus.TEMPORAL, stage="temporal", variant=variant, camera=frame.camera
                 )
                 new += 1
             else:
@@ -198,7 +198,7 @@ def reinforce_anchors(
             continue
         support = dict(state.map_support)
         states[i] = state_from_estimate(
-            estimate, both, both_src, status=LocalizationStatus.ANCHOR, stage=state.stage, variant=variant
+            estimate, both, both_src, status=LocalizationStatus.ANCHOR, stage=state.stage, variant=variant, camera=frame.camera
         )
         for j, n in support.items():  # the map frames it was found with still support it
             states[i].map_support[j] = max(states[i].map_support.get(j, 0), n)

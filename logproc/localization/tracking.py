@@ -207,7 +207,7 @@ def track_frame(
         accepted = _accept(estimate, corr, predicted, config, global_config)
         if accepted is None:
             continue
-        best = state_from_estimate(accepted, corr, src, status=LocalizationStatus.ANCHOR, stage="tracking", variant=0)
+        best = state_from_estimate(accepted, corr, src, status=LocalizationStatus.ANCHOR, stage="tracking", variant=0, camera=frame.camera)
         # a pose from few inliers gets the next map frame's links too, as global matching's
         # early stop would
         if accepted.num_inliers >= config.confident_inliers:
@@ -270,7 +270,7 @@ def _track_by_projection(
         if _accept(estimate, corr, predicted, config, global_config) is None:
             continue
         return state_from_estimate(
-            estimate, corr, src, status=LocalizationStatus.ANCHOR, stage="tracking", variant=0
+            estimate, corr, src, status=LocalizationStatus.ANCHOR, stage="tracking", variant=0, camera=frame.camera
         )
     return None
 
