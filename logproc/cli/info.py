@@ -12,7 +12,7 @@ from logproc.cli._json import add_json_option, emit_json, to_stdout
 from logproc.errors import RecordingError
 from logproc.geometry import sec_text_from_ns
 from logproc.io.options import add_recording_options, open_from_args
-from logproc.io.recording import Recording
+from logproc.io.recording import Recording, StampCheck
 
 EXAMPLES = """\
   logproc info mission.mcap                    # topics, types, counts, rates, detected streams
@@ -118,41 +118,6 @@ class _Stream:
     corrupt: int = 0
 
 
-class _Stamps:
-    """Duplicate / out-of-order header stamps of one stream, counted into the read report
-    (raised with ``strict``), as the readers count them."""
-
-    def __init__(self, rec: Recording, topic: str) -> None:
-        self.rec, self.topic = rec, topic
-        self.last: int | None = None
-
-    def keep(self, stamp_ns: int) -> bool:
-        """False for a duplicate stamp (the readers skip those)."""
-        report, last, strict = self.rec.report(), self.last, self.rec.options.strict_stamps
-        if last is not None and stamp_ns == last:
-            if strict:
-                raise RecordingError(
-                    f"{self.topic}: duplicate header stamp {stamp_ns} ns",
-                    path=self.rec.path,
-                    hint="drop --strict-stamps to skip duplicates",
-                )
-            report.duplicate_stamps[self.topic] = report.duplicate_stamps.get(self.topic, 0) + 1
-            return False
-        if last is not None and stamp_ns < last:
-            if strict:
-                raise RecordingError(
-                    f"{self.topic}: header stamp {stamp_ns} ns is earlier than the previous one",
-                    path=self.rec.path,
-                    hint="drop --strict-stamps to read it in log_time order",
-                )
-            report.out_of_order_stamps[self.topic] = (
-                report.out_of_order_stamps.get(self.topic, 0) + 1
-            )
-            return True
-        self.last = stamp_ns
-        return True
-
-
 def _roles(rec: Recording) -> dict[str, str]:
     from logproc.io.decode import CAMERA_INFO_TYPES, IMAGE_TYPES, IMU_TYPES, POSE_TYPES, TF_TYPES
 
@@ -194,7 +159,7 @@ def _check(rec: Recording, quiet: bool) -> dict[str, dict[str, Any]]:
     report = rec.report()
     det = rec.detected()
     stats = {t: _Stream(r) for t, r in roles.items()}
-    stamps = {t: _Stamps(rec, t) for t, r in roles.items() if r in ("camera", "imu", "poses")}
+    stamps = {t: StampCheck(rec, t, r) for t, r in roles.items() if r in ("camera", "imu", "poses")}
     decoders: dict[int, Any] = {}
     intrinsics = rec.camera() if rec.options.calibration_file is not None else None
     ranged = rec.options.start_ns is not None or rec.options.end_ns is not None

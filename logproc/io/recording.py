@@ -154,8 +154,9 @@ def open_recording(path: str | Path, options: ReadOptions | None = None, **field
         raise
 
 
-class _StampCheck:
-    """Counts duplicate and out-of-order header stamps of one stream."""
+class StampCheck:
+    """Counts duplicate and out-of-order header stamps of one stream into the recording's
+    read report (raises under ``strict_stamps``)."""
 
     def __init__(self, recording: Recording, topic: str, what: str) -> None:
         self.rec = recording
@@ -226,7 +227,7 @@ class Recording(RecordingTopics):
         camera = self._camera_or_none()
         info_topic = self._detected.camera_info
         topics = [topic] + ([info_topic] if use_topic_info and info_topic else [])
-        check = _StampCheck(self, topic, "frame")
+        check = StampCheck(self, topic, "frame")
         min_gap_ns = None if o.max_rate_hz is None else round(1e9 / o.max_rate_hz)
         last_kept: int | None = None
         cameras = CameraCache()
@@ -364,7 +365,7 @@ class Recording(RecordingTopics):
         """IMU samples in log_time order (duplicate stamps skipped, counted)."""
         d = self._detected
         topic = self._need("IMU", "imu_topic= / --imu-topic", d.imu, d.imu_candidates)
-        check = _StampCheck(self, topic, "sample")
+        check = StampCheck(self, topic, "sample")
         seen = 0
         for msg in self._messages([topic]):
             seen += 1
@@ -417,7 +418,7 @@ class Recording(RecordingTopics):
                 path=self.path,
                 hint=f"pass tf_frames=(parent, child) / --tf-frames PARENT CHILD; frames: {', '.join(frames[:12])}",
             )
-        check = _StampCheck(self, topic, "pose")
+        check = StampCheck(self, topic, "pose")
         seen = 0
         for msg in self._messages([topic]):
             seen += 1
@@ -464,7 +465,7 @@ class Recording(RecordingTopics):
             for s in self._decode_tf(msg):
                 buffer.add(s)
                 last_static = s
-        check = _StampCheck(self, f"{parent}->{child}", "transform")
+        check = StampCheck(self, f"{parent}->{child}", "transform")
         emitted = 0
         for msg in self._messages(dynamic_topics):
             for s in self._decode_tf(msg):

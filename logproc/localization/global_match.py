@@ -100,6 +100,17 @@ def match_map_frames(
     return corr, src
 
 
+def merged_links(
+    parts: Sequence[Correspondences], sources: Sequence[NDArray[np.int64]]
+) -> tuple[Correspondences, NDArray[np.int64]]:
+    """The links of several matched map frames with their source frames, each (keypoint,
+    point) pair once."""
+    corr = Correspondences.concat(list(parts))
+    src = np.concatenate(sources) if sources else np.zeros(0, np.int64)
+    keep = corr.unique_index()
+    return corr.select(keep), src[keep]
+
+
 def covisibility_clusters(map_indices: Sequence[int], the_map: Map, min_shared: int = 5) -> list[list[int]]:
     """The map frames ``map_indices`` grouped into connected components of frames that share
     at least ``min_shared`` map points (hloc's covisibility clustering)."""
@@ -186,10 +197,7 @@ def global_match(
             c, s = match_map_frames(query, the_map, retrieved[start : start + batch], matcher)
             parts.append(c)
             sources.append(s)
-            corr = Correspondences.concat(parts)
-            src = np.concatenate(sources)
-            keep = corr.unique_index()
-            corr, src = corr.select(keep), src[keep]
+            corr, src = merged_links(parts, sources)
             last = start + batch >= len(retrieved)
             matched = min(start + batch, len(retrieved))
             hopeless = len(corr) < config.min_links_per_frame * matched

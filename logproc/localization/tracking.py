@@ -32,6 +32,7 @@ from logproc.geometry import Camera, FloatArray, Pose, rotation_error_deg
 from logproc.localization.config import GlobalMatchConfig, TrackingConfig
 from logproc.localization.global_match import (
     match_map_frames,
+    merged_links,
     passes_ratio_guard,
     state_from_estimate,
 )
@@ -197,10 +198,7 @@ def track_frame(
         c, sj = match_map_frames(query, the_map, [j], matcher)
         parts.append(c)
         sources.append(sj)
-        corr = Correspondences.concat(parts)
-        src = np.concatenate(sources)
-        keep = corr.unique_index()
-        corr, src = corr.select(keep), src[keep]
+        corr, src = merged_links(parts, sources)
         if len(corr) < global_config.min_inliers:
             continue
         estimate = estimate_pose(corr, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
