@@ -94,6 +94,8 @@ def write_output_mcap(
                     orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
                 ),
                 camera_frame_id=r.camera_frame_id,
+                has_covariance=r.covariance is not None,
+                covariance=np.asarray(r.covariance if r.covariance is not None else np.zeros(36)),
             )
             writer.write_ros("/logproc/localization", msgtype, msg, r.log_time_ns)
     return path

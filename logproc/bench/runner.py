@@ -108,15 +108,26 @@ class RecipeConfiguration:
 CONFIGURATION_KINDS: dict[str, Callable[[str, Path], Configuration]] = {
     "gt": lambda name, _dir: GtConfiguration(),
     "file": lambda name, _dir: FileConfiguration(name),
-    "recipe": lambda name, recipes_dir: RecipeConfiguration(
-        name, name if recipes_dir == DEFAULT_RECIPES_DIR else str(recipes_dir / f"{name}.toml")
-    ),
+    "recipe": lambda name, recipes_dir: RecipeConfiguration(name, recipe_source(name, recipes_dir)),
 }
 
 
+def recipe_source(name: str, recipes_dir: Path) -> str:
+    """The recipe file for ``name``: the one in ``recipes_dir``, else the packaged preset (so
+    that ``--recipes-dir`` adds candidates beside ``default`` and the other presets)."""
+    path = Path(recipes_dir) / f"{name}.toml"
+    return str(path) if Path(recipes_dir) != DEFAULT_RECIPES_DIR and path.is_file() else name
+
+
 def recipe_names(recipes_dir: Path) -> list[str]:
-    """The recipes present now (``recipes/*.toml``): configurations appear with their files."""
+    """The recipes present now in ``recipes_dir`` (``recipes/*.toml``): configurations appear
+    with their files."""
     return sorted(p.stem for p in Path(recipes_dir).glob("*.toml"))
+
+
+def known_recipes(recipes_dir: Path) -> list[str]:
+    """The recipes in ``recipes_dir`` and the packaged presets."""
+    return sorted({*recipe_names(recipes_dir), *recipe_names(DEFAULT_RECIPES_DIR)})
 
 
 def kind_of(name: str, recipes_dir: Path) -> str:
@@ -124,9 +135,9 @@ def kind_of(name: str, recipes_dir: Path) -> str:
         return "gt"
     if name.startswith("file:"):
         return "file"
-    if name in recipe_names(recipes_dir):
+    if name in known_recipes(recipes_dir):
         return "recipe"
-    known = ", ".join(["gt", "file:PATTERN", *recipe_names(recipes_dir)])
+    known = ", ".join(["gt", "file:PATTERN", *known_recipes(recipes_dir)])
     raise RecipeError(
         f"unknown configuration {name!r}", path=recipes_dir, hint=f"configurations: {known}"
     )

@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from logproc.bench.runner import (
         collect_bench,
         expand_configurations,
-        recipe_names,
+        known_recipes,
         run_bench,
         write_results,
     )
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     )
     manifest = load_manifest(bench_dir)
     if args.list:
-        print("configurations: gt, file:PATTERN, " + ", ".join(recipe_names(args.recipes_dir)))
+        print("configurations: gt, file:PATTERN, " + ", ".join(known_recipes(args.recipes_dir)))
         print("cases: " + ", ".join(c.name for c in manifest.cases))
         for name, why in manifest.skipped.items():
             print(f"skipped case {name}: {why}")

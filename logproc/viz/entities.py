@@ -146,8 +146,8 @@ def up_vector_from_cameras(world_from_cams: Sequence[Pose]) -> FloatArray | None
     norm = float(np.linalg.norm(up))
     if norm < 1e-9:
         return None
-    up = up / norm
-    return -up if float(up @ hint) < 0 else up
+    unit: NDArray[np.float64] = np.asarray(up / norm, dtype=np.float64)
+    return -unit if float(unit @ hint) < 0 else unit
 
 
 def up_axis_from_cameras(world_from_cams: Sequence[Pose]) -> str | None:

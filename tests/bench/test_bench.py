@@ -103,6 +103,11 @@ def test_recipes_are_configurations_as_they_appear(tmp_path: Path) -> None:
     assert isinstance(config, RecipeConfiguration) and config.recipe.endswith("fast.toml")
     with pytest.raises(RecipeError, match="unknown configuration"):
         expand_configurations(["nope"], recipes)
+    # a candidates' folder adds to the packaged presets; its own file wins over a preset's
+    assert expand_configurations(["default", "fast"], recipes) == ["default", "fast"]
+    assert resolve_configuration("default", recipes).recipe == "default"  # type: ignore[attr-defined]
+    (recipes / "default.toml").write_text('name = "default"\n')
+    assert resolve_configuration("default", recipes).recipe.endswith("default.toml")  # type: ignore[attr-defined]
 
 
 def test_pipeline_total_does_not_count_stages_twice() -> None:

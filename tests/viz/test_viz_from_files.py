@@ -170,14 +170,18 @@ def test_view_command_errors_are_one_line(tmp_path: Path, capsys: pytest.Capture
 
 
 def _write_output_mcap(path: Path, mission: Mission) -> None:
-    """An output MCAP per the contract, with logproc's RecordingWriter and the schema file."""
+    """An output MCAP per the contract as it was before the covariance fields (outputs of
+    earlier versions must still read), with logproc's RecordingWriter."""
     from logproc.geometry import split_stamp
     from logproc.io import RecordingWriter
 
     schema = Path(__file__).resolve().parents[2] / "schemas" / "LocalizationResult.msg"
+    text = schema.read_text()
+    older = text[: text.index("# Covariance of the pose")]
+    assert "covariance" not in older
     msgtype = "logproc/msg/LocalizationResult"
     with RecordingWriter(path, "mcap-ros2") as w:
-        w.register_msgdef(msgtype, schema.read_text())
+        w.register_msgdef(msgtype, older)
         t = w.types
         for r in mission.results:
             sec, nanosec = split_stamp(r.stamp_ns)
@@ -218,6 +222,7 @@ def test_read_results_from_an_output_mcap(tmp_path: Path) -> None:
             want.status, want.num_inliers, want.num_matches, want.stage
         )
         assert (got.stamp_ns, got.log_time_ns) == (want.stamp_ns, want.log_time_ns)
+        assert got.covariance is None
         if want.world_from_cam is None:
             assert got.world_from_cam is None
         else:
