@@ -188,11 +188,17 @@ class RunResult:
     def recall(self, k: int) -> float:
         return self.within[k] / self.n_gt if self.ok and self.n_gt else math.nan
 
+    def wrong(self) -> float:
+        """Share of GT frames reported localized but outside the loosest threshold: the
+        confident mistakes that make an annotated recording untrustworthy."""
+        return (self.n_matched - self.within[-1]) / self.n_gt if self.ok and self.n_gt and self.within else math.nan
+
     def to_dict(self) -> dict[str, Any]:
         doc = dict(self.__dict__)
         for key in ("translation_median_m", "rotation_median_deg", "peak_rss_mib", "wall_s"):
             doc[key] = _none_if_nan(doc[key])
         doc["recall"] = [_none_if_nan(self.recall(k)) for k in range(len(self.within))]
+        doc["wrong"] = _none_if_nan(self.wrong())
         return doc
 
 
@@ -360,6 +366,7 @@ class BenchResults:
         runs = [r for r in self.runs if r.config == config]
         n_thresholds = 2
         n_gt = 0
+        matched = 0
         within = [0] * n_thresholds
         t_err: list[float] = []
         r_err: list[float] = []
@@ -371,6 +378,7 @@ class BenchResults:
                 n_gt += case.n_query
                 continue
             n_gt += run.n_gt
+            matched += run.n_matched
             within = [w + rw for w, rw in zip(within, run.within, strict=True)]
             t_err += run.translation_errors_m
             r_err += run.rotation_errors_deg
@@ -385,6 +393,7 @@ class BenchResults:
             "n_gt": n_gt,
             "within": within,
             "recall": [w / n_gt if n_gt else math.nan for w in within],
+            "wrong": (matched - within[-1]) / n_gt if n_gt else math.nan,
             "translation_median_m": _median(t_err),
             "rotation_median_deg": _median(r_err),
             "seconds_per_frame": {k: v / frames_timed for k, v in seconds.items()} if frames_timed else {},
@@ -394,7 +403,7 @@ class BenchResults:
     def table(self) -> str:
         """The paper-style table: a pooled row per configuration, then its cases."""
         stages = self.stages()
-        header = ["configuration", "case", "GT frames", "tight %", "loose %", "median t (m)",
+        header = ["configuration", "case", "GT frames", "tight %", "loose %", "wrong %", "median t (m)",
                   "median R (°)", *(f"{s} s/frame" for s in stages), "total s/frame",
                   "peak MiB", "note"]
         rows: list[list[str]] = []
@@ -402,7 +411,7 @@ class BenchResults:
             p = self.pooled(config)
             note = f"{p['failed_runs']} of {p['cases']} runs failed" if p["failed_runs"] else ""
             rows.append(
-                [f"**{config}**", "all", str(p["n_gt"]), *(_pct(r) for r in p["recall"]),
+                [f"**{config}**", "all", str(p["n_gt"]), *(_pct(r) for r in p["recall"]), _pct(p["wrong"]),
                  _num(p["translation_median_m"], 4), _num(p["rotation_median_deg"], 3),
                  *_per_frame(p["seconds_per_frame"], stages), _num(p["peak_rss_mib"], 0), note]
             )
@@ -410,7 +419,7 @@ class BenchResults:
                 spf = {k: v / run.n_gt for k, v in run.timings_s.items()} if run.ok and run.n_gt else {}
                 rows.append(
                     ["", run.case, str(run.n_gt) if run.ok else "–",
-                     _pct(run.recall(0)), _pct(run.recall(1)),
+                     _pct(run.recall(0)), _pct(run.recall(1)), _pct(run.wrong()),
                      _num(run.translation_median_m, 4), _num(run.rotation_median_deg, 3),
                      *_per_frame(spf, stages), _num(run.peak_rss_mib, 0),
                      "" if run.ok else f"error: {run.error}"]
@@ -418,7 +427,8 @@ class BenchResults:
         lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
         lines += ["| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" for row in rows]
         foot = ("tight / loose: each case's thresholds from the manifest ((0.03 D, 5°), (0.15 D, "
-                "15°), D = scene scale); % of ALL GT frames (no estimate = failure); 'all' pools "
+                "15°), D = scene scale); % of ALL GT frames (no estimate = failure); wrong = reported "
+                "localized but outside loose; 'all' pools "
                 "the frames of every case; s/frame = stage seconds / query frames; total = "
                 "pipeline total (its 'total', else the sum of its '*_total' entries, else of its stages) + eval; peak = max RSS of the run's process.")
         return "\n".join(lines) + "\n\n" + foot + "\n"
@@ -428,7 +438,7 @@ class BenchResults:
         for config in self.configs:
             p = self.pooled(config)
             p["recall"] = [_none_if_nan(r) for r in p["recall"]]
-            for key in ("translation_median_m", "rotation_median_deg", "peak_rss_mib"):
+            for key in ("wrong", "translation_median_m", "rotation_median_deg", "peak_rss_mib"):
                 p[key] = _none_if_nan(p[key])
             pooled.append(p)
         return {

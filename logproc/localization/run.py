@@ -28,6 +28,7 @@ from logproc.geometry import Camera
 from logproc.io.base import ReadReport
 from logproc.io.recording import ReadOptions, Recording
 from logproc.io.results import FrameAnnotations
+from logproc.localization.decisions import run_decisions
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
 from logproc.localization.state import FrameState, QueryFrame
@@ -283,6 +284,7 @@ def finish_mission(
     try:
         with options.open(mission) as rec:
             report: dict[str, Any] = {"per_frame": _summed([p.counts for p in phases])}
+            decided = run_decisions(loc, has_imu=rec.detected().imu is not None)
             if loc.recipe.plane.mode != "off":
                 from logproc.localization.plane.phase import plane_inputs_for
 
@@ -296,7 +298,7 @@ def finish_mission(
                 imu = list(rec.imu())
             result = write_localization(
                 loc, frames, states, output, mission=mission, map_dir=map_dir, timings=timings,
-                copy_input=rec if copy_input else None, stages=report,
+                copy_input=rec if copy_input else None, stages=report, decisions=decided,
                 read=[p.read for p in phases], warnings=[w for p in phases for w in p.warnings], annotations=_annotations(frames, states, source) if annotate else None,
             )
     finally:
@@ -383,6 +385,7 @@ def write_localization(
     read: Sequence[ReadReport] = (),
     warnings: Sequence[str] = (),
     annotations: Mapping[int, FrameAnnotations] | None = None,
+    decisions: Mapping[str, str] | None = None,
 ) -> Localization:
     """Results per frame -> the output MCAP, with config, timings, what optional stages did
     (``stages``: JSON-able per stage name) and what the reader lost (``read``: a failed
@@ -401,6 +404,8 @@ def write_localization(
         "frames_without_result": str(sum(r.lost_frames for r in read)),
     }
     metadata["logproc.warnings"] = {"warnings": json.dumps(list(said))}
+    if decisions:
+        metadata["logproc.decisions"] = dict(decisions)
     if stages:
         metadata["logproc.stages"] = {k: json.dumps(v, sort_keys=True) for k, v in stages.items()}
     with timings.clock("write"):

@@ -13,6 +13,7 @@ from eval_helpers import make_gt, poses_of, write_tum
 
 from logproc.bench.runner import (
     RecipeConfiguration,
+    RunResult,
     expand_configurations,
     pipeline_total,
     recipe_names,
@@ -187,3 +188,10 @@ def test_bench_collect_rebuilds_the_table_from_run_folders(
     assert not by_case["alpha"]["ok"] and "not run" in by_case["alpha"]["error"]
     assert by_case["beta"]["peak_rss_mib"] > 0  # the worker's own peak, from result.json
     assert "| **gt** | all | 30 | 100.0 | 100.0 |" in ran
+
+
+def test_wrong_counts_localized_frames_outside_the_loose_threshold() -> None:
+    run = RunResult("c", "case", ok=True, n_gt=10, n_matched=8, within=[5, 7])
+    assert run.wrong() == pytest.approx(0.1)  # 8 reported, 7 within loose: 1 of 10 confidently wrong
+    assert run.to_dict()["wrong"] == pytest.approx(0.1)
+    assert math.isnan(RunResult("c", "case", ok=False).wrong())

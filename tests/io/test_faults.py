@@ -509,7 +509,9 @@ def test_quiet_keeps_the_read_warnings_back_and_the_output_counts_them(
     assert capsys.readouterr().err == ""
     with _open(out) as rec:
         read = rec.metadata()["logproc.read"]
+        decisions = rec.metadata()["logproc.decisions"]
     assert read["frames_dropped"] == "1"
+    assert decisions["plane"].startswith("off:") and decisions["tracking"].startswith("off:")
     unread = [r for r in read_results(out) if r.stage == "read"]
     assert len(unread) == 1 and unread[0].world_from_cam is None
 
@@ -604,3 +606,32 @@ def test_bytes_inserted_between_records_never_lose_frames_silently(
         assert kind == "loss", (off, kind, detail)
         assert isinstance(got, faults.Counts)
         assert got.frames + got.imu + got.poses < seed.frames + seed.imu + seed.poses
+
+
+def test_bad_pose_samples_are_counted(tmp_path: Path) -> None:
+    """A NaN or zero quaternion or an infinite position is not a pose: it is skipped and
+    counted, never interpolated over in silence."""
+    rec_path = tmp_path / "poses.mcap"
+    bad = {1: ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]), 3: ([0.0, 0.0, 0.0], [np.nan, 0.0, 0.0, 1.0]),
+           4: ([np.inf, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])}
+    with RecordingWriter(rec_path, "mcap-ros2") as w:
+        t = w.types
+        for i in range(6):
+            xyz, q = bad.get(i, ([0.1 * i, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]))
+            sec, nanosec = divmod(T0 + i * DT, 1_000_000_000)
+            msg = t["geometry_msgs/msg/PoseStamped"](
+                header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id="map"),
+                pose=t["geometry_msgs/msg/Pose"](
+                    position=t["geometry_msgs/msg/Point"](x=xyz[0], y=xyz[1], z=xyz[2]),
+                    orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+                ),
+            )
+            w.write_ros("/pose", "geometry_msgs/msg/PoseStamped", msg, T0 + i * DT)
+    before = _digest(rec_path)
+    with open_recording(rec_path) as rec:
+        samples = list(rec.poses())
+        report = rec.report()
+    assert [round(float(s.parent_from_child.translation[0]), 3) for s in samples] == [0.0, 0.2, 0.5]
+    assert report.corrupt_messages == 3 and report.has_losses()
+    assert any("3 undecodable message(s) skipped" in w for w in report.warnings())
+    assert _digest(rec_path) == before

@@ -1,0 +1,51 @@
+"""What a localize run decided from the map and the mission, and why: the stages that run
+and the inputs they lean on, as one line each for the output's ``logproc.decisions`` record."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from logproc.localization.localizer import Localizer
+
+
+def run_decisions(loc: Localizer, *, has_imu: bool) -> dict[str, str]:
+    """stage or input -> ``"on: why"`` / ``"off: why"`` for this map, mission and recipe."""
+    recipe = loc.recipe
+    out: dict[str, str] = {}
+    plane = recipe.plane
+    if plane.mode == "off":
+        out["plane"] = "off: the recipe turns the plane stage off"
+    elif loc.ground is not None:
+        out["plane"] = (
+            f"on ({plane.mode}): the map is flat ({loc.ground.inlier_fraction:.0%} of its points within "
+            f"{plane.tolerance:g} x camera height of one plane); runs on frames global matching left failed"
+        )
+    else:
+        out["plane"] = f"off: {loc.ground_missing_why}"
+    if plane.mode != "off" and loc.ground is not None:
+        out["imu"] = (
+            "on: gravity from the IMU orients the plane stage's search"
+            if has_imu and plane.gravity == "imu"
+            else ("off: the recipe takes no gravity from the IMU" if has_imu else "off: the mission has no IMU")
+        )
+    else:
+        out["imu"] = "off: no stage uses it" + ("" if has_imu else " (the mission has no IMU)")
+    enhance = recipe.enhance
+    out["enhance"] = (
+        "off: raw images" if loc.enhancer is None else f"on: {enhance.method} enhancement of map and mission images"
+    )
+    out["tracking"] = (
+        f"on: {recipe.tracking.method} against the map frames that saw the previous frames; "
+        "global matching where it fails"
+        if recipe.tracking.enabled
+        else "off: every frame is matched globally"
+    )
+    turned = [v for v in loc.variants if v != 0]
+    out["rotations"] = (
+        "off: upright frames only"
+        if not turned
+        else f"on: copies turned by {', '.join(map(str, turned))} deg"
+        + (" for frames the upright one does not localize" if recipe.features.rotate_on_failure else "")
+    )
+    return out

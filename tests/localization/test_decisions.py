@@ -1,0 +1,34 @@
+"""What a run decided is said in one line per stage."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from logproc.localization.decisions import run_decisions
+from logproc.recipes import load_recipe
+
+
+def _loc(recipe_name: str, **fields: object) -> SimpleNamespace:
+    recipe = load_recipe(recipe_name)
+    base: dict[str, object] = {"recipe": recipe, "ground": None, "ground_missing_why": "", "enhancer": None, "variants": [0]}
+    return SimpleNamespace(**(base | fields))
+
+
+def test_flat_map_turns_the_plane_stage_on_and_says_why() -> None:
+    loc = _loc("full", ground=SimpleNamespace(inlier_fraction=0.52))
+    out = run_decisions(loc, has_imu=True)  # type: ignore[arg-type]
+    assert out["plane"].startswith("on (auto): the map is flat (52% of its points")
+    assert out["imu"].startswith("on: gravity")
+    assert run_decisions(loc, has_imu=False)["imu"] == "off: the mission has no IMU"  # type: ignore[arg-type]
+
+
+def test_a_map_that_is_not_flat_says_so() -> None:
+    why = "the map is not flat (fewer than 35% of its points on one plane)"
+    out = run_decisions(_loc("full", ground_missing_why=why), has_imu=True)  # type: ignore[arg-type]
+    assert out["plane"] == f"off: {why}"
+    assert out["imu"].startswith("off: no stage uses it")
+    default = run_decisions(_loc("default"), has_imu=False)  # type: ignore[arg-type]
+    assert default["plane"].startswith("off: the recipe") and default["tracking"].startswith("off:")
+    assert default["rotations"] == "off: upright frames only"
+    turned = run_decisions(_loc("planetary", variants=[0, 90, 180, 270]), has_imu=False)  # type: ignore[arg-type]
+    assert turned["rotations"].startswith("on: copies turned by 90, 180, 270 deg")
