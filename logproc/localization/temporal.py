@@ -163,13 +163,16 @@ def reinforce_anchors(
     global_config: GlobalMatchConfig,
     *,
     max_jump_steps: float = 4.0,
+    min_own_kept: float = 0.8,
     seed: int = 0,
 ) -> int:
     """Re-estimate, in place, each anchor with fewer than ``config.reinforce_below`` inliers
     from its own links plus those it borrows through its window's anchors (as a temporal
     frame would): a weak anchor, e.g. at the end of a murky pass, often sees map points that
     its own retrieved frames did not match. The new pose replaces the old one only when more
-    links agree with it, under the anchors' guards. Returns how many anchors changed."""
+    links agree with it, under the anchors' guards, and when it keeps ``min_own_kept`` of the
+    anchor's own links as inliers: borrowed links that outvote the anchor's own evidence (an
+    aliased neighbour) never replace an accurate anchor. Returns how many anchors changed."""
     changed = 0
     for frame in frames:
         i = frame.index
@@ -191,6 +194,9 @@ def reinforce_anchors(
         both, both_src = both.select(keep), both_src[keep]
         estimate = estimate_pose(both, frame.camera, max_error_px=global_config.ransac_max_error_px, seed=seed)
         if estimate is None or estimate.num_inliers <= state.num_inliers:
+            continue
+        own_rows = keep < len(own)
+        if own_rows.any() and float(estimate.inliers[own_rows].mean()) < min_own_kept:
             continue
         if not passes_ratio_guard(estimate, global_config):
             continue

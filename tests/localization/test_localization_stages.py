@@ -211,3 +211,31 @@ def test_weak_anchor_is_reinforced_by_its_window(global_phase: tuple) -> None:
     assert _accurate(frames, states, gt, [weak]) == 1
     untouched = [i for i in range(len(frames)) if i != weak]
     assert all(states[i].cam_from_world is phase.states[i].cam_from_world for i in untouched)
+
+
+def test_borrowed_links_do_not_outvote_an_anchors_own(global_phase: tuple) -> None:
+    """An anchor whose own links all agree on a pose 0.5 m away from what its neighbours lend
+    keeps its pose: a re-estimate that drops its own links as outliers never replaces it."""
+    from logproc.localization.temporal import reinforce_anchors
+
+    loc, phase, source, _gt = global_phase
+    frames = phase.frames
+    i = next(k for k in range(2, len(frames) - 2) if phase.states[k].localized and phase.states[k - 1].localized)
+    states = [dataclasses.replace(s) for s in phase.states]
+    s = states[i]
+    shift = np.array([0.5, 0.0, 0.0])
+    keep = slice(0, 12)
+    # Own links moved with the pose: self-consistent, and 0.5 m from what the window sees.
+    states[i] = dataclasses.replace(
+        s,
+        cam_from_world=s.cam_from_world @ Pose(np.eye(3), -shift),  # type: ignore[operator]
+        num_inliers=12,
+        link_keypoint=s.link_keypoint[keep], link_point=s.link_point[keep],
+        link_xyz=s.link_xyz[keep] + shift, link_xy=s.link_xy[keep],
+    )
+    before = states[i].cam_from_world
+    config = dataclasses.replace(loc.recipe.temporal, reinforce_below=13)
+    changed = reinforce_anchors(frames, states, source, loc.the_map, loc.matcher, config, loc.recipe.global_match)
+    assert changed == 0 and states[i].cam_from_world is before
+    replaced = reinforce_anchors(frames, states, source, loc.the_map, loc.matcher, config, loc.recipe.global_match, min_own_kept=0.0)
+    assert replaced == 1  # without the guard the borrowed links win
