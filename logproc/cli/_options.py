@@ -34,7 +34,7 @@ __all__ = [
 
 
 def add_recording_options(parser: argparse.ArgumentParser, *, poses: bool = False) -> None:
-    _add_recording_options(parser)
+    _add_recording_options(parser, extrinsics=True)
     if poses:
         parser.add_argument(
             "--poses", type=Path, metavar="FILE.tum",

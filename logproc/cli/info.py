@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -31,7 +32,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="decode every message of every camera, camera-info, IMU, pose and TF topic and check "
         "MCAP chunk CRCs: count corrupt frames, lost messages and bad stamps",
     )
-    add_recording_options(parser, decimation=False)
+    add_recording_options(parser, decimation=False, extrinsics=True)
 
 
 def _summary(rec: Recording, check: bool, quiet: bool) -> dict[str, Any]:
@@ -70,9 +71,11 @@ def _summary(rec: Recording, check: bool, quiet: bool) -> dict[str, Any]:
         "camera_info_candidates": det.camera_info_candidates,
         "imu": det.imu,
         "imu_candidates": det.imu_candidates,
+        "imu_accel": det.imu_accel,
         "poses": det.poses,
         "tf": det.tf,
     }
+    out["frames"] = _frames(rec)
     if rec.options.calibration_file is not None:
         rec.camera()  # a calibration file the user gave must be valid: fail here if not
     try:
@@ -107,6 +110,23 @@ def _summary(rec: Recording, check: bool, quiet: bool) -> dict[str, Any]:
         "out_of_order_stamps": report.out_of_order_stamps,
     }
     out["warnings"] = report.warnings()
+    return out
+
+
+def _frames(rec: Recording) -> dict[str, Any]:
+    """The camera and IMU frames and how the extrinsics resolve (their warnings go to the read
+    report): ``imu_rotation_deg`` is the angle of cam_from_imu."""
+    from logproc.geometry import rotation_angle_deg
+
+    det = rec.detected()
+    out: dict[str, Any] = {"camera": rec.camera_frame_id() or None, "imu": None, "imu_rotation_deg": None}
+    if det.imu is not None:
+        out["imu"] = rec.imu_frame_id() or None
+        out["imu_rotation_deg"] = rotation_angle_deg(rec.cam_from_imu().rotation)
+    if det.poses or rec.options.pose_topic or rec.options.tf_frames:
+        with contextlib.suppress(RecordingError):
+            first = next(iter(rec.camera_poses()), None)
+            out["poses_child_frame"] = first.child_frame_id if first is not None else None
     return out
 
 
@@ -275,9 +295,18 @@ def _print_text(s: dict[str, Any]) -> None:
     p("detected:")
     p(f"  camera:      {cam}")
     p(f"  camera info: {one(d['camera_info'], d['camera_info_candidates'])}")
-    p(f"  imu:         {one(d['imu'], d['imu_candidates'])}")
+    imu = one(d["imu"], d["imu_candidates"])
+    if d.get("imu_accel"):
+        imu += f" + {d['imu_accel']} (gyro + accelerometer, merged)"
+    p(f"  imu:         {imu}")
     p(f"  poses:       {', '.join(d['poses']) or '-'}")
     p(f"  tf:          {', '.join(d['tf']) or '-'}")
+    f = s.get("frames") or {}
+    if f.get("camera"):
+        extra = ""
+        if f.get("imu"):
+            extra = f", imu {f['imu']} (rotation to the camera {f['imu_rotation_deg']:.3g} deg)"
+        p(f"frames:      camera {f['camera']}{extra}")
     k = s["intrinsics"]
     if k:
         dist = (

@@ -14,6 +14,7 @@ from logproc.cli._options import (
 )
 from logproc.errors import RecipeError
 from logproc.files import check_outputs
+from logproc.io.options import add_extrinsic_options, extrinsics_from
 
 EXAMPLES = """\
   logproc run underwater --map-recording survey.mcap --mission mission.mcap --gt mission_gt.tum -o run/
@@ -28,6 +29,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mission", type=Path, help="mission recording (or [run] mission_recording)")
     parser.add_argument("--gt", type=Path, help="mission ground truth: TUM file or recording (or [run] ground_truth)")
     parser.add_argument("--poses", type=Path, metavar="FILE.tum", help="map poses from a TUM file instead of a topic")
+    add_extrinsic_options(parser)
     parser.add_argument("-o", "--work-dir", type=Path, help="output folder (or [run] work_dir; default: run-<recipe>)")
     parser.add_argument("--copy-input", action="store_true", help="copy every input channel into the output")
     parser.add_argument("--annotate", action="store_true", help="also write keypoints, inliers and matches")
@@ -66,11 +68,12 @@ def run(args: argparse.Namespace) -> int:
         folders=[work, work / "map"],
         error=RecipeError,
     )
+    extrinsic, imu_extrinsic = extrinsics_from(args)
     work.mkdir(parents=True, exist_ok=True)
     observer = observer_from(args, f"run {recipe.name}")
     try:
         built = build_map(
-            map_rec, work / "map", recipe, ReadOptions(pose_file=args.poses),
+            map_rec, work / "map", recipe, ReadOptions(pose_file=args.poses, extrinsic=extrinsic),
             overwrite=args.overwrite, quiet=args.quiet, observer=observer,
         )
         if not args.quiet:
@@ -81,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         lost = f", {map_dropped} frames dropped while reading" if map_dropped else ""
         print(f"map: {s.num_frames} frames, {s.num_points} points, reprojection error {s.mean_reprojection_error_px:.3f} px{lost}")
         loc = localize(
-            mission, work / "map", work / "localized.mcap", recipe, copy_input=args.copy_input,
+            mission, work / "map", work / "localized.mcap", recipe, ReadOptions(imu_extrinsic=imu_extrinsic), copy_input=args.copy_input,
             annotate=args.annotate, overwrite=args.overwrite, quiet=args.quiet, observer=observer,
         )
     finally:

@@ -1,5 +1,5 @@
 """Recordings in and out: readers behind :func:`open_recording`, the recording and results
-writers, calibration files and pose files (TUM, KITTI, COLMAP, CSV)."""
+writers, calibration files, extrinsic files and pose files (TUM, KITTI, COLMAP, CSV)."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from logproc.io.base import (
 )
 from logproc.io.calibration import read_calibration, write_calibration
 from logproc.io.container_writer import RECORDING_FORMATS, RecordingFormat
+from logproc.io.extrinsics import Extrinsic, read_extrinsic, write_extrinsic
 from logproc.io.pose_files import (
     POSE_FILE_FORMATS,
     read_colmap_images,
@@ -35,6 +36,7 @@ __all__ = [
     "ChannelInfo",
     "DetectedTopics",
     "DroppedFrame",
+    "Extrinsic",
     "RawMessage",
     "ReadReport",
     "Recording",
@@ -45,12 +47,14 @@ __all__ = [
     "read_calibration",
     "read_colmap_images",
     "read_csv",
+    "read_extrinsic",
     "read_kitti",
     "read_results",
     "read_tum",
     "write_calibration",
     "write_colmap_images",
     "write_csv",
+    "write_extrinsic",
     "write_kitti",
     "write_poses",
     "write_results",

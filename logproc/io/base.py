@@ -75,7 +75,9 @@ class DetectedTopics:
     """Which topics were recognized as camera / intrinsics / IMU / poses.
 
     A single field is the topic when exactly one candidate exists (or the one that was asked
-    for), else None; ``*_candidates`` list every topic of a matching type.
+    for), else None; ``*_candidates`` list every topic of a matching type. A split IMU (one
+    accelerometer and one gyro topic, as RealSense records them) is one stream: ``imu`` is the
+    gyro topic, ``imu_accel`` the accelerometer topic merged into it (None for a whole IMU).
     """
 
     camera: str | None
@@ -86,6 +88,7 @@ class DetectedTopics:
     camera_candidates: list[str]
     camera_info_candidates: list[str]
     imu_candidates: list[str]
+    imu_accel: str | None = None
 
 
 class DroppedFrame(NamedTuple):

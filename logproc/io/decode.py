@@ -505,6 +505,10 @@ class TfBuffer:
             out.append(self._edges[out[-1]][0])
         return out
 
+    def ancestors(self, frame: str) -> list[str]:
+        """The frame's parent, grandparent, ... up to the root (empty for a root or unknown frame)."""
+        return self._chain(frame)[1:]
+
     def path_edges(self, parent: str, child: str) -> set[str] | None:
         """Child frames of the edges between the two frames; None when not connected."""
         a, b = self._chain(parent), self._chain(child)

@@ -11,12 +11,45 @@ import argparse
 from pathlib import Path
 
 from logproc.errors import RecordingError
+from logproc.io.extrinsics import Extrinsic
 from logproc.io.images import MAX_IMAGE_PIXELS
 from logproc.io.pose_files import parse_seconds
 from logproc.io.recording import ReadOptions, Recording
 
+EXTRINSIC_HELP = (
+    "body_from_cam of the map poses: auto (default: the /tf_static chain from the poses' frame "
+    "to the camera frame, when they differ), none (the poses are the camera's), tf:FRAME (the "
+    "poses are FRAME's: /tf_static FRAME -> camera), or a YAML file with translation_xyz: "
+    "[x, y, z] and quat_xyzw: [x, y, z, w]"
+)
+IMU_EXTRINSIC_HELP = (
+    "imu_from_cam, whose rotation turns IMU vectors into the camera's axes: auto (default: "
+    "/tf_static between the IMU's frame and the camera frame), none (the IMU axes are the "
+    "camera's), tf:FRAME, or a YAML file as for --extrinsic"
+)
 
-def add_recording_options(parser: argparse.ArgumentParser, *, decimation: bool = True) -> None:
+
+def add_extrinsic_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--extrinsic`` and ``--imu-extrinsic`` (also for commands without the other recording
+    options, e.g. ``run``)."""
+    parser.add_argument("--extrinsic", metavar="auto|none|tf:FRAME|FILE", help=EXTRINSIC_HELP)
+    parser.add_argument("--imu-extrinsic", metavar="auto|none|tf:FRAME|FILE", help=IMU_EXTRINSIC_HELP)
+
+
+def extrinsics_from(args: argparse.Namespace) -> tuple[Extrinsic, Extrinsic]:
+    """The (map poses, IMU) extrinsics of :func:`add_extrinsic_options` (auto when absent); a
+    bad file is a RecordingError naming it."""
+    return (
+        Extrinsic.parse(getattr(args, "extrinsic", None), "--extrinsic"),
+        Extrinsic.parse(getattr(args, "imu_extrinsic", None), "--imu-extrinsic"),
+    )
+
+
+def add_recording_options(
+    parser: argparse.ArgumentParser, *, decimation: bool = True, extrinsics: bool = False
+) -> None:
+    """The recording options; with ``extrinsics`` also ``--extrinsic`` / ``--imu-extrinsic``
+    (for the commands that use map poses or the IMU)."""
     g = parser.add_argument_group("recording")
     g.add_argument("--camera-topic", metavar="TOPIC", help="image topic (default: the only one)")
     g.add_argument(
@@ -58,6 +91,8 @@ def add_recording_options(parser: argparse.ArgumentParser, *, decimation: bool =
         action="store_true",
         help="fail on duplicate or out-of-order header stamps (default: skip duplicates, count both)",
     )
+    if extrinsics:
+        add_extrinsic_options(g)
 
 
 def read_options(args: argparse.Namespace, path: str | Path | None = None) -> ReadOptions:
@@ -73,6 +108,7 @@ def read_options(args: argparse.Namespace, path: str | Path | None = None) -> Re
         if end_ns <= start_ns:
             raise RecordingError(f"--time-range end {time_range[1]} is not after {time_range[0]}", path=path)
     tf = getattr(args, "tf_frames", None)
+    extrinsic, imu_extrinsic = extrinsics_from(args)
     try:
         return ReadOptions(
             camera_topic=getattr(args, "camera_topic", None),
@@ -88,6 +124,8 @@ def read_options(args: argparse.Namespace, path: str | Path | None = None) -> Re
             max_rate_hz=getattr(args, "max_rate", None),
             strict_stamps=bool(getattr(args, "strict_stamps", False)),
             max_image_pixels=getattr(args, "max_image_pixels", MAX_IMAGE_PIXELS),
+            extrinsic=extrinsic,
+            imu_extrinsic=imu_extrinsic,
         )
     except RecordingError as err:
         raise RecordingError(err.message, path=path) from err

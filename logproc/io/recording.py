@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 from logproc.errors import GeometryError, RecordingError
+from logproc.geometry import Pose
 from logproc.io.base import (
     DroppedFrame,
     RawMessage,
@@ -36,12 +37,14 @@ from logproc.io.decode import (
     image_fast_path,
     split_image,
 )
+from logproc.io.extrinsics import Extrinsic
 from logproc.io.images import (
     MAX_IMAGE_PIXELS,
     ImageDecodeError,
     ImageTooLargeError,
     UnknownEncodingError,
 )
+from logproc.io.imu_merge import MergeCounts, merge_split_imu
 from logproc.io.recording_topics import RecordingTopics
 from logproc.records import Frame, ImuSample, PoseSample
 
@@ -59,6 +62,10 @@ class ReadOptions:
     ``validate_crcs``: check every MCAP chunk's CRC (a chunk that fails is skipped and its
     messages counted as lost). ``max_image_pixels``: a larger frame is an error, raised
     before its pixels are allocated.
+
+    ``extrinsic``: ``body_from_cam`` of the map poses (:meth:`Recording.camera_poses`);
+    ``imu_extrinsic``: ``imu_from_cam`` (:meth:`Recording.cam_from_imu`). Both default to
+    ``auto`` (``/tf_static``); see :mod:`logproc.io.extrinsics`.
     """
 
     camera_topic: str | None = None
@@ -75,6 +82,8 @@ class ReadOptions:
     strict_stamps: bool = False
     validate_crcs: bool = True
     max_image_pixels: int = MAX_IMAGE_PIXELS
+    extrinsic: Extrinsic = field(default_factory=Extrinsic)
+    imu_extrinsic: Extrinsic = field(default_factory=Extrinsic)
 
     def __post_init__(self) -> None:
         if self.max_image_pixels < 1:
@@ -365,6 +374,9 @@ class Recording(RecordingTopics):
         """IMU samples in log_time order (duplicate stamps skipped, counted)."""
         d = self._detected
         topic = self._need("IMU", "imu_topic= / --imu-topic", d.imu, d.imu_candidates)
+        if d.imu_accel is not None:
+            yield from self._merged_imu(d.imu_accel, topic)
+            return
         check = StampCheck(self, topic, "sample")
         seen = 0
         for msg in self._messages([topic]):
@@ -380,6 +392,206 @@ class Recording(RecordingTopics):
                 yield sample
         self._check_count(topic, seen)
 
+    def _merged_imu(self, accel_topic: str, gyro_topic: str) -> Iterator[ImuSample]:
+        """One IMU stream from a split accelerometer + gyro pair (see :mod:`logproc.io.imu_merge`)."""
+        check = StampCheck(self, gyro_topic, "sample")
+        seen = {accel_topic: 0, gyro_topic: 0}
+        counts = MergeCounts()
+
+        def tagged() -> Iterator[tuple[str, ImuSample]]:
+            for msg in self._messages([accel_topic, gyro_topic]):
+                topic = msg.channel.topic
+                seen[topic] += 1
+                try:
+                    sample = decode_imu(
+                        msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
+                    )
+                except (CorruptMessageError, AttributeError):
+                    self._report.corrupt_messages += 1
+                    continue
+                if topic == accel_topic:
+                    yield "accel", sample
+                elif check.keep(sample.stamp_ns):
+                    yield "gyro", sample
+
+        yield from merge_split_imu(tagged(), counts)
+        for topic, n in seen.items():
+            self._check_count(topic, n)
+        if counts.dropped_gyro:
+            self._note(
+                f"{gyro_topic}: {counts.dropped_gyro} gyro sample(s) with no {accel_topic} "
+                "sample within 50 ms dropped (nothing to interpolate the acceleration from)"
+            )
+
+    def cam_from_imu(self) -> Pose:
+        """The IMU's axes in the camera's (``cam_from_imu``; its rotation turns IMU vectors into
+        the camera frame): from ``imu_extrinsic`` (a file: ``imu_from_cam``), else (``auto``)
+        ``/tf_static`` between the IMU messages' frame and the camera frame. Identity when
+        ``none``, when the frames are the same or unnamed, or when nothing links them (then
+        with a warning in the read report)."""
+        spec = self.options.imu_extrinsic
+        if spec.mode == "none":
+            return Pose.identity()
+        if spec.mode == "file":
+            assert spec.body_from_cam is not None
+            return spec.body_from_cam.inverse()
+        cam = self.camera_frame_id()
+        imu_frame = spec.frame if spec.mode == "tf" else self.imu_frame_id()
+        if not cam or not imu_frame or imu_frame == cam:
+            if spec.mode == "tf" and not cam:
+                raise RecordingError(
+                    f"imu extrinsic tf:{spec.frame}: the images name no camera frame",
+                    path=self.path,
+                    hint="pass --imu-extrinsic FILE (imu_from_cam)",
+                )
+            return Pose.identity()
+        imu_from_cam = self.static_tf().lookup(imu_frame, cam)
+        if imu_from_cam is not None:
+            return imu_from_cam.inverse()
+        if spec.mode == "tf":
+            raise RecordingError(
+                f"imu extrinsic tf:{imu_frame}: no /tf_static transform {imu_frame} -> {cam} "
+                f"(frames: {self._static_frames()})",
+                path=self.path,
+                hint="pass --imu-extrinsic FILE (imu_from_cam)",
+            )
+        self._note(
+            f"IMU frame {imu_frame} is not the camera frame {cam} and no /tf_static transform "
+            "links them: the IMU axes are taken as the camera's (pass --imu-extrinsic FILE "
+            "with imu_from_cam, or --imu-extrinsic none to keep them so quietly)"
+        )
+        return Pose.identity()
+
+    def imu_frame_id(self) -> str:
+        """The IMU messages' ``header.frame_id`` (the gyro's for a split IMU; "" when unknown)."""
+        d = self._detected
+        if d.imu is None:
+            return ""
+        for msg in self._source.messages({c.id for c in self._topic_channels(d.imu)}):
+            try:
+                return decode_imu(msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns).frame_id
+            except (CorruptMessageError, AttributeError):
+                continue
+        return ""
+
+    def _static_frames(self) -> str:
+        return ", ".join(sorted(self.static_tf().frames())[:20]) or "none"
+
+    def camera_poses(self) -> Iterator[PoseSample]:
+        """Map poses as ``world_from_cam`` of the camera's optical frame: the pose file
+        (``pose_file``, TUM) or :meth:`poses`, composed with the ``extrinsic``:
+        ``world_from_cam = world_from_body @ body_from_cam``.
+
+        ``auto`` (default): poses of a named frame (Odometry's / TF's child) other than the
+        camera's go through the ``/tf_static`` chain from it to the camera frame; when none
+        links them, or when poses that name no frame look like a body's (the camera is mounted
+        on another frame in ``/tf_static``, or the topic's name says body / imu / base), they
+        are taken as the camera's and the read report warns how to fix it.
+        """
+        o = self.options
+        samples: Iterable[PoseSample]
+        if o.pose_file is not None:
+            from logproc.io.pose_files import read_tum
+
+            samples, label, from_file = read_tum(o.pose_file), str(o.pose_file), True
+        else:
+            if o.tf_frames is not None:
+                label = f"TF {o.tf_frames[0]} -> {o.tf_frames[1]}"
+            else:
+                label = self._pose_topic()
+            samples, from_file = self.poses(), False
+        body_from_cam: Pose | None = None
+        cam = ""
+        first = True
+        for s in samples:
+            if first:
+                first = False
+                body_from_cam = self._pose_extrinsic(s, label, from_file)
+                cam = self.camera_frame_id() if body_from_cam is not None else ""
+            if body_from_cam is None:
+                yield s
+            else:
+                yield PoseSample(
+                    s.stamp_ns, s.log_time_ns, s.frame_id, cam or s.child_frame_id,
+                    s.parent_from_child @ body_from_cam,
+                )
+
+    def _pose_extrinsic(self, sample: PoseSample, label: str, from_file: bool) -> Pose | None:
+        """``body_from_cam`` for the map poses (None: they are the camera's)."""
+        spec = self.options.extrinsic
+        if spec.mode == "none":
+            return None
+        if spec.mode == "file":
+            return spec.body_from_cam
+        cam = self.camera_frame_id()
+        if spec.mode == "tf":
+            if not cam:
+                raise RecordingError(
+                    f"extrinsic tf:{spec.frame}: the images name no camera frame",
+                    path=self.path,
+                    hint="pass --extrinsic FILE (body_from_cam)",
+                )
+            found = self.static_tf().lookup(str(spec.frame), cam)
+            if found is None:
+                raise RecordingError(
+                    f"extrinsic tf:{spec.frame}: no /tf_static transform {spec.frame} -> {cam} "
+                    f"(frames: {self._static_frames()})",
+                    path=self.path,
+                    hint="pass --extrinsic FILE (body_from_cam)",
+                )
+            return found
+        fix = "pass --extrinsic FILE (body_from_cam, see the README), or --extrinsic none if they are the camera's"
+        body = sample.child_frame_id
+        if body:
+            if not cam or body == cam:
+                return None
+            found = self.static_tf().lookup(body, cam)
+            if found is not None:
+                return found
+            self._note(
+                f"{label}: the poses are of frame {body}, not of the camera frame {cam}, and "
+                f"no /tf_static transform links them: taken as the camera's; {fix}"
+            )
+            return None
+        if from_file or not cam:
+            return None  # a TUM file holds world_from_cam; without a camera frame, nothing to say
+        mounted = self.static_tf().ancestors(cam)
+        if mounted:
+            root = mounted[-1]
+            self._note(
+                f"{label}: the poses name no frame of their own and /tf_static mounts the camera "
+                f"frame {cam} on {root}: taken as the camera's; if they are {root}'s, pass "
+                f"--extrinsic tf:{root}; else {fix}"
+            )
+        elif _words(label) & _BODY_WORDS:
+            self._note(
+                f"{label}: the poses name no frame of their own and the topic's name says they "
+                f"are a body's, not the camera frame {cam}'s: taken as the camera's; {fix}"
+            )
+        return None
+
+    def _pose_topic(self) -> str:
+        """The pose topic: the one asked for, else the only one (RecordingError otherwise)."""
+        o = self.options
+        if o.pose_topic is not None:
+            return o.pose_topic
+        cands = self._detected.poses
+        hint_tf = "; for a TF pair pass tf_frames=(parent, child) / --tf-frames PARENT CHILD"
+        if not cands:
+            raise RecordingError(
+                "no pose topic in the recording"
+                + (f" (TF topics: {', '.join(self._detected.tf)})" if self._detected.tf else ""),
+                path=self.path,
+                hint="pose types: " + ", ".join(POSE_TYPES) + hint_tf,
+            )
+        if len(cands) > 1:
+            raise RecordingError(
+                f"several pose topics: {', '.join(cands)}",
+                path=self.path,
+                hint="choose one with pose_topic= / --pose-topic" + hint_tf,
+            )
+        return cands[0]
+
     def poses(self) -> Iterator[PoseSample]:
         """Pose samples of the pose topic, or of the ``tf_frames`` pair through the TF tree.
 
@@ -390,26 +602,7 @@ class Recording(RecordingTopics):
         if o.tf_frames is not None:
             yield from self._tf_poses(*o.tf_frames)
             return
-        topic = o.pose_topic
-        if topic is None:
-            cands = self._detected.poses
-            hint_tf = "; for a TF pair pass tf_frames=(parent, child) / --tf-frames PARENT CHILD"
-            if not cands:
-                raise RecordingError(
-                    "no pose topic in the recording"
-                    + (
-                        f" (TF topics: {', '.join(self._detected.tf)})" if self._detected.tf else ""
-                    ),
-                    path=self.path,
-                    hint="pose types: " + ", ".join(POSE_TYPES) + hint_tf,
-                )
-            if len(cands) > 1:
-                raise RecordingError(
-                    f"several pose topics: {', '.join(cands)}",
-                    path=self.path,
-                    hint="choose one with pose_topic= / --pose-topic" + hint_tf,
-                )
-            topic = cands[0]
+        topic = self._pose_topic()
         chans = self._topic_channels(topic)
         if chans and chans[0].msgtype in TF_TYPES:
             frames = sorted(self._tf_frame_names([topic]))
@@ -495,6 +688,14 @@ class Recording(RecordingTopics):
         except (CorruptMessageError, AttributeError):
             self._report.corrupt_messages += 1
             return []
+
+
+#: words of a pose topic's name that say its poses are a body's, not a camera's
+_BODY_WORDS = frozenset({"body", "imu", "base", "vehicle", "robot"})
+
+
+def _words(name: str) -> set[str]:
+    return {w for w in name.lower().replace("-", "_").replace("/", "_").split("_") if w}
 
 
 def _no_decoder(data: bytes) -> Any:

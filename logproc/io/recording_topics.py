@@ -25,9 +25,13 @@ from logproc.io.decode import (
     POSE_TYPES,
     TF_TYPES,
     CorruptMessageError,
+    TfBuffer,
     decode_camera,
+    decode_poses,
     image_encoding,
+    split_image,
 )
+from logproc.io.imu_merge import split_imu_pair
 
 if TYPE_CHECKING:
     from logproc.io.recording import ReadOptions
@@ -51,6 +55,8 @@ class RecordingTopics:
         self._camera: Camera | None = None
         self._dropped_keys: set[tuple[int | None, int | None, str]] = set()
         self._channels = list(source.channels())
+        self._static_tf: TfBuffer | None = None
+        self._camera_frame: str | None = None
         if source.message_count() == 0:
             if self._report.truncated:
                 raise RecordingError(
@@ -155,6 +161,12 @@ class RecordingTopics:
         if info is None and camera is not None and len(info_candidates) > 1:
             info = _sibling(camera, info_candidates)
         imu = self._pick("IMU", "imu_topic= / --imu-topic", o.imu_topic, IMU_TYPES)
+        imu_candidates = self._topics_of(IMU_TYPES)
+        imu_accel = None
+        if imu is None and o.imu_topic is None:
+            pair = split_imu_pair(imu_candidates)
+            if pair is not None:
+                imu_accel, imu = pair
         poses = self._topics_of(POSE_TYPES)
         if o.pose_topic is not None:
             self._pick("pose", "pose_topic= / --pose-topic", o.pose_topic, [*POSE_TYPES, *TF_TYPES])
@@ -166,7 +178,8 @@ class RecordingTopics:
             tf=self._topics_of(TF_TYPES),
             camera_candidates=self._topics_of(cam_types),
             camera_info_candidates=info_candidates,
-            imu_candidates=self._topics_of(IMU_TYPES),
+            imu_candidates=imu_candidates,
+            imu_accel=imu_accel,
         )
 
     def detected(self) -> DetectedTopics:
@@ -192,6 +205,46 @@ class RecordingTopics:
         """The camera topic frames come from (RecordingError when ambiguous or missing)."""
         d = self._detected
         return self._need("camera", "camera_topic= / --camera-topic", d.camera, d.camera_candidates)
+
+    def camera_frame_id(self) -> str:
+        """The camera frame's name (the first image's ``header.frame_id``; "" when unknown)."""
+        if self._camera_frame is None:
+            self._camera_frame = ""
+            try:
+                topic = self.camera_topic()
+            except RecordingError:
+                return ""
+            msg = self.first_message(topic)
+            if msg is not None:
+                try:
+                    _stamp, frame_id, _pixels = split_image(msg.channel, msg.data, self._decoder(msg.channel))
+                except CorruptMessageError:
+                    frame_id = ""
+                self._camera_frame = str(frame_id)
+        return self._camera_frame
+
+    def static_tf(self) -> TfBuffer:
+        """The static transforms (TF topics named ``*static*``, whole recording: they hold at
+        every time), loaded once."""
+        if self._static_tf is None:
+            buffer = TfBuffer()
+            topics = [t for t in self._detected.tf if "static" in t]
+            ids = {c.id for t in topics for c in self._topic_channels(t)}
+            for msg in self._source.messages(ids) if ids else iter(()):
+                try:
+                    samples = decode_poses(msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns)
+                except (CorruptMessageError, AttributeError):
+                    self._report.corrupt_messages += 1
+                    continue
+                for sample in samples:
+                    buffer.add(sample)
+            self._static_tf = buffer
+        return self._static_tf
+
+    def _note(self, text: str) -> None:
+        """A warning for the read report (once: several passes meet the same thing)."""
+        if text not in self._report.notes:
+            self._report.notes.append(text)
 
     # -- intrinsics -------------------------------------------------------------------------
 

@@ -101,7 +101,8 @@ def build_map(
     timings = Timings()
     digest = content_digest(recording)
     fingerprint = map_fingerprint(recipe, sfm=sfm)
-    reused = _reusable(map_dir, digest, fingerprint) if not overwrite else None
+    poses_key = "" if sfm else _poses_key(options)
+    reused = _reusable(map_dir, digest, fingerprint, poses_key) if not overwrite else None
     if reused is not None:
         return reused
     map_dir.mkdir(parents=True, exist_ok=True)
@@ -175,7 +176,7 @@ def build_map(
     info = {
         "fingerprint": fingerprint,
         "config": recipe.to_dict(),
-        "input": {"path": str(recording), "sha256": digest},
+        "input": {"path": str(recording), "sha256": digest, "poses": poses_key},
         "versions": versions(),
         "statistics": stats.to_json(),
         "frames_skipped_no_pose": skipped,
@@ -209,13 +210,34 @@ def _check_map(recording: Path, frames: Sequence[MapFrame], points: int, pairs: 
     raise MapError(f"{why}; a map needs at least {MIN_MAP_POINTS} points", path=recording, hint=hint)
 
 
-def _reusable(map_dir: Path, digest: str, fingerprint: str) -> MapBuild | None:
+def _poses_key(options: ReadOptions) -> str:
+    """What, besides the recording, decides the map poses (pose file, topic, TF pair,
+    extrinsic): a map built with others is rebuilt. "" for the defaults (maps built before
+    the key was recorded keep being reused)."""
+    parts: list[str] = []
+    if options.pose_file is not None:
+        pose_file = Path(options.pose_file)
+        parts.append("file:" + (content_digest(pose_file) if pose_file.is_file() else str(pose_file)))
+    if options.pose_topic is not None:
+        parts.append("topic:" + options.pose_topic)
+    if options.tf_frames is not None:
+        parts.append("tf:" + " ".join(options.tf_frames))
+    extrinsic = options.extrinsic
+    if extrinsic.mode != "auto":
+        parts.append("extrinsic:" + extrinsic.mode + (f":{extrinsic.frame}" if extrinsic.frame else ""))
+        if extrinsic.body_from_cam is not None:
+            parts.append(" ".join(f"{v:.12g}" for v in extrinsic.body_from_cam.matrix[:3].reshape(-1)))
+    return ";".join(parts)
+
+
+def _reusable(map_dir: Path, digest: str, fingerprint: str, poses_key: str = "") -> MapBuild | None:
     """The finished map in ``map_dir`` when it was built from this input and configuration."""
     if not (map_dir / "map.json").is_file():
         return None
     try:
         info = read_map_json(map_dir)
-        if info.get("input", {}).get("sha256") != digest or info.get("fingerprint") != fingerprint:
+        given = info.get("input", {})
+        if given.get("sha256") != digest or info.get("fingerprint") != fingerprint or given.get("poses", "") != poses_key:
             return None
         stats = MapStatistics.from_json(info.get("statistics"), map_dir / "map.json")
     except MapError:
@@ -226,11 +248,7 @@ def _reusable(map_dir: Path, digest: str, fingerprint: str) -> MapBuild | None:
 def _pose_samples(rec: Recording, options: ReadOptions, *, sfm: bool) -> list[PoseSample]:
     if sfm:
         return []
-    if options.pose_file is not None:
-        from logproc.io.pose_files import read_tum
-
-        return read_tum(options.pose_file)
-    return list(rec.poses())
+    return list(rec.camera_poses())  # world_from_cam: the pose file or topic, with the extrinsic
 
 
 def _extract(

@@ -58,10 +58,11 @@ class PlaneInputs:
 
 
 def plane_inputs_for(frames: Sequence[QueryFrame], feature_files: Sequence[Path], rec: Recording) -> PlaneInputs:
-    """The images kept beside each frame's feature cache, and the IMU at each frame (one
-    streaming pass over it)."""
+    """The images kept beside each frame's feature cache, and the IMU at each frame in the
+    camera's axes (one streaming pass over it; the IMU's rotation from the recording's TF or
+    ``--imu-extrinsic``)."""
     imu = (
-        imu_at_frames([q.stamp_ns for q in frames], rec.imu())
+        imu_at_frames([q.stamp_ns for q in frames], rec.imu(), cam_from_imu=rec.cam_from_imu())
         if rec.detected().imu is not None
         else ImuAtFrames.none(len(frames))
     )
