@@ -540,6 +540,8 @@ class Recording(RecordingTopics):
                     hint="pass --extrinsic FILE (body_from_cam)",
                 )
             return found
+        if from_file:
+            return None  # a TUM file holds world_from_cam (its frame names are the reader's)
         fix = "pass --extrinsic FILE (body_from_cam, see the README), or --extrinsic none if they are the camera's"
         body = sample.child_frame_id
         if body:
@@ -553,8 +555,8 @@ class Recording(RecordingTopics):
                 f"no /tf_static transform links them: taken as the camera's; {fix}"
             )
             return None
-        if from_file or not cam:
-            return None  # a TUM file holds world_from_cam; without a camera frame, nothing to say
+        if not cam:
+            return None  # without a camera frame name there is nothing to compare
         mounted = self.static_tf().ancestors(cam)
         if mounted:
             root = mounted[-1]
