@@ -24,8 +24,10 @@ chunk_frames = 200            # default: the campaign's
 ```
 
 Recording options (``camera_topic``, ``camera_info_topic``, ``calibration``, ``imu_topic``,
-``time_range_s = [START, END]``, ``every_nth``, ``max_rate_hz``, ``strict_stamps``; for the map
-also ``pose_topic`` and ``tf_frames = [PARENT, CHILD]``) go in ``[map]`` or a mission table.
+``time_range_s = [START, END]``, ``every_nth``, ``max_rate_hz``, ``strict_stamps``,
+``imu_extrinsic``; for the map also ``pose_topic``, ``tf_frames = [PARENT, CHILD]`` and
+``extrinsic``: ``auto``, ``none``, ``tf:FRAME`` or a file relative to the campaign file) go in
+``[map]`` or a mission table.
 Missing mission files are not an error here: that mission fails and the others run.
 """
 
@@ -40,7 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from logproc.errors import BatchError
+from logproc.errors import BatchError, RecordingError
+from logproc.io.extrinsics import Extrinsic
 from logproc.io.recording import ReadOptions
 from logproc.recipes import Recipe, load_recipe
 
@@ -54,8 +57,9 @@ _RECORDING_KEYS = (
     "every_nth",
     "max_rate_hz",
     "strict_stamps",
+    "imu_extrinsic",
 )
-_MAP_POSE_KEYS = ("pose_topic", "tf_frames", "poses")
+_MAP_POSE_KEYS = ("pose_topic", "tf_frames", "poses", "extrinsic")
 _TOP_KEYS = (
     "name", "description", "recipe", "out_dir", "chunk_frames", "cpus_per_task", "gpus_per_task",
     "copy_input", "max_retries", "map", "missions",
@@ -254,7 +258,21 @@ def _options(check: _Checker, table: Mapping[str, Any], where: str, base: Path) 
         every_nth=check.count(table, "every_nth", where, 1, minimum=1),
         max_rate_hz=None if max_rate is None else float(max_rate),
         strict_stamps=check.typed(table, "strict_stamps", bool, where, False),
+        extrinsic=_extrinsic(check, table, "extrinsic", where, base),
+        imu_extrinsic=_extrinsic(check, table, "imu_extrinsic", where, base),
     )
+
+
+def _extrinsic(check: _Checker, table: Mapping[str, Any], key: str, where: str, base: Path) -> Extrinsic:
+    """``auto`` / ``none`` / ``tf:FRAME``, or an extrinsic file relative to the campaign file."""
+    value = check.typed(table, key, str, where, None)
+    if value is None:
+        return Extrinsic()
+    keyword = value.strip() in ("auto", "none") or value.strip().startswith("tf:")
+    try:
+        return Extrinsic.parse(value if keyword else base / value, key)
+    except RecordingError as err:
+        raise BatchError(f"{key!r} at {where}: {err.one_line()}", path=check.path) from err
 
 
 def _map(check: _Checker, table: Mapping[str, Any], base: Path) -> MapSpec:
@@ -319,7 +337,7 @@ def mission_fingerprint(
     """What the mission's output depends on: input, recipe, map, options, ground truth.
     Not ``chunk_frames`` (chunked and whole runs give the same output) nor the executor."""
     opts = mission.options
-    doc = {
+    doc: dict[str, Any] = {
         "mission": identity(mission.recording),
         "recipe": mission.recipe.to_dict(),
         "map": map_fingerprint,
@@ -337,5 +355,10 @@ def mission_fingerprint(
         "ground_truth": None if mission.ground_truth is None else identity(mission.ground_truth),
         "copy_input": copy_input,
     }
+    imu_extrinsic = opts.imu_extrinsic
+    if imu_extrinsic.mode != "auto":  # (left out when auto: earlier runs keep their identity)
+        doc["options"]["imu_extrinsic"] = (
+            identity(imu_extrinsic.path) if imu_extrinsic.path is not None else imu_extrinsic.describe()
+        )
     text = json.dumps(doc, sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:16]

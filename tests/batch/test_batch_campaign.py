@@ -212,3 +212,17 @@ def test_summary_table_rows_and_mixed_thresholds(tmp_path: Path) -> None:
     assert doc["totals"] == {"missions": 3, "done": 1, "skipped": 1, "failed": 1, "frames": 20, "localized": 16, "seconds": 3.25, "cpu_seconds": 3.0}
     assert [m["output"] for m in doc["missions"]] == ["a/localized.mcap", "b/localized.mcap", None]
     assert "trace" not in doc["missions"][2] and doc["missions"][2]["error"].startswith("x.mcap")
+
+
+def test_campaign_extrinsics(tmp_path: Path) -> None:
+    (tmp_path / "calib").mkdir()
+    (tmp_path / "calib" / "body_from_cam.yaml").write_text(
+        "translation_xyz: [0.1, 0, 0]\nquat_xyzw: [0, 0, 0, 1]\n"
+    )
+    c = load_campaign(_write(tmp_path, '[map]\nrecording = "survey.mcap"\nextrinsic = "calib/body_from_cam.yaml"\n'
+                             '[[missions]]\nrecording = "dive.mcap"\nimu_extrinsic = "tf:imu0"\n'))
+    assert c.map.options.extrinsic.mode == "file" and c.map.options.extrinsic.path == tmp_path / "calib" / "body_from_cam.yaml"
+    assert c.missions[0].options.imu_extrinsic.frame == "imu0"
+    with pytest.raises(BatchError) as info:
+        load_campaign(_write(tmp_path, '[map]\nrecording = "s.mcap"\nextrinsic = "nope.yaml"\n[[missions]]\nrecording = "d.mcap"\n'))
+    assert "nope.yaml" in info.value.one_line() and "not found" in info.value.one_line()
