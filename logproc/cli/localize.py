@@ -43,10 +43,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from logproc.errors import LocalizationError
     from logproc.files import check_outputs
+    from logproc.io.options import extrinsic_files
     from logproc.localization.run import localize
 
     check_outputs(
-        [args.mission, args.map, args.calibration, recipe_file(args.recipe)],
+        [args.mission, args.map, args.calibration, recipe_file(args.recipe), *extrinsic_files(args)],
         files=[args.output, args.rrd],
         folders=[args.cache_dir or args.output.with_name(args.output.name + ".cache")],
         error=LocalizationError,

@@ -42,10 +42,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from logproc.errors import MapError
     from logproc.files import check_outputs
+    from logproc.io.options import extrinsic_files
     from logproc.mapping.build import build_map
 
     check_outputs(
-        [args.recording, args.poses, args.calibration, recipe_file(args.recipe)],
+        [args.recording, args.poses, args.calibration, recipe_file(args.recipe), *extrinsic_files(args)],
         files=[args.rrd],
         folders=[args.output],
         error=MapError,

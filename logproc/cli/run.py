@@ -14,7 +14,7 @@ from logproc.cli._options import (
 )
 from logproc.errors import RecipeError
 from logproc.files import check_outputs
-from logproc.io.options import add_extrinsic_options, extrinsics_from
+from logproc.io.options import add_extrinsic_options, extrinsic_files, extrinsics_from
 
 EXAMPLES = """\
   logproc run underwater --map-recording survey.mcap --mission mission.mcap --gt mission_gt.tum -o run/
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     gt = pick(args.gt, "ground_truth")
     work = args.work_dir or pick(None, "work_dir") or Path(f"run-{recipe.name}")
     check_outputs(
-        [map_rec, mission, gt, args.poses, recipe_file(name)],
+        [map_rec, mission, gt, args.poses, recipe_file(name), *extrinsic_files(args)],
         files=[work / "localized.mcap", args.rrd],
         folders=[work, work / "map"],
         error=RecipeError,

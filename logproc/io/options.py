@@ -45,6 +45,17 @@ def extrinsics_from(args: argparse.Namespace) -> tuple[Extrinsic, Extrinsic]:
     )
 
 
+def extrinsic_files(args: argparse.Namespace) -> list[Path]:
+    """The extrinsic files among ``--extrinsic`` / ``--imu-extrinsic`` (inputs outputs must
+    not overwrite)."""
+    out = []
+    for key in ("extrinsic", "imu_extrinsic"):
+        value = getattr(args, key, None)
+        if value is not None and value.strip() not in ("auto", "none") and not value.startswith("tf:"):
+            out.append(Path(value))
+    return out
+
+
 def add_recording_options(
     parser: argparse.ArgumentParser, *, decimation: bool = True, extrinsics: bool = False
 ) -> None:

@@ -361,3 +361,23 @@ def test_imu_rotation_from_file_and_warning_without_tf(tmp_path: Path) -> None:
         assert r.report().warnings() == []
     with open_recording(rec, imu_extrinsic=Extrinsic.parse("none")) as r:
         assert _same(r.cam_from_imu(), Pose.identity()) and r.report().warnings() == []
+
+
+def test_map_poses_go_through_the_extrinsic(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``build_map`` takes its poses from ``camera_poses``; ``logproc map`` refuses a bad file
+    in one line before any work."""
+    from logproc.mapping.build import _pose_samples
+
+    rec = _write(tmp_path / "rec.mcap", pose_topic=None, static=_static("imu0", "cam0"), tf_child="imu0")
+    options = ReadOptions(tf_frames=("world", "imu0"))
+    with options.open(rec) as r:
+        got = _pose_samples(r, options, sfm=False)
+    assert all(_same(s.parent_from_child, pose(i) @ BODY_FROM_CAM) for i, s in enumerate(got))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("translation_xyz: [0, 0, 0]\nquat_xyzw: [0, 0, 1]\n")
+    assert main(["map", str(rec), "-o", str(tmp_path / "map"), "--extrinsic", str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"logproc: error: {bad}: --extrinsic file: quat_xyzw needs a list of 4 numbers "
+                   "(a YAML file with translation_xyz: [x, y, z] (metres) and quat_xyzw: [x, y, z, w] "
+                   "(body_from_cam; optional parent_frame, child_frame))"]
+    assert not (tmp_path / "map").exists()
