@@ -21,6 +21,7 @@ EXAMPLES = """\
   logproc map survey.mcap -o site_map          # poses from the recording's pose topic
   logproc map survey.bag -o site_map --poses survey_gt.tum --recipe underwater
   logproc map survey.mcap -o site_map --tf-frames map camera --rrd map.rrd
+  logproc map euroc/ -o site_map --pose-topic /gt/body_pose --extrinsic body_from_cam.yaml
 """
 
 

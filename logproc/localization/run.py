@@ -297,7 +297,7 @@ def finish_mission(
             result = write_localization(
                 loc, frames, states, output, mission=mission, map_dir=map_dir, timings=timings,
                 copy_input=rec if copy_input else None, stages=report,
-                read=[p.read for p in phases], warnings=[w for p in phases for w in p.warnings], annotations=_annotations(frames, states, source) if annotate else None,
+                read=[p.read for p in phases], warnings=[*(w for p in phases for w in p.warnings), *_new_notes(mission, rec, phases)], annotations=_annotations(frames, states, source) if annotate else None,
             )
     finally:
         source.close()
@@ -307,6 +307,13 @@ def finish_mission(
         if imu:
             observer.log_imu(imu)
     return result
+
+
+def _new_notes(mission: Path, rec: Recording, phases: Sequence[GlobalPhase]) -> list[str]:
+    """What this pass over the mission noted that the phases' reads did not (the IMU's frame
+    and its merge, read for the plane stage), for the output's warnings."""
+    known = {n for p in phases for n in p.read.notes}
+    return [f"{mission}: {n}" for n in rec.report().notes if n not in known]
 
 
 def sequential_phase(
