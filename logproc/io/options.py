@@ -51,8 +51,9 @@ def extrinsic_files(args: argparse.Namespace) -> list[Path]:
     out = []
     for key in ("extrinsic", "imu_extrinsic"):
         value = getattr(args, key, None)
-        if value is not None and value.strip() not in ("auto", "none") and not value.startswith("tf:"):
-            out.append(Path(value))
+        text = None if value is None else str(value).strip()
+        if text is not None and text not in ("auto", "none") and not text.startswith("tf:"):
+            out.append(Path(text))
     return out
 
 

@@ -5,7 +5,9 @@ Containers: MCAP (any profile; ``cdr``, ``ros1``, ``protobuf``, ``json`` message
 in ``log_time`` order, so memory does not grow with the recording's length.
 
 Topics are auto-detected when exactly one topic has a matching type; with several, the error
-lists them and names the option to pass. The time range ``[start_ns, end_ns)`` is on
+lists them and names the option to pass (a split accelerometer + gyro pair is one IMU stream).
+Map poses (:meth:`Recording.camera_poses`) and IMU vectors (:meth:`Recording.cam_from_imu`) are
+brought to the camera's optical frame through the extrinsics (:mod:`logproc.io.extrinsics`). The time range ``[start_ns, end_ns)`` is on
 ``log_time``; decimation (``every_nth``, ``max_rate_hz``) applies to camera frames only, and
 ``Frame.index`` counts the frames yielded after both.
 """
