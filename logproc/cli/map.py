@@ -21,6 +21,7 @@ EXAMPLES = """\
   logproc map survey.mcap -o site_map          # poses from the recording's pose topic
   logproc map survey.bag -o site_map --poses survey_gt.tum --recipe underwater
   logproc map survey.mcap -o site_map --tf-frames map camera --rrd map.rrd
+  logproc map euroc/ -o site_map --pose-topic /gt/body_pose --extrinsic body_from_cam.yaml
 """
 
 
@@ -42,10 +43,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from logproc.errors import MapError
     from logproc.files import check_outputs
+    from logproc.io.options import extrinsic_files
     from logproc.mapping.build import build_map
 
     check_outputs(
-        [args.recording, args.poses, args.calibration, recipe_file(args.recipe)],
+        [args.recording, args.poses, args.calibration, recipe_file(args.recipe), *extrinsic_files(args)],
         files=[args.rrd],
         folders=[args.output],
         error=MapError,
