@@ -511,7 +511,8 @@ def test_quiet_keeps_the_read_warnings_back_and_the_output_counts_them(
         read = rec.metadata()["logproc.read"]
         decisions = rec.metadata()["logproc.decisions"]
     assert read["frames_dropped"] == "1"
-    assert decisions["plane"].startswith("off:") and decisions["tracking"].startswith("off:")
+    # the simulated seafloor is flat: default's plane stage is on, for frames left failed
+    assert decisions["plane"].startswith("on (auto): the map is flat") and decisions["tracking"].startswith("off:")
     unread = [r for r in read_results(out) if r.stage == "read"]
     assert len(unread) == 1 and unread[0].world_from_cam is None
 

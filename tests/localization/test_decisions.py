@@ -27,8 +27,8 @@ def test_a_map_that_is_not_flat_says_so() -> None:
     out = run_decisions(_loc("full", ground_missing_why=why), has_imu=True)  # type: ignore[arg-type]
     assert out["plane"] == f"off: {why}"
     assert out["imu"].startswith("off: no stage uses it")
-    default = run_decisions(_loc("default"), has_imu=False)  # type: ignore[arg-type]
-    assert default["plane"].startswith("off: the recipe") and default["tracking"].startswith("off:")
-    assert default["rotations"] == "off: upright frames only"
+    vanilla = run_decisions(_loc("vanilla"), has_imu=False)  # type: ignore[arg-type]
+    assert vanilla["plane"].startswith("off: the recipe") and vanilla["tracking"].startswith("off:")
+    assert vanilla["rotations"] == "off: upright frames only"
     turned = run_decisions(_loc("planetary", variants=[0, 90, 180, 270]), has_imu=False)  # type: ignore[arg-type]
     assert turned["rotations"].startswith("on: copies turned by 90, 180, 270 deg")
