@@ -46,25 +46,26 @@ def _matrix(doc: dict[str, Any], key: str, n: int, path: Path) -> list[float]:
         ) from err
 
 
-def read_calibration(path: str | Path) -> Camera:
-    """A Camera from a ROS camera_info YAML file. RecordingError naming the file if invalid."""
-    path = Path(path)
-    text = read_text_file(path, "calibration file")
+def read_yaml_mapping(path: Path, what: str, hint: str) -> dict[str, Any]:
+    """A YAML file holding one mapping; RecordingError naming the file, the line and the
+    problem otherwise (``what`` names the file's role, ``hint`` how to fix it)."""
+    text = read_text_file(path, what)
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or "syntax error"
-        raise RecordingError(
-            f"calibration file is not valid YAML{where}: {problem}",
-            path=path,
-            hint=CALIBRATION_HINT,
-        ) from err
+        raise RecordingError(f"{what} is not valid YAML{where}: {problem}", path=path, hint=hint) from err
     if not isinstance(doc, dict):
-        raise RecordingError(
-            "calibration file is not a YAML mapping", path=path, hint=CALIBRATION_HINT
-        )
+        raise RecordingError(f"{what} must hold a mapping, not {type(doc).__name__}", path=path, hint=hint)
+    return doc
+
+
+def read_calibration(path: str | Path) -> Camera:
+    """A Camera from a ROS camera_info YAML file. RecordingError naming the file if invalid."""
+    path = Path(path)
+    doc = read_yaml_mapping(path, "calibration file", CALIBRATION_HINT)
     missing = [k for k in ("image_width", "image_height", "camera_matrix") if k not in doc]
     if missing:
         raise RecordingError(

@@ -34,7 +34,7 @@ import yaml
 
 from logproc.errors import GeometryError, RecordingError
 from logproc.geometry import Pose
-from logproc.io.pose_files import read_text_file
+from logproc.io.calibration import read_yaml_mapping
 
 ExtrinsicMode = Literal["auto", "none", "tf", "file"]
 
@@ -94,22 +94,7 @@ def read_extrinsic(path: str | Path, what: str = "extrinsic") -> Pose:
         raise RecordingError(
             f"{what} file not found", path=path, hint="give a file, auto, none or tf:FRAME"
         )
-    text = read_text_file(path, f"{what} file")
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(err, "problem", None) or "syntax error"
-        raise RecordingError(
-            f"{what} file is not valid YAML{where}: {problem}", path=path, hint=EXTRINSIC_FORMAT
-        ) from err
-    if not isinstance(doc, dict):
-        raise RecordingError(
-            f"{what} file must hold a mapping, not {type(doc).__name__}",
-            path=path,
-            hint=EXTRINSIC_FORMAT,
-        )
+    doc = read_yaml_mapping(path, f"{what} file", EXTRINSIC_FORMAT)
     unknown = sorted(str(k) for k in doc if k not in (*_REQUIRED, *_OPTIONAL))
     if unknown:
         raise RecordingError(

@@ -380,19 +380,23 @@ class Recording(RecordingTopics):
             yield from self._merged_imu(d.imu_accel, topic)
             return
         check = StampCheck(self, topic, "sample")
-        seen = 0
-        for msg in self._messages([topic]):
-            seen += 1
+        seen = {topic: 0}
+        for _, sample in self._decoded_imu([topic], seen):
+            if check.keep(sample.stamp_ns):
+                yield sample
+        self._check_count(topic, seen[topic])
+
+    def _decoded_imu(self, topics: list[str], seen: dict[str, int]) -> Iterator[tuple[str, ImuSample]]:
+        """(topic, sample) of the IMU ``topics`` in log_time order; undecodable ones counted,
+        every message counted per topic in ``seen``."""
+        for msg in self._messages(topics):
+            seen[msg.channel.topic] += 1
             try:
-                sample = decode_imu(
-                    msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
-                )
+                sample = decode_imu(msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns)
             except (CorruptMessageError, AttributeError):
                 self._report.corrupt_messages += 1
                 continue
-            if check.keep(sample.stamp_ns):
-                yield sample
-        self._check_count(topic, seen)
+            yield msg.channel.topic, sample
 
     def _merged_imu(self, accel_topic: str, gyro_topic: str) -> Iterator[ImuSample]:
         """One IMU stream from a split accelerometer + gyro pair (see :mod:`logproc.io.imu_merge`)."""
@@ -401,16 +405,7 @@ class Recording(RecordingTopics):
         counts = MergeCounts()
 
         def tagged() -> Iterator[tuple[str, ImuSample]]:
-            for msg in self._messages([accel_topic, gyro_topic]):
-                topic = msg.channel.topic
-                seen[topic] += 1
-                try:
-                    sample = decode_imu(
-                        msg.channel, msg.data, self._decoder(msg.channel), msg.log_time_ns
-                    )
-                except (CorruptMessageError, AttributeError):
-                    self._report.corrupt_messages += 1
-                    continue
+            for topic, sample in self._decoded_imu([accel_topic, gyro_topic], seen):
                 if topic == accel_topic:
                     yield "accel", sample
                 elif check.keep(sample.stamp_ns):
