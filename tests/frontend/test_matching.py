@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import typing
-from collections.abc import Iterator
 
 import cv2
 import numpy as np
 import pytest
-import torch
-from numpy.typing import NDArray
+from frontend_fixtures import textured_image
 
 from logproc.errors import FeatureError, RecipeError
 from logproc.frontend.config import FeaturesConfig, MatcherName, MatchingConfig
@@ -24,33 +22,6 @@ from logproc.frontend.matching import (
 
 H_TRUE = np.array([[0.92, 0.07, 12.0], [-0.05, 0.95, 8.0], [1e-4, -6e-5, 1.0]])
 CORNERS = np.array([[[0, 0], [319, 0], [319, 239], [0, 239]]], np.float64)
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _few_threads() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
-def textured_image(seed: int, width: int = 320, height: int = 240) -> NDArray[np.uint8]:
-    """A seeded RGB uint8 image with blobs and edges at several scales (keypoints everywhere)."""
-    rng = np.random.default_rng(seed)
-    img = np.zeros((height, width), np.float32)
-    for sigma in (1.5, 4.0, 10.0):
-        img += cv2.GaussianBlur(rng.random((height, width)).astype(np.float32), (0, 0), sigma) * sigma
-    img = (img - img.min()) / (img.max() - img.min()) * 255
-    for _ in range(60):
-        color = float(rng.integers(0, 256))
-        x, y = int(rng.integers(0, width)), int(rng.integers(0, height))
-        if rng.random() < 0.5:
-            cv2.circle(img, (x, y), int(rng.integers(3, 20)), color, -1)
-        else:
-            w, h = (int(v) for v in rng.integers(4, 40, size=2))
-            cv2.rectangle(img, (x, y), (x + w, y + h), color, -1)
-    gray = np.clip(img, 0, 255).astype(np.uint8)
-    return np.stack([gray, np.roll(gray, 3, axis=1), 255 - gray // 2], axis=2).astype(np.uint8)
 
 
 @pytest.fixture(scope="module")

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from logproc.errors import FeatureError, MapError
 from logproc.frontend.config import FeaturesConfig
@@ -24,14 +22,6 @@ from logproc.frontend.retrieve import (
     save_retrieval,
     spherical_kmeans,
 )
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _few_threads() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def feats(kp: Any, scores: Any, desc: Any, size: tuple[int, int]) -> Features:
