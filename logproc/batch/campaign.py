@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from logproc.errors import BatchError, RecordingError
-from logproc.io.extrinsics import Extrinsic
+from logproc.io.extrinsics import Extrinsic, is_keyword
 from logproc.io.recording import ReadOptions
 from logproc.recipes import Recipe, load_recipe
 
@@ -268,9 +268,8 @@ def _extrinsic(check: _Checker, table: Mapping[str, Any], key: str, where: str, 
     value = check.typed(table, key, str, where, None)
     if value is None:
         return Extrinsic()
-    keyword = value.strip() in ("auto", "none") or value.strip().startswith("tf:")
     try:
-        return Extrinsic.parse(value if keyword else base / value, key)
+        return Extrinsic.parse(value if is_keyword(value) else base / value, key)
     except RecordingError as err:
         raise BatchError(f"{key!r} at {where}: {err.one_line()}", path=check.path) from err
 

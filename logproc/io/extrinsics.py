@@ -46,6 +46,12 @@ _REQUIRED = ("translation_xyz", "quat_xyzw")
 _OPTIONAL = ("parent_frame", "child_frame")
 
 
+def is_keyword(value: str) -> bool:
+    """Whether an extrinsic spec names a mode (``auto``, ``none``, ``tf:FRAME``), not a file."""
+    text = value.strip()
+    return text in ("auto", "none") or text.startswith("tf:")
+
+
 @dataclass(frozen=True)
 class Extrinsic:
     """How to find a ``body_from_cam`` transform (see the module doc). ``body_from_cam`` is

@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 
 from logproc.errors import RecordingError
-from logproc.io.extrinsics import Extrinsic
+from logproc.io.extrinsics import Extrinsic, is_keyword
 from logproc.io.images import MAX_IMAGE_PIXELS
 from logproc.io.pose_files import parse_seconds
 from logproc.io.recording import ReadOptions, Recording
@@ -51,9 +51,8 @@ def extrinsic_files(args: argparse.Namespace) -> list[Path]:
     out = []
     for key in ("extrinsic", "imu_extrinsic"):
         value = getattr(args, key, None)
-        text = None if value is None else str(value).strip()
-        if text is not None and text not in ("auto", "none") and not text.startswith("tf:"):
-            out.append(Path(text))
+        if value is not None and not is_keyword(str(value)):
+            out.append(Path(str(value).strip()))
     return out
 
 

@@ -432,26 +432,15 @@ class Recording(RecordingTopics):
         if spec.mode == "file":
             assert spec.body_from_cam is not None
             return spec.body_from_cam.inverse()
+        if spec.mode == "tf":
+            return self._tf_extrinsic(str(spec.frame), "imu extrinsic", "pass --imu-extrinsic FILE (imu_from_cam)").inverse()
         cam = self.camera_frame_id()
-        imu_frame = spec.frame if spec.mode == "tf" else self.imu_frame_id()
+        imu_frame = self.imu_frame_id()
         if not cam or not imu_frame or imu_frame == cam:
-            if spec.mode == "tf" and not cam:
-                raise RecordingError(
-                    f"imu extrinsic tf:{spec.frame}: the images name no camera frame",
-                    path=self.path,
-                    hint="pass --imu-extrinsic FILE (imu_from_cam)",
-                )
             return Pose.identity()
         imu_from_cam = self.static_tf().lookup(imu_frame, cam)
         if imu_from_cam is not None:
             return imu_from_cam.inverse()
-        if spec.mode == "tf":
-            raise RecordingError(
-                f"imu extrinsic tf:{imu_frame}: no /tf_static transform {imu_frame} -> {cam} "
-                f"(frames: {self._static_frames()})",
-                path=self.path,
-                hint="pass --imu-extrinsic FILE (imu_from_cam)",
-            )
         self._note(
             f"IMU frame {imu_frame} is not the camera frame {cam} and no /tf_static transform "
             "links them: the IMU axes are taken as the camera's (pass --imu-extrinsic FILE "
@@ -471,8 +460,21 @@ class Recording(RecordingTopics):
                 continue
         return ""
 
-    def _static_frames(self) -> str:
-        return ", ".join(sorted(self.static_tf().frames())[:20]) or "none"
+    def _tf_extrinsic(self, frame: str, what: str, fix: str) -> Pose:
+        """``frame_from_cam`` through ``/tf_static`` for an extrinsic given as ``tf:FRAME``;
+        RecordingError (``what`` names the option, ``fix`` the way out) when the images name no
+        camera frame or no static transform links the two."""
+        cam = self.camera_frame_id()
+        if not cam:
+            raise RecordingError(f"{what} tf:{frame}: the images name no camera frame", path=self.path, hint=fix)
+        found = self.static_tf().lookup(frame, cam)
+        if found is None:
+            frames = ", ".join(sorted(self.static_tf().frames())[:20]) or "none"
+            raise RecordingError(
+                f"{what} tf:{frame}: no /tf_static transform {frame} -> {cam} (frames: {frames})",
+                path=self.path, hint=fix,
+            )
+        return found
 
     def camera_poses(self) -> Iterator[PoseSample]:
         """Map poses as ``world_from_cam`` of the camera's optical frame: the pose file
@@ -520,23 +522,9 @@ class Recording(RecordingTopics):
             return None
         if spec.mode == "file":
             return spec.body_from_cam
-        cam = self.camera_frame_id()
         if spec.mode == "tf":
-            if not cam:
-                raise RecordingError(
-                    f"extrinsic tf:{spec.frame}: the images name no camera frame",
-                    path=self.path,
-                    hint="pass --extrinsic FILE (body_from_cam)",
-                )
-            found = self.static_tf().lookup(str(spec.frame), cam)
-            if found is None:
-                raise RecordingError(
-                    f"extrinsic tf:{spec.frame}: no /tf_static transform {spec.frame} -> {cam} "
-                    f"(frames: {self._static_frames()})",
-                    path=self.path,
-                    hint="pass --extrinsic FILE (body_from_cam)",
-                )
-            return found
+            return self._tf_extrinsic(str(spec.frame), "extrinsic", "pass --extrinsic FILE (body_from_cam)")
+        cam = self.camera_frame_id()
         if from_file:
             return None  # a TUM file holds world_from_cam (its frame names are the reader's)
         fix = "pass --extrinsic FILE (body_from_cam, see the README), or --extrinsic none if they are the camera's"

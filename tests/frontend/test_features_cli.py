@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import h5py
 import numpy as np
 import pytest
-import torch
 from numpy.typing import NDArray
 
 from logproc.cli import main
@@ -18,14 +16,6 @@ from logproc.geometry import Camera
 from logproc.io import RecordingWriter
 
 H_STEP = np.array([[1.0, 0.02, 6.0], [-0.02, 1.0, 3.0], [0.0, 0.0, 1.0]])
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _few_threads() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def scene(width: int = 320, height: int = 240) -> NDArray[np.uint8]:
