@@ -61,6 +61,27 @@ def test_map_points_lie_on_the_simulated_terrain(simulated: object, localized: t
     assert np.mean(dz < 0.15) > 0.95
 
 
+def test_the_colmap_model_names_images_as_features_h5_and_images_dir(localized: tuple) -> None:
+    """hloc's convention: the model's image names are the features.h5 keys, and COLMAP's
+    GUI finds each one under MAP_DIR/images (``--image_path``)."""
+    import pycolmap
+
+    from logproc.frontend.feature_cache import FeatureCache
+    from logproc.mapping.store import open_map
+
+    _, _, map_dir = localized
+    model = pycolmap.Reconstruction(str(map_dir / "reconstruction"))
+    names = sorted(image.name for image in model.images.values())
+    assert names and all(n.endswith(".jpg") for n in names)
+    with FeatureCache(map_dir / "features.h5", None, mode="r") as cache:
+        assert sorted(cache.names()) == names
+        for image in model.images.values():  # the model's keypoints are the file's, COLMAP pixels
+            kp = cache.get(image.name).keypoints
+            assert np.allclose([p.xy for p in image.points2D], kp + 0.5, atol=1e-3)
+    assert all((map_dir / "images" / n).is_file() for n in names)
+    assert [f.image_name for f in open_map(map_dir).frames] == [f"{f.name}.jpg" for f in open_map(map_dir).frames]
+
+
 def test_mission_poses_within_tolerance(simulated: object, localized: tuple) -> None:
     _, loc, _ = localized
     gt = {s.stamp_ns: s.parent_from_child for s in simulated.mission_gt}  # type: ignore[attr-defined]

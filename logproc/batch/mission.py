@@ -17,6 +17,8 @@ import contextlib
 import dataclasses
 import itertools
 import json
+import socket
+import sys
 import time
 import traceback
 import warnings
@@ -110,6 +112,7 @@ class MissionOutcome:
     seconds: float = 0.0  # worker seconds of this run, summed over its tasks (0 when skipped)
     cpu_seconds: float = 0.0  # CPU seconds of those tasks (steadier than wall on a busy machine)
     chunks: int = 0  # 0: localized whole
+    nodes: list[str] = field(default_factory=list)  # where its tasks ran (see worker_node)
     error: str | None = None
     trace: str | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
@@ -130,15 +133,25 @@ class MissionOutcome:
         return MissionOutcome(**{k: v for k, v in doc.items() if k in names})
 
 
+def worker_node() -> str:
+    """The host a task runs on, and under Ray its node (two raylets on one host are two)."""
+    host = socket.gethostname()
+    ray = sys.modules.get("ray")  # imported only where a Ray worker runs the task
+    if ray is not None and ray.is_initialized():
+        return f"{host}/ray:{ray.get_runtime_context().get_node_id()[:8]}"
+    return host
+
+
 @dataclass(frozen=True)
 class Spent:
-    """Wall and CPU seconds of task work."""
+    """Wall and CPU seconds of task work, and the nodes it ran on."""
 
     seconds: float = 0.0
     cpu_seconds: float = 0.0
+    nodes: frozenset[str] = frozenset()
 
     def __add__(self, other: Spent) -> Spent:
-        return Spent(self.seconds + other.seconds, self.cpu_seconds + other.cpu_seconds)
+        return Spent(self.seconds + other.seconds, self.cpu_seconds + other.cpu_seconds, self.nodes | other.nodes)
 
 
 class Stopwatch:
@@ -148,14 +161,14 @@ class Stopwatch:
         self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
 
     def spent(self) -> Spent:
-        return Spent(time.perf_counter() - self.wall0, time.process_time() - self.cpu0)
+        return Spent(time.perf_counter() - self.wall0, time.process_time() - self.cpu0, frozenset([worker_node()]))
 
 
 def failed(name: str, failure: Failure, *, spent: Spent | None = None, chunks: int = 0) -> MissionOutcome:
     spent = spent or Spent()
     return MissionOutcome(
         name, "failed", seconds=spent.seconds, cpu_seconds=spent.cpu_seconds, chunks=chunks,
-        error=failure.message, trace=failure.trace,
+        nodes=sorted(spent.nodes), error=failure.message, trace=failure.trace,
     )
 
 
@@ -382,7 +395,8 @@ def complete(job: MissionJob, result: Localization, spent: Spent, *, chunks: int
         ]
     outcome = MissionOutcome(
         job.name, "done", frames=result.num_frames, counts=dict(result.counts), recall=recall,
-        seconds=spent.seconds, cpu_seconds=spent.cpu_seconds, chunks=chunks, timings_s=dict(result.timings_s),
+        seconds=spent.seconds, cpu_seconds=spent.cpu_seconds, chunks=chunks, nodes=sorted(spent.nodes),
+        timings_s=dict(result.timings_s),
     )
     write_marker(job, outcome)
     return outcome

@@ -135,7 +135,7 @@ def _checked(outcome: MissionOutcome, mission_dir: Path) -> MissionOutcome:
                 f"{mission_dir / OUTPUT_NAME}: written by a worker but not visible to the driver "
                 "(put the campaign's inputs and out_dir on storage shared by every node)"
             ),
-            spent=Spent(outcome.seconds, outcome.cpu_seconds), chunks=outcome.chunks,
+            spent=Spent(outcome.seconds, outcome.cpu_seconds, frozenset(outcome.nodes)), chunks=outcome.chunks,
         )
     if outcome.status == "failed" and outcome.trace:
         write_atomic(mission_dir / "traceback.txt", outcome.trace)

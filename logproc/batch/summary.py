@@ -54,6 +54,7 @@ def summary_doc(result: CampaignResult) -> dict[str, Any]:
             "localized": sum(o.localized for o in result.outcomes),
             "seconds": sum(o.seconds for o in result.outcomes),
             "cpu_seconds": sum(o.cpu_seconds for o in result.outcomes),
+            "nodes": sorted({n for o in result.outcomes for n in o.nodes}),
         },
         "wall_s": result.wall_s,
         "versions": versions(),
@@ -104,10 +105,11 @@ def summary_markdown(result: CampaignResult) -> str:
         lines.append("| " + " | ".join(row) + " |")
     total_frames = sum(o.frames for o in result.outcomes)
     total_loc = sum(o.localized for o in result.outcomes)
+    nodes = sorted({n for o in result.outcomes for n in o.nodes})
     lines += [
         "",
         f"Total: {total_loc}/{total_frames} frames localized; {sum(o.seconds for o in result.outcomes):.1f} "
-        "worker seconds. Each mission's output is `<mission>/localized.mcap` (+ `eval.md`, `eval.json` with "
+        f"worker seconds on {len(nodes)} node{'s' if len(nodes) != 1 else ''} ({', '.join(nodes) or '–'}). Each mission's output is `<mission>/localized.mcap` (+ `eval.md`, `eval.json` with "
         "ground truth); `s` / `cpu s`: this run's worker wall / CPU seconds (0 for a skipped mission).",
         "",
     ]

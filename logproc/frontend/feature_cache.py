@@ -164,6 +164,18 @@ class FeatureCache:
         group.attrs[_COMPLETE] = True
         self._file.flush()
 
+    def keep_only(self, names: Iterable[str]) -> int:
+        """Delete every entry not in ``names`` (a rebuilt map's file holds only its frames);
+        returns how many went."""
+        if self.readonly:
+            raise FeatureError("the feature cache is open read-only", path=self.path)
+        keep = set(names)
+        stale = [name for name in self._file if name not in keep]
+        for name in stale:
+            del self._file[name]
+        self._file.flush()
+        return len(stale)
+
     # -- lifetime ------------------------------------------------------------------------
     def close(self) -> None:
         if self._file.id.valid:

@@ -13,17 +13,16 @@ from logproc.files import write_atomic
 Image = NDArray[np.uint8]
 
 
-def save_image(directory: Path, name: str, image: Image) -> None:
-    """Keep ``image`` (H, W, 3) RGB as ``directory/name.jpg`` (quality 95; atomic)."""
+def save_image(path: Path, image: Image) -> None:
+    """Keep ``image`` (H, W, 3) RGB as the JPEG ``path`` (quality 95; atomic)."""
     import cv2
 
-    path = directory / f"{name}.jpg"
     if path.is_file():
         return
     ok, data = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
     if not ok:
         raise RecordingError("cannot encode a frame for the plane stage", path=path)
-    directory.mkdir(parents=True, exist_ok=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, data.tobytes())
 
 

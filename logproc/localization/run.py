@@ -156,7 +156,7 @@ def global_phase(
                 from logproc.localization.plane.phase import kept_images_dir
 
                 with timings.clock("plane"):
-                    save_image(kept_images_dir(cache.path), name, image)
+                    save_image(kept_images_dir(cache.path) / f"{name}.jpg", image)
             digest = frame.content_digest()
             later = recipe.features.rotate_on_failure
             _extract(loc, cache, name, image, digest, [0] if later else loc.variants, timings)

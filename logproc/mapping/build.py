@@ -265,7 +265,7 @@ def _extract(
     quiet: bool,
     timings: Timings,
 ) -> _Extracted:
-    """Enhance and extract every frame that has a pose (cached in ``features.h5`` by frame
+    """Enhance and extract every frame that has a pose (cached in ``features.h5`` by image
     name and image digest, so a rebuild from another recording does not reuse them)."""
     extractor = make_extractor(recipe.features)
     out = _Extracted([], [], [], 0)
@@ -284,26 +284,28 @@ def _extract(
                 out.skipped += 1
                 progress.advance(note="no pose")
                 continue
-            name = namer(frame.stamp_ns)
+            map_frame = MapFrame(
+                len(out.frames) + 1, namer(frame.stamp_ns), frame.stamp_ns, frame.log_time_ns, pose, frame.camera
+            )
+            key = map_frame.image_name
             image = frame.rgb()
             if enhancer is not None:
                 with timings.clock("enhance"):
                     image = enhancer.enhance(image)
             with timings.clock("features"):
                 digest = frame.content_digest()
-                if cache.holds(name, digest):
-                    feats = cache.get(name)
+                if cache.holds(key, digest):
+                    feats = cache.get(key)
                 else:
                     feats = extractor.extract(image)
-                    cache.put(name, feats, source=digest)
+                    cache.put(key, feats, source=digest)
             if recipe.map.keep_images:
-                save_image(map_dir / "images", name, image)
-            out.frames.append(
-                MapFrame(len(out.frames) + 1, name, frame.stamp_ns, frame.log_time_ns, pose, frame.camera)
-            )
+                save_image(map_dir / "images" / key, image)
+            out.frames.append(map_frame)
             out.features.append(feats)
             out.colors.append(sample_colors(image, feats.keypoints))
             progress.advance()
+        cache.keep_only(f.image_name for f in out.frames)
     return out
 
 

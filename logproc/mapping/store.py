@@ -4,8 +4,11 @@ the poses held fixed, retrieval descriptors; saved in a map directory.
 Map directory layout (read by localization and the viewer)::
 
     MAP_DIR/map.json         frames (name, stamps, image_id, world_from_cam), config, provenance
-    MAP_DIR/reconstruction/  COLMAP binary model (cameras.bin, images.bin, points3D.bin)
-    MAP_DIR/features.h5      local features, hloc layout, keyed by frame name
+    MAP_DIR/reconstruction/  COLMAP binary model (cameras.bin, images.bin, points3D.bin); its
+                             images are named ``<frame name>.jpg`` (``MapFrame.image_name``)
+    MAP_DIR/images/          the frames' (enhanced) images, ``<image_name>`` (``keep_images``):
+                             ``colmap gui --import_path reconstruction --image_path images``
+    MAP_DIR/features.h5      local features, hloc layout, keyed by image name as the model is
     MAP_DIR/points.npz       points_xyz (P, 3), points_rgb (P, 3), per-keypoint point index
     MAP_DIR/retrieval.npz    retrieval vocabulary + global descriptors of the map frames
     MAP_DIR/cache/           pair matches (reused on rebuild)
@@ -30,7 +33,7 @@ from logproc.geometry import Camera, FloatArray, Pose
 
 IntArray = NDArray[np.int64]
 
-MAP_FORMAT_VERSION = 1
+MAP_FORMAT_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,12 @@ class MapFrame:
     log_time_ns: int
     world_from_cam: Pose
     camera: Camera
+
+    @property
+    def image_name(self) -> str:
+        """The frame's name in the COLMAP model, in features.h5 and in ``images/`` (hloc's
+        convention: one name for all three, with the image file's extension)."""
+        return f"{self.name}.jpg"
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -230,7 +239,7 @@ def load_map(map_dir: Path, load_features: Callable[[Path, Sequence[str]], list[
             f"cannot read points.npz ({type(err).__name__}: {err})", path=map_dir / "points.npz",
             hint="rebuild the map with `logproc map REC -o DIR --overwrite`",
         ) from err
-    features = load_features(map_dir / "features.h5", [f.name for f in frames])
+    features = load_features(map_dir / "features.h5", [f.image_name for f in frames])
     point_index = [flat[offsets[i] : offsets[i + 1]] for i in range(len(frames))]
     for f, feats, idx in zip(frames, features, point_index, strict=True):
         if len(feats) != len(idx):

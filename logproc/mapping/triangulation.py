@@ -240,7 +240,7 @@ def to_reconstruction(
             rec.add_camera_with_trivial_rig(frame.camera.to_pycolmap(camera_ids[frame.camera]))
     for frame, feats in zip(frames, features, strict=True):
         image = pycolmap.Image(
-            name=frame.name,
+            name=frame.image_name,
             keypoints=colmap_from_opencv_pixels(feats.keypoints.astype(np.float64)),
             camera_id=camera_ids[frame.camera],
             image_id=frame.image_id,

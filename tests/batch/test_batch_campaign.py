@@ -199,7 +199,8 @@ def test_summary_table_rows_and_mixed_thresholds(tmp_path: Path) -> None:
     from logproc.batch.summary import CampaignResult, summary_doc, summary_markdown
 
     counts = {"anchor": 5, "temporal": 2, "refined": 1, "failed": 2}
-    a = MissionOutcome("a", "done", 10, counts, [{"translation_m": 0.1, "rotation_deg": 5.0, "recall": 0.75}], 3.25, 3.0, 2)
+    a = MissionOutcome("a", "done", 10, counts, [{"translation_m": 0.1, "rotation_deg": 5.0, "recall": 0.75}], 3.25, 3.0, 2,
+                       nodes=["h1/ray:aa", "h2/ray:bb"])
     b = MissionOutcome("b", "skipped", 10, counts, [{"translation_m": 0.2, "rotation_deg": 2.0, "recall": 0.5}])
     c = MissionOutcome("c", "failed", error="x.mcap: bad | worse\nline", trace="Traceback ...")
     result = CampaignResult("camp", tmp_path / "c.toml", tmp_path, "ray", tmp_path / "map", True, [a, b, c], 9.5)
@@ -209,7 +210,8 @@ def test_summary_table_rows_and_mixed_thresholds(tmp_path: Path) -> None:
     assert "| b | skipped | 10 | 8 |" in text and "50.0 (0.2 m 2°)" in text
     assert "| c | failed | – | – | – | – | – | – | – | – | 0.0 | 0.0 | x.mcap: bad \\| worse line |" in text
     doc = summary_doc(result)
-    assert doc["totals"] == {"missions": 3, "done": 1, "skipped": 1, "failed": 1, "frames": 20, "localized": 16, "seconds": 3.25, "cpu_seconds": 3.0}
+    assert doc["totals"] == {"missions": 3, "done": 1, "skipped": 1, "failed": 1, "frames": 20, "localized": 16, "seconds": 3.25, "cpu_seconds": 3.0, "nodes": ["h1/ray:aa", "h2/ray:bb"]}
+    assert "worker seconds on 2 nodes (h1/ray:aa, h2/ray:bb)" in text
     assert [m["output"] for m in doc["missions"]] == ["a/localized.mcap", "b/localized.mcap", None]
     assert "trace" not in doc["missions"][2] and doc["missions"][2]["error"].startswith("x.mcap")
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ def test_campaign_reports_every_mission_and_failures_do_not_stop_others(local_ru
         assert set(m["counts"]) == {s.value for s in LocalizationStatus}
         assert m["localized"] == 8 - m["counts"]["failed"]
         assert m["error"] is None and m["seconds"] > 0
+        assert m["nodes"] == [socket.gethostname()]  # the local executor runs in this process
         assert (out / name / "localized.mcap").is_file()
         assert (out / name / "done.json").is_file()
     # ground truth from a TUM file (m0) and from a recording (m1): recall figures
@@ -45,6 +47,7 @@ def test_campaign_reports_every_mission_and_failures_do_not_stop_others(local_ru
     doc = json.loads((out / "summary.json").read_text())
     assert doc["map"] == {"directory": str(out / "map"), "reused": False}
     assert doc["totals"]["done"] == 3 and doc["totals"]["failed"] == 2 and doc["totals"]["frames"] == 24
+    assert doc["totals"]["nodes"] == [socket.gethostname()]
     table = (out / "summary.md").read_text()
     assert table in local_run["stdout"]
     rows = [line for line in table.splitlines() if line.startswith("| ")][1:]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +52,8 @@ def test_ray_campaign_equals_local_and_ships_the_map_once(
     for o in result.outcomes[:3]:
         assert assert_same_results(campaign.out_dir / o.name / "localized.mcap", local_run["out"] / o.name / "localized.mcap") == 8
         assert o.counts == local[o.name]["counts"] and o.recall == local[o.name]["recall"]
+        # a Ray worker names its node (one raylet here): where the work ran is in the summary
+        assert len(o.nodes) == 1 and o.nodes[0].startswith(f"{socket.gethostname()}/ray:")
     assert summary_of(campaign.out_dir)["m0"]["status"] == "done"
 
 

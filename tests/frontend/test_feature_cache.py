@@ -78,6 +78,19 @@ def test_hloc_layout_and_round_trip(tmp_path: Path) -> None:
             cache.put("x", want)
 
 
+def test_keep_only_drops_the_entries_of_frames_gone(tmp_path: Path) -> None:
+    frames = make_frames(4)
+    path = tmp_path / "feats.h5"
+    with extract_features(frames, CountingExtractor(), path, quiet=True) as cache:
+        keep = [str(frames[0].stamp_ns), str(frames[2].stamp_ns)]
+        assert cache.keep_only([*keep, "never-there"]) == 2
+        assert cache.names() == keep
+    with h5py.File(path, "r") as f:
+        assert sorted(f) == sorted(keep)
+    with FeatureCache(path, None, mode="r") as cache, pytest.raises(FeatureError, match="read-only"):
+        cache.keep_only([])
+
+
 def test_killed_run_resumes_and_skips_finished_frames(tmp_path: Path) -> None:
     frames = make_frames(5)
     path = tmp_path / "feats.h5"

@@ -89,7 +89,7 @@ def plane_phase(
         ground,
         [f.world_from_cam.inverse() for f in the_map.frames],
         [f.camera for f in the_map.frames],
-        LruLoader[int, NDArray[np.uint8]](lambda j: load_image(images_dir / f"{the_map.frames[j].name}.jpg"), 16),
+        LruLoader[int, NDArray[np.uint8]](lambda j: load_image(images_dir / the_map.frames[j].image_name), 16),
         loc.extractor,
         loc.matcher,
         config,
