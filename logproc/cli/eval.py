@@ -16,6 +16,7 @@ EXAMPLES = """\
   logproc eval out.mcap --gt query_gt.tum --json report.json --markdown report.md --plots plots/
   logproc eval est.tum --gt map.mcap --gt-topic /gt/camera_pose --thresholds 0.1,5 0.5,15
   logproc eval out.mcap --gt gt.tum --t-offset 0.02 --json   # the report as JSON on stdout
+  logproc eval out.mcap --gt euroc.mcap --gt-topic /gt/body_pose --extrinsic tf:imu0
 """
 
 
@@ -36,6 +37,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="ground truth: a TUM file or a recording with a pose topic")
     parser.add_argument("--gt-topic", default=None,
                         help="pose topic of a GT recording (default: the reader's choice)")
+    parser.add_argument("--extrinsic", metavar="auto|none|tf:FRAME|FILE",
+                        help="the GT poses' body_from_cam, as for `logproc map` (default auto: a GT "
+                        "recording's /tf_static from the poses' frame to the camera's; a TUM file "
+                        "takes only FILE)")
     parser.add_argument("--est-topic", default="/logproc/camera_pose",
                         help="pose topic of an EST recording (default: %(default)s)")
     parser.add_argument("--thresholds", nargs="+", type=_threshold, metavar="T,R",
@@ -67,9 +72,11 @@ def run(args: argparse.Namespace) -> int:
     )
     from logproc.eval.report import result_to_dict, to_markdown, write_markdown
     from logproc.eval.sources import load_estimate, load_ground_truth
+    from logproc.io.extrinsics import Extrinsic
 
+    extrinsic = Extrinsic.parse(args.extrinsic, "--extrinsic")
     check_outputs(
-        [args.est, args.gt], files=[args.json, args.markdown], folders=[args.plots], error=EvalError
+        [args.est, args.gt, *([extrinsic.path] if extrinsic.path else [])], files=[args.json, args.markdown], folders=[args.plots], error=EvalError
     )
     if args.t_max_diff < 0:
         raise EvalError(f"--t-max-diff must be >= 0, got {args.t_max_diff}")
@@ -88,7 +95,9 @@ def run(args: argparse.Namespace) -> int:
         align=args.align,
         rpe_delta=args.rpe_delta,
     )
-    gt = load_ground_truth(args.gt, topic=args.gt_topic)
+    gt = load_ground_truth(args.gt, topic=args.gt_topic, extrinsic=extrinsic)
+    for line in gt.warnings:
+        print(f"logproc eval: warning: {args.gt}: {line}", file=sys.stderr)
     est = load_estimate(args.est, topic=args.est_topic)
     meta: dict[str, object] = {
         "label": args.est.name,

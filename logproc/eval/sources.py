@@ -9,10 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from logproc.errors import EvalError, LogprocError, RecordingError
 from logproc.eval.trajectory import Trajectory
 from logproc.records import LocalizationResult, PoseSample
+
+if TYPE_CHECKING:
+    from logproc.io.extrinsics import Extrinsic
 
 #: The output contract's topics.
 CAMERA_POSE_TOPIC = "/logproc/camera_pose"
@@ -31,6 +35,7 @@ class Source:
     trajectory: Trajectory
     results: list[LocalizationResult] | None
     topic: str | None
+    warnings: tuple[str, ...] = ()  # what the reader said of the poses (e.g. a body's, not the camera's)
 
     def describe(self) -> dict[str, object]:
         return {
@@ -62,16 +67,37 @@ def load_estimate(path: Path, *, topic: str = CAMERA_POSE_TOPIC) -> Source:
     return Source(path, "recording", Trajectory.from_pose_samples(samples), results, topic)
 
 
-def load_ground_truth(path: Path, *, topic: str | None = None) -> Source:
-    """Ground truth: a TUM file, or a pose topic of a recording (``topic``; None: the reader's pick)."""
+def load_ground_truth(path: Path, *, topic: str | None = None, extrinsic: Extrinsic | None = None) -> Source:
+    """Ground truth: a TUM file, or a pose topic of a recording (``topic``; None: the reader's
+    pick), as the camera's ``world_from_cam``: a recording's poses of another frame go through
+    ``extrinsic`` as map poses do (auto: its ``/tf_static``); a TUM file's only through an
+    extrinsic file."""
+    from logproc.io.extrinsics import Extrinsic
+
     path = _existing(Path(path), "ground truth")
+    extrinsic = extrinsic or Extrinsic()
+    warnings: tuple[str, ...] = ()
     tum = is_pose_file(path)
-    samples = read_tum(path) if tum else read_recording_poses(path, topic)
+    if tum:
+        if extrinsic.mode == "tf":
+            raise EvalError(
+                "--extrinsic tf:FRAME needs a recording's /tf_static, and the ground truth is a pose file",
+                path=path, hint="pass --extrinsic FILE (body_from_cam)",
+            )
+        samples = read_tum(path)
+        if extrinsic.body_from_cam is not None:
+            body_from_cam = extrinsic.body_from_cam
+            samples = [
+                PoseSample(s.stamp_ns, s.log_time_ns, s.frame_id, s.child_frame_id, s.parent_from_child @ body_from_cam)
+                for s in samples
+            ]
+    else:
+        samples, warnings = read_recording_camera_poses(path, topic, extrinsic)
     if not samples:
         raise EvalError("the ground truth has no poses", path=path, hint="check the GT file or --gt-topic")
     if tum:
         return Source(path, "tum", Trajectory.from_pose_samples(samples), None, None)
-    return Source(path, "recording", Trajectory.from_pose_samples(samples), None, topic)
+    return Source(path, "recording", Trajectory.from_pose_samples(samples), None, topic, warnings)
 
 
 def _existing(path: Path, what: str) -> Path:
@@ -104,6 +130,21 @@ def read_recording_poses(path: Path, topic: str | None) -> list[PoseSample]:
     try:
         with open_recording(path, pose_topic=topic) as rec:
             return list(rec.poses())
+    except RecordingError:
+        raise
+    except LogprocError as err:
+        raise RecordingError(err.message, path=path, hint=err.hint) from err
+
+
+def read_recording_camera_poses(
+    path: Path, topic: str | None, extrinsic: Extrinsic
+) -> tuple[list[PoseSample], tuple[str, ...]]:
+    """The camera's poses from ``topic`` (through ``extrinsic``) and the reader's warnings."""
+    from logproc.io import open_recording
+
+    try:
+        with open_recording(path, pose_topic=topic, extrinsic=extrinsic) as rec:
+            return list(rec.camera_poses()), tuple(rec.report().warnings())
     except RecordingError:
         raise
     except LogprocError as err:

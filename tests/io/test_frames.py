@@ -381,3 +381,49 @@ def test_map_poses_go_through_the_extrinsic(tmp_path: Path, capsys: pytest.Captu
                    "(a YAML file with translation_xyz: [x, y, z] (metres) and quat_xyzw: [x, y, z, w] "
                    "(body_from_cam; optional parent_frame, child_frame))"]
     assert not (tmp_path / "map").exists()
+
+
+# -- eval: ground truth of a body ------------------------------------------------------------
+def test_eval_takes_a_body_ground_truth_through_the_extrinsic(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """GT as world_from_body with /tf_static imu0 -> cam0; the estimate is the camera's."""
+    import json
+
+    camera_tum = tmp_path / "est.tum"
+    write_tum(camera_tum, [PoseSample(T0 + i * DT, T0 + i * DT, "world", "cam0", pose(i) @ BODY_FROM_CAM) for i in range(4)])
+    body_gt = _write(tmp_path / "euroc.mcap", static=_static("imu0", "cam0"))
+
+    def scored(*extra: str) -> dict[str, object]:
+        out = tmp_path / "report.json"
+        assert main(["eval", str(camera_tum), "--gt", str(body_gt), "--json", str(out), "-q", *extra]) == 0
+        report: dict[str, object] = json.loads(out.read_text())
+        return report
+
+    through = scored("--extrinsic", "tf:imu0")
+    assert through["ape"]["translation_part_m"]["max"] < 1e-6  # type: ignore[index]
+    assert "warning" not in capsys.readouterr().err
+    as_is = scored("--extrinsic", "none")
+    assert as_is["ape"]["translation_part_m"]["max"] > 0.01  # type: ignore[index]
+    scored()  # auto: a PoseStamped names no frame; the reader says how to fix it
+    err = capsys.readouterr().err
+    assert "logproc eval: warning:" in err and "--extrinsic tf:imu0" in err
+    # a TUM ground truth of the body: only a file gives its extrinsic
+    body_tum = tmp_path / "gt.tum"
+    write_tum(body_tum, [PoseSample(T0 + i * DT, T0 + i * DT, "world", "imu0", pose(i)) for i in range(4)])
+    efile = tmp_path / "body_from_cam.yaml"
+    write_extrinsic(efile, BODY_FROM_CAM)
+    out = tmp_path / "tum.json"
+    assert main(["eval", str(camera_tum), "--gt", str(body_tum), "--extrinsic", str(efile), "--json", str(out), "-q"]) == 0
+    assert json.loads(out.read_text())["ape"]["translation_part_m"]["max"] < 1e-6
+    assert main(["eval", str(camera_tum), "--gt", str(body_tum), "--extrinsic", "tf:imu0", "-q"]) == 1
+    assert "needs a recording's /tf_static" in capsys.readouterr().err
+
+
+def test_export_writes_the_camera_poses_through_the_extrinsic(tmp_path: Path) -> None:
+    from logproc.io.pose_files import read_tum
+
+    rec = _write(tmp_path / "euroc.mcap", static=_static("imu0", "cam0"))
+    assert main(["export", str(rec), "--topic", "/gt/body_pose", "-o", str(tmp_path / "body.tum"), "-q"]) == 0
+    assert main(["export", str(rec), "--topic", "/gt/body_pose", "--extrinsic", "tf:imu0", "-o", str(tmp_path / "cam.tum"), "-q"]) == 0
+    body, cam = read_tum(tmp_path / "body.tum"), read_tum(tmp_path / "cam.tum")
+    assert all(_same(s.parent_from_child, pose(i)) for i, s in enumerate(body))  # as they are
+    assert all(_same(s.parent_from_child, pose(i) @ BODY_FROM_CAM) for i, s in enumerate(cam))
