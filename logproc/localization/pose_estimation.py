@@ -116,17 +116,23 @@ def estimate_pose(
     )
 
 
+#: The Gauss-Newton covariance takes the map points as exact; their errors make the true
+#: spread larger. This factor on the covariance was chosen on the clear bench cases so that
+#: 95 % of their errors fall inside the 95 % ellipsoid (benchmarks/pose_covariance.py).
+COVARIANCE_CALIBRATION = 2.2
+
+
 def pose_covariance(
-    camera: Camera, cam_from_world: Pose, points_xy: FloatArray, points_xyz: FloatArray, step: float = 1e-6
+    camera: Camera, cam_from_world: Pose, points_xy: FloatArray, points_xyz: FloatArray, step: float = 1e-6,
+    calibration: float = COVARIANCE_CALIBRATION,
 ) -> FloatArray | None:
     """Covariance (6, 6) of ``world_from_cam`` from the inlier links it rests on: ``points_xy``
     (K, 2) pixels, ``points_xyz`` (K, 3) world points. Order and convention of ROS
     ``PoseWithCovariance``: the camera centre x, y, z in the world frame (m), then small
     rotations about the world's x, y, z axes (rad). First order, Gauss-Newton:
-    ``sigma^2 (J^T J)^-1`` with the links' own residual variance ``sigma^2``; map points are
-    taken as exact, so it is a lower bound (benchmarks/pose_covariance.py measures how often
-    the true error falls inside its 95 % ellipsoid). None with fewer than 7 links or a
-    singular problem."""
+    ``calibration * sigma^2 (J^T J)^-1`` with the links' own residual variance ``sigma^2``
+    (``calibration`` 1: the map points taken as exact, a lower bound). None with fewer than 7
+    links or a singular problem."""
     if len(points_xy) < 7:
         return None
     observed = camera.undistort_points(np.asarray(points_xy, dtype=np.float64))
@@ -146,7 +152,7 @@ def pose_covariance(
         jac[:, k] = (residuals(d) - residuals(-d)) / (2 * step)
     sigma2 = float(base @ base) / (len(base) - 6)
     try:
-        cov = sigma2 * np.linalg.inv(jac.T @ jac)
+        cov = calibration * sigma2 * np.linalg.inv(jac.T @ jac)
     except np.linalg.LinAlgError:
         return None
     cov = 0.5 * (cov + cov.T)

@@ -8,7 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from logproc.geometry import Camera, Pose, exp_so3, log_so3
-from logproc.localization.pose_estimation import Correspondences, estimate_pose, pose_covariance
+from logproc.localization.pose_estimation import (
+    COVARIANCE_CALIBRATION,
+    Correspondences,
+    estimate_pose,
+    pose_covariance,
+)
 
 CAMERA = Camera(640, 480, 500.0, 500.0, 319.5, 239.5)
 
@@ -25,8 +30,11 @@ def test_95_percent_of_errors_fall_inside_the_95_percent_ellipsoid() -> None:
         corr = Correspondences(np.arange(len(xyz)), noisy, xyz, np.arange(len(xyz)))
         est = estimate_pose(corr, CAMERA, max_error_px=6.0, seed=1)
         assert est is not None
-        cov = pose_covariance(CAMERA, est.cam_from_world, noisy, xyz)
+        # exact map points: the Gauss-Newton covariance alone (no calibration for map errors)
+        cov = pose_covariance(CAMERA, est.cam_from_world, noisy, xyz, calibration=1.0)
         assert cov is not None and cov.shape == (6, 6)
+        calibrated = pose_covariance(CAMERA, est.cam_from_world, noisy, xyz)
+        assert calibrated is not None and np.allclose(calibrated, COVARIANCE_CALIBRATION * cov)
         got = est.world_from_cam
         err = np.concatenate([got.translation - world_from_cam.translation,
                               log_so3(got.rotation @ world_from_cam.rotation.T)])
