@@ -27,11 +27,16 @@ class GlobalMatchConfig:
     #: frame is globally matched until one localizes (0: every frame is)
     lost_after: int = 0
     lost_stride: int = 4
+    #: the map frames that gave the most inliers to the frame before (when it localized) are
+    #: matched first, this many of them, then the retrieved ones: missions are sequences, so
+    #: the early stop comes sooner (0: retrieval's order only; a chunk of a chunked batch
+    #: mission starts without one)
+    prior_frames: int = 0
 
     def __post_init__(self) -> None:
         check_ranges(
             self, positive=("min_inliers", "ransac_max_error_px", "lost_stride"),
-            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after"),
+            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames"),
             fraction=("min_inlier_ratio",),
         )
 

@@ -174,6 +174,7 @@ def global_match(
     config: GlobalMatchConfig,
     *,
     seed: int = 0,
+    prior: Sequence[int] = (),
 ) -> FrameState:
     """Localize one frame against the map.
 
@@ -184,11 +185,13 @@ def global_match(
     ``config.early_stop_inliers`` inliers (0: never), and a variant is given up once its links
     per matched frame fall below ``config.min_links_per_frame``. A frame that does not reach the
     threshold is FAILED (its best inlier count is kept for diagnostics, its pose is not).
+    ``prior``: map frames matched before the retrieved ones (each once), e.g. those that
+    supported the frame before.
     """
     order = sorted(variant_scores, key=lambda v: -float(np.max(variant_scores[v][1], initial=-np.inf)))
     best: FrameState | None = None
     for variant in order:
-        retrieved = [int(j) for j in variant_scores[variant][0]]
+        retrieved = list(dict.fromkeys([*prior, *(int(j) for j in variant_scores[variant][0])]))
         query = source.features(frame.index, variant)
         batch = config.match_batch if config.match_batch > 0 else max(1, len(retrieved))
         parts: list[Correspondences] = []

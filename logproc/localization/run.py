@@ -164,11 +164,12 @@ def global_phase(
             if state is None and lost.skip():
                 state = FrameState(stage="lost")
             if state is None:
-                state = _global(loc, query, source, [0] if later else loc.variants, timings)
+                prior = _prior_frames(states, recipe.global_match.prior_frames)
+                state = _global(loc, query, source, [0] if later else loc.variants, timings, prior)
                 if later and not state.localized and len(loc.variants) > 1:
                     turned = [v for v in loc.variants if v != 0]
                     _extract(loc, cache, name, image, digest, turned, timings)
-                    again = _global(loc, query, source, turned, timings)
+                    again = _global(loc, query, source, turned, timings, prior)
                     counts["turned"] += 1
                     if again.localized or again.best_failed_inliers > state.best_failed_inliers:
                         state = again
@@ -200,10 +201,21 @@ def _extract(
                 cache.put(variant_name(name, v), f, source=digest)
 
 
+def _prior_frames(states: Sequence[FrameState], count: int) -> list[int]:
+    """The ``count`` map frames that gave the previous frame the most inliers (none when it
+    did not localize)."""
+    if count <= 0 or not states or not states[-1].localized:
+        return []
+    ranked = sorted(states[-1].map_support.items(), key=lambda kv: (-kv[1], kv[0]))
+    return [j for j, _ in ranked[:count]]
+
+
 def _global(
-    loc: Localizer, query: QueryFrame, source: WindowedFeatures, variants: Sequence[int], timings: Timings
+    loc: Localizer, query: QueryFrame, source: WindowedFeatures, variants: Sequence[int], timings: Timings,
+    prior: Sequence[int] = (),
 ) -> FrameState:
-    """Retrieval and global matching of the frame's rotation ``variants``."""
+    """Retrieval and global matching of the frame's rotation ``variants`` (``prior`` map
+    frames first)."""
     from logproc.localization.global_match import global_match
 
     recipe = loc.recipe
@@ -213,7 +225,9 @@ def _global(
             idx, sim = loc.index.query([source.features(query.index, v)], recipe.retrieval.top_k)
             scores[v] = (idx[0], sim[0])
     with timings.clock("global_match"):
-        return global_match(query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed)
+        return global_match(
+            query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed, prior=prior
+        )
 
 
 def _tracked(

@@ -159,6 +159,27 @@ def test_global_matching_gives_up_on_frames_with_too_few_links(global_phase: tup
     assert counting.pairs == 2  # the first batch only
 
 
+def test_prior_map_frames_are_matched_first_and_stop_early(global_phase: tuple) -> None:
+    from logproc.localization.global_match import global_match
+    from logproc.localization.run import _prior_frames
+
+    loc, phase, source, _ = global_phase
+    i = next(i for i in range(1, len(phase.states)) if phase.states[i - 1].localized and phase.states[i].localized)
+    before = phase.states[i - 1]
+    prior = _prior_frames(phase.states[:i], 2)
+    assert prior == sorted(before.map_support, key=lambda j: (-before.map_support[j], j))[:2]
+    assert _prior_frames(phase.states[:i], 0) == [] and _prior_frames([FrameState()], 2) == []
+    # retrieval ranks the prior frames last: with them first, one pair is enough
+    others = [j for j in range(len(loc.the_map.frames)) if j not in prior]
+    retrieved = np.asarray(others[:4] + prior)
+    scores = {0: (retrieved, np.ones(len(retrieved), np.float32))}
+    config = dataclasses.replace(loc.recipe.global_match, match_batch=1, early_stop_inliers=30, min_links_per_frame=0.0)
+    counting = _Counting(loc.matcher)
+    state = global_match(phase.frames[i], source, scores, loc.the_map, counting, config, prior=prior)  # type: ignore[arg-type]
+    assert state.localized and counting.pairs == 1
+    assert max(state.map_support, key=lambda j: state.map_support[j]) == prior[0]
+
+
 def test_mission_points_only_where_lent_and_matched_once(global_phase: tuple) -> None:
     """Refinement triangulates only around the frames that lend links, and a second round
     reuses the first round's matches."""
