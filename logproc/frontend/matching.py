@@ -65,6 +65,11 @@ class Matches:
     def empty() -> Matches:
         return Matches(np.zeros((0, 2), np.int64), np.zeros(0, np.float32))
 
+    def reindexed(self, b_index: NDArray[np.int64]) -> Matches:
+        """These matches of ``a`` with a subset of ``b``, as indices into the whole of ``b``
+        (``b_index`` (K,): the subset's indices in ``b``)."""
+        return Matches(np.column_stack([self.indices[:, 0], b_index[self.indices[:, 1]]]), self.scores)
+
 
 def matched_keypoints(a: Features, b: Features, matches: Matches) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """The matched pixels: (M, 2) in ``a`` and (M, 2) in ``b``."""

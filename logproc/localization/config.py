@@ -32,8 +32,12 @@ class GlobalMatchConfig:
     #: the early stop comes sooner (0: retrieval's order only; a chunk of a chunked batch
     #: mission starts without one)
     prior_frames: int = 0
+    #: which keypoints of a map frame the query is matched with: ``all``, or ``triangulated``
+    #: (those with a 3-D point: the only ones a link can use, 16-41 % of them on the bench)
+    map_keypoints: Literal["all", "triangulated"] = "all"
 
     def __post_init__(self) -> None:
+        check_choices(self)
         check_ranges(
             self, positive=("min_inliers", "ransac_max_error_px", "lost_stride"),
             non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames"),

@@ -85,11 +85,20 @@ def match_map_frames(
     the_map: Map,
     map_indices: Sequence[int],
     matcher: Matcher,
+    *,
+    triangulated_only: bool = False,
 ) -> tuple[Correspondences, NDArray[np.int64]]:
-    """Match the query with map frames; links and, per link, the map frame it came through."""
+    """Match the query with map frames; links and, per link, the map frame it came through.
+    ``triangulated_only``: the map frames' keypoints without a 3-D point are left out of the
+    matching (a fraction of the matcher's work; their matches could not become links)."""
     if not map_indices:
         return Correspondences.empty(), np.zeros(0, np.int64)
-    all_matches = matcher.match_many(query, [the_map.features[j] for j in map_indices])
+    if triangulated_only:
+        subsets = [the_map.triangulated(j) for j in map_indices]
+        all_matches = matcher.match_many(query, [f for f, _ in subsets])
+        all_matches = [m.reindexed(index) for m, (_, index) in zip(all_matches, subsets, strict=True)]
+    else:
+        all_matches = matcher.match_many(query, [the_map.features[j] for j in map_indices])
     parts, sources = [], []
     for j, matches in zip(map_indices, all_matches, strict=True):
         c = map_correspondences(query, the_map, j, matches)
@@ -197,7 +206,10 @@ def global_match(
         parts: list[Correspondences] = []
         sources: list[NDArray[np.int64]] = []
         for start in range(0, len(retrieved), batch):
-            c, s = match_map_frames(query, the_map, retrieved[start : start + batch], matcher)
+            c, s = match_map_frames(
+                query, the_map, retrieved[start : start + batch], matcher,
+                triangulated_only=config.map_keypoints == "triangulated",
+            )
             parts.append(c)
             sources.append(s)
             corr, src = merged_links(parts, sources)

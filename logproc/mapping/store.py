@@ -117,6 +117,15 @@ class Map:
     points_xyz: FloatArray
     points_rgb: NDArray[np.uint8]
     info: dict[str, Any] = field(default_factory=dict)
+    _triangulated: dict[int, tuple[Features, IntArray]] = field(default_factory=dict, repr=False, compare=False)
+
+    def triangulated(self, i: int) -> tuple[Features, IntArray]:
+        """Frame i's keypoints that have a 3-D point (the only ones a 2D-3D link can use) and
+        their indices among the frame's keypoints (K_i,); computed once per frame."""
+        if i not in self._triangulated:
+            index = np.flatnonzero(self.point_index[i] >= 0).astype(np.int64)
+            self._triangulated[i] = (self.features[i].subset(index), index)
+        return self._triangulated[i]
 
     @property
     def config(self) -> dict[str, Any]:

@@ -167,3 +167,11 @@ def test_nn_mutual_is_the_same_for_unit_and_scaled_descriptors(xfeat_pair: tuple
             assert len(u) > 0
             np.testing.assert_array_equal(u.indices, g.indices)
             np.testing.assert_allclose(9.0 * u.scores, g.scores, rtol=1e-4)
+
+
+def test_matches_with_a_subset_reindexed_into_the_whole() -> None:
+    m = Matches(np.array([[0, 1], [3, 0], [5, 2]]), np.array([0.9, 0.5, 0.7], np.float32))
+    whole = m.reindexed(np.array([4, 10, 11]))
+    assert whole.indices.tolist() == [[0, 10], [3, 4], [5, 11]]
+    assert np.array_equal(whole.scores, m.scores)
+    assert len(Matches.empty().reindexed(np.zeros(0, np.int64))) == 0

@@ -180,6 +180,24 @@ def test_prior_map_frames_are_matched_first_and_stop_early(global_phase: tuple) 
     assert max(state.map_support, key=lambda j: state.map_support[j]) == prior[0]
 
 
+def test_matching_only_the_triangulated_map_keypoints_keeps_the_links(global_phase: tuple) -> None:
+    from logproc.localization.global_match import match_map_frames
+
+    loc, phase, source, _ = global_phase
+    q, state = next((q, s) for q, s in zip(phase.frames, phase.states, strict=True) if s.localized)
+    j = max(state.map_support, key=lambda k: state.map_support[k])
+    subset, index = loc.the_map.triangulated(j)
+    assert len(subset) == int(np.sum(loc.the_map.point_index[j] >= 0)) < len(loc.the_map.features[j])
+    assert np.array_equal(subset.keypoints, loc.the_map.features[j].keypoints[index])
+    query = source.features(q.index, 0)
+    full, _ = match_map_frames(query, loc.the_map, [j], loc.matcher)
+    tri, src = match_map_frames(query, loc.the_map, [j], loc.matcher, triangulated_only=True)
+    assert len(tri) >= 0.7 * len(full) and set(src.tolist()) == {j}
+    # each link's point is the one the map frame's matched keypoint sees
+    assert np.array_equal(tri.points_xyz, loc.the_map.points_xyz[tri.point_ids])
+    assert set(tri.point_ids.tolist()) <= set(loc.the_map.point_index[j][index].tolist())
+
+
 def test_mission_points_only_where_lent_and_matched_once(global_phase: tuple) -> None:
     """Refinement triangulates only around the frames that lend links, and a second round
     reuses the first round's matches."""
