@@ -33,7 +33,7 @@ class GlobalMatchConfig:
     #: mission starts without one)
     prior_frames: int = 0
     #: which keypoints of a map frame the query is matched with: ``all``, or ``triangulated``
-    #: (those with a 3-D point: the only ones a link can use, 16-41 % of them on the bench)
+    #: (those with a 3-D point: the only ones a 2D-3D link can use)
     map_keypoints: Literal["all", "triangulated"] = "all"
 
     def __post_init__(self) -> None:

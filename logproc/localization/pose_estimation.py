@@ -117,8 +117,7 @@ def estimate_pose(
 
 
 #: The Gauss-Newton covariance takes the map points as exact; their errors make the true
-#: spread larger. This factor on the covariance was chosen on the clear bench cases so that
-#: 95 % of their errors fall inside the 95 % ellipsoid (benchmarks/pose_covariance.py).
+#: spread larger, by this factor (how it was chosen: benchmarks/RESULTS.md).
 COVARIANCE_CALIBRATION = 2.2
 
 

@@ -8,7 +8,7 @@ Map directory layout (read by localization and the viewer)::
                              images are named ``<frame name>.jpg`` (``MapFrame.image_name``)
     MAP_DIR/images/          the frames' (enhanced) images, ``<image_name>`` (``keep_images``):
                              ``colmap gui --import_path reconstruction --image_path images``
-    MAP_DIR/features.h5      local features, hloc layout, keyed by image name as the model is
+    MAP_DIR/features.h5      local features, hloc layout, keyed by the model's image names
     MAP_DIR/points.npz       points_xyz (P, 3), points_rgb (P, 3), per-keypoint point index
     MAP_DIR/retrieval.npz    retrieval vocabulary + global descriptors of the map frames
     MAP_DIR/cache/           pair matches (reused on rebuild)
