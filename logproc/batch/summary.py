@@ -34,6 +34,11 @@ class CampaignResult:
     def failed(self) -> list[MissionOutcome]:
         return [o for o in self.outcomes if o.status == "failed"]
 
+    @property
+    def nodes(self) -> list[str]:
+        """Every node a mission's tasks ran on."""
+        return sorted({n for o in self.outcomes for n in o.nodes})
+
 
 def summary_doc(result: CampaignResult) -> dict[str, Any]:
     missions = []
@@ -54,7 +59,7 @@ def summary_doc(result: CampaignResult) -> dict[str, Any]:
             "localized": sum(o.localized for o in result.outcomes),
             "seconds": sum(o.seconds for o in result.outcomes),
             "cpu_seconds": sum(o.cpu_seconds for o in result.outcomes),
-            "nodes": sorted({n for o in result.outcomes for n in o.nodes}),
+            "nodes": result.nodes,
         },
         "wall_s": result.wall_s,
         "versions": versions(),
@@ -105,7 +110,7 @@ def summary_markdown(result: CampaignResult) -> str:
         lines.append("| " + " | ".join(row) + " |")
     total_frames = sum(o.frames for o in result.outcomes)
     total_loc = sum(o.localized for o in result.outcomes)
-    nodes = sorted({n for o in result.outcomes for n in o.nodes})
+    nodes = result.nodes
     lines += [
         "",
         f"Total: {total_loc}/{total_frames} frames localized; {sum(o.seconds for o in result.outcomes):.1f} "

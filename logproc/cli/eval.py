@@ -73,10 +73,11 @@ def run(args: argparse.Namespace) -> int:
     from logproc.eval.report import result_to_dict, to_markdown, write_markdown
     from logproc.eval.sources import load_estimate, load_ground_truth
     from logproc.io.extrinsics import Extrinsic
+    from logproc.io.options import extrinsic_files
 
     extrinsic = Extrinsic.parse(args.extrinsic, "--extrinsic")
     check_outputs(
-        [args.est, args.gt, *([extrinsic.path] if extrinsic.path else [])], files=[args.json, args.markdown], folders=[args.plots], error=EvalError
+        [args.est, args.gt, *extrinsic_files(args)], files=[args.json, args.markdown], folders=[args.plots], error=EvalError
     )
     if args.t_max_diff < 0:
         raise EvalError(f"--t-max-diff must be >= 0, got {args.t_max_diff}")

@@ -58,7 +58,7 @@ def load_estimate(path: Path, *, topic: str = CAMERA_POSE_TOPIC) -> Source:
         return Source(path, "tum", Trajectory.from_pose_samples(read_tum(path)), None, None)
     results = _read_results_or_none(path)
     try:
-        samples = read_recording_poses(path, topic)
+        samples, _ = read_recording_poses(path, topic)
     except RecordingError:
         if not results:
             raise
@@ -92,7 +92,7 @@ def load_ground_truth(path: Path, *, topic: str | None = None, extrinsic: Extrin
                 for s in samples
             ]
     else:
-        samples, warnings = read_recording_camera_poses(path, topic, extrinsic)
+        samples, warnings = read_recording_poses(path, topic, extrinsic)
     if not samples:
         raise EvalError("the ground truth has no poses", path=path, hint="check the GT file or --gt-topic")
     if tum:
@@ -123,28 +123,19 @@ def read_tum(path: Path) -> list[PoseSample]:
     return io_read_tum(path)
 
 
-def read_recording_poses(path: Path, topic: str | None) -> list[PoseSample]:
-    """The pose samples of ``topic`` (None: the reader's detected pose topic)."""
-    from logproc.io import open_recording
-
-    try:
-        with open_recording(path, pose_topic=topic) as rec:
-            return list(rec.poses())
-    except RecordingError:
-        raise
-    except LogprocError as err:
-        raise RecordingError(err.message, path=path, hint=err.hint) from err
-
-
-def read_recording_camera_poses(
-    path: Path, topic: str | None, extrinsic: Extrinsic
+def read_recording_poses(
+    path: Path, topic: str | None, extrinsic: Extrinsic | None = None
 ) -> tuple[list[PoseSample], tuple[str, ...]]:
-    """The camera's poses from ``topic`` (through ``extrinsic``) and the reader's warnings."""
+    """The pose samples of ``topic`` (None: the reader's detected pose topic) as they are, or
+    with an ``extrinsic`` the camera's (:meth:`Recording.camera_poses`); and the reader's
+    warnings."""
     from logproc.io import open_recording
+    from logproc.io.extrinsics import Extrinsic
 
     try:
-        with open_recording(path, pose_topic=topic, extrinsic=extrinsic) as rec:
-            return list(rec.camera_poses()), tuple(rec.report().warnings())
+        with open_recording(path, pose_topic=topic, extrinsic=extrinsic or Extrinsic()) as rec:
+            samples = list(rec.poses() if extrinsic is None else rec.camera_poses())
+            return samples, tuple(rec.report().warnings())
     except RecordingError:
         raise
     except LogprocError as err:

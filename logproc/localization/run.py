@@ -31,7 +31,7 @@ from logproc.io.results import FrameAnnotations
 from logproc.localization.decisions import run_decisions
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
-from logproc.localization.state import FrameState, QueryFrame
+from logproc.localization.state import FrameState, QueryFrame, ranked_map_frames
 from logproc.mapping.store import read_map_json
 from logproc.observer import Observer
 from logproc.progress import Progress, estimate_frames
@@ -206,8 +206,7 @@ def _prior_frames(states: Sequence[FrameState], count: int) -> list[int]:
     did not localize)."""
     if count <= 0 or not states or not states[-1].localized:
         return []
-    ranked = sorted(states[-1].map_support.items(), key=lambda kv: (-kv[1], kv[0]))
-    return [j for j, _ in ranked[:count]]
+    return ranked_map_frames(states[-1].map_support)[:count]
 
 
 def _global(

@@ -9,6 +9,7 @@ LRU in front), so memory stays flat along a long mission.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -86,3 +87,8 @@ class FrameState:
             camera_frame_id=frame.frame_id,
             covariance=None if pose is None or self.covariance is None else tuple(self.covariance.reshape(-1).tolist()),
         )
+
+
+def ranked_map_frames(support: Mapping[int, int]) -> list[int]:
+    """Map frames by the inliers they gave (``map_support``), most first; ties by index."""
+    return [j for j, _ in sorted(support.items(), key=lambda kv: (-kv[1], kv[0]))]

@@ -37,7 +37,7 @@ from logproc.localization.global_match import (
     state_from_estimate,
 )
 from logproc.localization.pose_estimation import Correspondences, PoseEstimate, estimate_pose
-from logproc.localization.state import FrameState, QueryFrame
+from logproc.localization.state import FrameState, QueryFrame, ranked_map_frames
 from logproc.mapping.store import Map
 from logproc.records import LocalizationStatus
 
@@ -189,8 +189,7 @@ def track_frame(
         return _track_by_projection(frame, query, predicted, the_map, points, config, global_config, seed)
     world_from_cam = predicted.inverse()
     nearest = nearest_map_frames(points, world_from_cam, config.map_frames)
-    ranked = sorted((support or {}).items(), key=lambda kv: (-kv[1], kv[0]))
-    order = list(dict.fromkeys([j for j, _ in ranked] + nearest))[: config.match_frames]
+    order = list(dict.fromkeys(ranked_map_frames(support or {}) + nearest))[: config.match_frames]
     parts: list[Correspondences] = []
     sources: list[IntArray] = []
     best: FrameState | None = None
