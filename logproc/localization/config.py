@@ -127,6 +127,10 @@ class PlaneConfig:
     max_ortho_px: int = 768  # longest side of an ortho view (the resolution coarsens beyond)
     max_incidence_deg: float = 78.0  # ground seen more obliquely than this is not rendered
     map_frames: int = 5  # map frames rendered and matched per pose guess
+    #: match those map frames this many at a time (0: all at once) and stop once a pose has
+    #: ``early_stop_inliers`` inliers
+    match_batch: int = 0
+    early_stop_inliers: int = 100
     min_inliers: int = 50
     ransac_max_error_px: float = 6.0
     #: a tracked pose farther than this from its guess is a jump (aliasing), not a pose
@@ -153,6 +157,7 @@ class PlaneConfig:
             self,
             positive=("tolerance", "resolution", "max_ortho_px", "max_incidence_deg", "map_frames", "min_inliers",
                       "ransac_max_error_px", "max_jump_height", "max_jump_deg", "search_stride", "adjust_gap"),
-            non_negative=("max_gap", "search_frames", "search_candidates", "gyro_sigma_deg"),
+            non_negative=("max_gap", "search_frames", "search_candidates", "gyro_sigma_deg", "match_batch",
+                          "early_stop_inliers"),
             fraction=("min_plane_fraction",),
         )

@@ -7,6 +7,7 @@ homographies the stage uses, so a wrong homography cannot cancel itself out.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -168,6 +169,56 @@ def test_localize_refines_a_rough_guess_of_a_reversed_higher_view(
     found = est.cam_from_world.inverse()
     assert translation_error(found, truth) < 0.004
     assert rotation_error_deg(found, truth) < 0.5
+
+
+class _CountingMatcher:
+    """A matcher that counts the pairs it is asked to match."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.name, self.pairs = inner, inner.name, 0
+
+    def match(self, a: Any, b: Any) -> Any:
+        return self.match_many(a, [b])[0]
+
+    def match_many(self, a: Any, others: Any) -> Any:
+        self.pairs += len(others)
+        return self.inner.match_many(a, others)
+
+
+def test_localize_stops_matching_map_frames_once_a_pose_is_confident(
+    texture: np.ndarray, localizer: PlaneLocalizer
+) -> None:
+    truth = mission_pose(3)
+    image = render(texture, truth)
+    guess = Pose(truth.rotation @ exp_so3(np.radians([1.0, -1.0, 0.5])), truth.translation + 0.01)
+    pairs = {}
+    for batch, stop in ((0, 100), (1, 30), (2, 10_000)):
+        counting = _CountingMatcher(localizer.matcher)
+        config = replace(localizer.config, match_batch=batch, early_stop_inliers=stop)
+        loc = PlaneLocalizer(FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
+                             localizer.extractor, counting, config)
+        est = loc.localize(image, CAMERA, guess.inverse(), passes=1)
+        assert est is not None and translation_error(est.cam_from_world.inverse(), truth) < 0.006, batch
+        pairs[batch] = counting.pairs
+    assert pairs[0] == localizer.config.map_frames  # all at once
+    assert pairs[1] == 1  # the first map frame gave a confident pose
+    assert pairs[2] == localizer.config.map_frames  # never confident enough: every batch
+
+
+def test_ratio_matches_are_opencvs_brute_force_knn_with_the_ratio_test() -> None:
+    import cv2
+
+    from logproc.localization.plane.localizer import _ratio_matches
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(0, 100, (300, 128)).astype(np.float32)
+    b = np.vstack([a[:200] + rng.normal(0, 4, (200, 128)), rng.uniform(0, 100, (150, 128))]).astype(np.float32)
+    b = b[rng.permutation(len(b))]
+    iq, it = _ratio_matches(a, b, 0.8)
+    knn = cv2.BFMatcher(cv2.NORM_L2).knnMatch(a, b, k=2)
+    expected = {(m[0].queryIdx, m[0].trainIdx) for m in knn if m[0].distance < 0.8 * m[1].distance}
+    assert len(expected) >= 150
+    assert set(zip(iq.tolist(), it.tolist(), strict=True)) == expected
 
 
 def test_search_finds_the_pose_from_gravity_alone(texture: np.ndarray, localizer: PlaneLocalizer) -> None:

@@ -399,18 +399,23 @@ class _Problem:
         """H (6F, 6F) and g (6F,) of the weighted least squares."""
         first, second = self.first, self.second
         count = len(self.rot0)
-        H = np.zeros((count, count, 6, 6))
-        g = np.zeros((count, 6))
         ja, jb = jac
         w = weights[:, None, None]
-        np.add.at(H, (first, first), np.einsum("nki,nkj->nij", w * ja, ja))
-        np.add.at(g, first, np.einsum("nki,nk->ni", w * ja, res))
         two = second >= 0
         fa, fb = first[two], second[two]
         ja2, jb2, w2, r2 = ja[two], jb[two], w[two], res[two]
-        np.add.at(H, (fb, fb), np.einsum("nki,nkj->nij", w2 * jb2, jb2))
         cross = np.einsum("nki,nkj->nij", w2 * ja2, jb2)
-        np.add.at(H, (fa, fb), cross)
-        np.add.at(H, (fb, fa), cross.transpose(0, 2, 1))
-        np.add.at(g, fb, np.einsum("nki,nk->ni", w2 * jb2, r2))
-        return H.transpose(0, 2, 1, 3).reshape(6 * count, 6 * count), g.ravel()
+        # blocks (N, 6, 6) summed into H (F, F, 6, 6) at (row frame, column frame): one bincount
+        rows = np.concatenate([first, fb, fa, fb])
+        cols = np.concatenate([first, fb, fb, fa])
+        blocks = np.concatenate([
+            np.einsum("nki,nkj->nij", w * ja, ja), np.einsum("nki,nkj->nij", w2 * jb2, jb2),
+            cross, cross.transpose(0, 2, 1),
+        ])
+        index = (rows * count + cols)[:, None] * 36 + np.arange(36)
+        H = np.bincount(index.ravel(), weights=blocks.reshape(-1), minlength=count * count * 36).astype(np.float64)
+        H = H.reshape(count, count, 6, 6)
+        grads = np.concatenate([np.einsum("nki,nk->ni", w * ja, res), np.einsum("nki,nk->ni", w2 * jb2, r2)])
+        at = np.concatenate([first, fb])[:, None] * 6 + np.arange(6)
+        g = np.bincount(at.ravel(), weights=grads.reshape(-1), minlength=count * 6).astype(np.float64)
+        return H.transpose(0, 2, 1, 3).reshape(6 * count, 6 * count), g

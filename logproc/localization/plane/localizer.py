@@ -112,29 +112,35 @@ class PlaneLocalizer:
         fq = features_in_mask(self.extractor.extract(ortho), mask)
         if len(fq) < 8:
             return None
-        chosen = self._map_frames_for(grid, mask)
-        renders = []
-        for j in chosen:
-            m_ortho, m_mask = render_ortho(
-                self.map_images(j), self.plane, grid, self.map_poses[j], self.map_cameras[j], cfg.max_incidence_deg
-            )
-            renders.append(features_in_mask(self.extractor.extract(m_ortho), m_mask))
         H_q = image_from_ortho(self.plane, grid, guess, camera)
-        pairs = [(m.indices[:, 0], m.indices[:, 1]) for m in self.matcher.match_many(fq, renders)]
-        parts = []
-        for fm, (iq, im) in zip(renders, pairs, strict=True):
-            if len(iq) < 8:
-                continue
-            parts.append(
-                Correspondences(
-                    iq.astype(np.int64),
-                    apply_homography(H_q, fq.keypoints[iq].astype(np.float64)),
-                    self.plane.to_world(grid.plane_uv(fm.keypoints[im].astype(np.float64))),
-                    np.arange(len(iq), dtype=np.int64),
+        chosen = self._map_frames_for(grid, mask)
+        batch = cfg.match_batch or len(chosen)
+        parts: list[Correspondences] = []
+        est = None
+        for start in range(0, len(chosen), batch):
+            renders = []
+            for j in chosen[start : start + batch]:
+                m_ortho, m_mask = render_ortho(
+                    self.map_images(j), self.plane, grid, self.map_poses[j], self.map_cameras[j],
+                    cfg.max_incidence_deg,
                 )
-            )
-        corr = Correspondences.concat(parts)
-        est = estimate_pose(corr, camera, max_error_px=cfg.ransac_max_error_px, seed=self.seed)
+                renders.append(features_in_mask(self.extractor.extract(m_ortho), m_mask))
+            for fm, m in zip(renders, self.matcher.match_many(fq, renders), strict=True):
+                iq, im = m.indices[:, 0], m.indices[:, 1]
+                if len(iq) < 8:
+                    continue
+                parts.append(
+                    Correspondences(
+                        iq.astype(np.int64),
+                        apply_homography(H_q, fq.keypoints[iq].astype(np.float64)),
+                        self.plane.to_world(grid.plane_uv(fm.keypoints[im].astype(np.float64))),
+                        np.arange(len(iq), dtype=np.int64),
+                    )
+                )
+            corr = Correspondences.concat(parts)
+            est = estimate_pose(corr, camera, max_error_px=cfg.ransac_max_error_px, seed=self.seed)
+            if est is not None and est.num_inliers >= cfg.early_stop_inliers:
+                break
         if est is None or est.num_inliers < cfg.min_inliers:
             return None
         return PlaneFix(est, corr.points_xy[est.inliers], corr.points_xyz[est.inliers])
@@ -176,17 +182,14 @@ class PlaneLocalizer:
         kq, dq = _sift(ortho, mask)
         if dq is None or len(kq) < 10:
             return []
-        matcher = cv2.BFMatcher(cv2.NORM_L2)
         found: list[tuple[int, FloatArray]] = []
         for _, tgrid, dt, kt in self._search_tiles():
             if dt is None or len(kt) < 10:
                 continue
-            pairs = matcher.knnMatch(dq, dt, k=2)
-            good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < 0.8 * p[1].distance]
-            if len(good) < 10:
+            iq, it = _ratio_matches(dq, dt, 0.8)
+            if len(iq) < 10:
                 continue
-            a = kq[[g.queryIdx for g in good]]
-            b = kt[[g.trainIdx for g in good]]
+            a, b = kq[iq], kt[it]
             S, inl = cv2.estimateAffinePartial2D(
                 a, b, method=cv2.RANSAC, ransacReprojThreshold=4.0, maxIters=2000, confidence=0.999
             )
@@ -232,6 +235,22 @@ class PlaneLocalizer:
 def _rot_z(angle: float) -> FloatArray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _ratio_matches(
+    a: NDArray[np.float32], b: NDArray[np.float32], ratio: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Nearest neighbours of ``a`` (N, D) in ``b`` (M >= 2, D) that pass Lowe's ratio test on
+    L2 distances: indices (K,) into ``a`` and into ``b``. What OpenCV's brute-force
+    ``knnMatch(k=2)`` gives, as one matrix product (~3x faster)."""
+    import torch
+
+    ta = torch.from_numpy(np.ascontiguousarray(a, np.float32))
+    tb = torch.from_numpy(np.ascontiguousarray(b, np.float32))
+    d2 = (ta.square().sum(1, keepdim=True) - 2 * ta @ tb.T + tb.square().sum(1)[None]).clamp_min_(0)
+    best = torch.topk(d2, 2, dim=1, largest=False)
+    rows = torch.nonzero(best.values[:, 0] < ratio**2 * best.values[:, 1])[:, 0]
+    return rows.numpy().astype(np.int64), best.indices[rows, 0].numpy().astype(np.int64)
 
 
 def _sift(image: Image, mask: NDArray[np.bool_], max_features: int = 2000) -> tuple[NDArray[np.float32], Any]:
