@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +25,7 @@ from numpy.typing import NDArray
 
 from logproc.errors import LocalizationError
 from logproc.frontend.feature_cache import FeatureCache, FrameNamer
+from logproc.frontend.features import Features
 from logproc.geometry import Camera
 from logproc.io.base import ReadReport
 from logproc.io.recording import ReadOptions, Recording
@@ -31,7 +33,7 @@ from logproc.io.results import FrameAnnotations
 from logproc.localization.decisions import run_decisions
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
-from logproc.localization.state import FrameState, QueryFrame, ranked_map_frames
+from logproc.localization.state import FeatureSource, FrameState, QueryFrame, ranked_map_frames
 from logproc.mapping.store import read_map_json
 from logproc.observer import Observer
 from logproc.progress import Progress, estimate_frames
@@ -123,7 +125,17 @@ def global_phase(
     label: str = "localize: global matching",
     total: int | None = None,
 ) -> GlobalPhase:
-    """Enhance, extract (cached), track or retrieve and globally match each frame."""
+    """Enhance, extract (cached), track or retrieve and globally match each frame.
+
+    Where no frame's matching depends on the frame before (no tracking, no prior frames, no
+    rotated retry) and the CPU gives several threads, frames are globally matched side by
+    side, one numeric thread each (the small matrix products of matching gain little from
+    more), with the same results as one after the other."""
+    workers = _frame_workers(loc)
+    if workers > 1:
+        return _parallel_global_phase(
+            loc, frames, cache, workers, mission=mission, quiet=quiet, observer=observer, label=label, total=total
+        )
     timings = Timings()
     queries: list[QueryFrame] = []
     states: list[FrameState] = []
@@ -189,6 +201,162 @@ def global_phase(
     return GlobalPhase(queries, states, cache.path, dict(timings.seconds), warnings=warnings, counts=counts)
 
 
+#: most frames matched side by side (beyond, the interpreter's lock is the limit)
+_MAX_FRAME_WORKERS = 4
+
+
+def _frame_workers(loc: Localizer) -> int:
+    """How many frames global matching may run side by side: 1 where a frame's matching
+    depends on the frames before it or the device is not the CPU, else the numeric threads
+    this process was given (at most :data:`_MAX_FRAME_WORKERS`)."""
+    import torch
+
+    recipe = loc.recipe
+    if (
+        loc.points is not None
+        or recipe.global_match.prior_frames > 0
+        or recipe.features.rotate_on_failure
+        or getattr(loc.matcher, "device", torch.device("cpu")).type != "cpu"
+    ):
+        return 1
+    return max(1, min(_MAX_FRAME_WORKERS, torch.get_num_threads()))
+
+
+class _Fetched:
+    """A frame's features taken from the mission's feature window beforehand, so that a
+    matching thread never touches the window (not thread-safe) while the reader fills it."""
+
+    def __init__(self, index: int, features: Mapping[int, Features]) -> None:
+        self.index, self._features = index, dict(features)
+
+    def features(self, index: int, variant: int) -> Features:
+        assert index == self.index
+        return self._features[variant]
+
+    def has(self, index: int, variant: int) -> bool:
+        return index == self.index and variant in self._features
+
+
+def _parallel_global_phase(
+    loc: Localizer,
+    frames: Iterable[Frame],
+    cache: FeatureCache,
+    workers: int,
+    *,
+    mission: Path,
+    quiet: bool,
+    observer: Observer | None,
+    label: str,
+    total: int | None,
+) -> GlobalPhase:
+    """:func:`global_phase` with up to ``workers`` frames in global matching at once: the
+    frames are read, enhanced and extracted here in order, matched in a thread pool, and their
+    results taken back in order. Lost mode decides a frame's skip only once every frame whose
+    result could change that decision is back, so the frames matched are those of the
+    sequential run. The matching stages' seconds (summed over the threads) are scaled to the
+    time this thread waited for them, so that stage seconds still add up to wall time."""
+    import collections
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    import torch
+
+    timings = Timings()
+    queries: list[QueryFrame] = []
+    states: list[FrameState] = []
+    source = WindowedFeatures([])
+    recipe = loc.recipe
+    lost = _Lost(recipe.global_match.lost_after, recipe.global_match.lost_stride)
+    warnings: list[str] = []
+    counts = {"turned": 0}
+    Outcome = tuple[FrameState, Timings, dict[int, Features]]
+    pending: collections.deque[tuple[Frame, QueryFrame, NDArray[np.uint8], str, Future[Outcome]]]
+    pending = collections.deque()
+
+    def work(query: QueryFrame, image: NDArray[np.uint8], cached: dict[int, Features], skip: bool) -> Outcome:
+        """Extract what the cache lacks, then match (unless lost mode skips the frame); the
+        new features go into the cache from the reading thread."""
+        own = Timings()  # one per frame: merged in order by the reading thread
+        todo = [v for v in loc.variants if v not in cached]
+        with own.clock("features"):
+            new = extract_variants(loc.extractor, image, todo) if todo else {}
+        if skip:
+            return FrameState(stage="lost"), own, new
+        return _global(loc, query, _Fetched(query.index, {**cached, **new}), loc.variants, own), own, new
+
+    matching = Timings()  # summed over the threads
+    waited = 0.0
+
+    def settle(progress: Progress) -> None:
+        nonlocal waited
+        frame, query, image, digest, future = pending.popleft()
+        start = time.perf_counter()
+        state, spent, new = future.result()
+        waited += time.perf_counter() - start
+        matching.merge(spent.seconds)
+        for v, f in new.items():
+            cache.put(variant_name(query.name, v), f, source=digest)
+        counts[state.stage] = counts.get(state.stage, 0) + 1
+        lost.update(state)
+        states.append(state)
+        if observer is not None:
+            observer.log_frame(
+                frame,
+                state.to_result(query),
+                keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
+                inlier_keypoints_xy=state.link_xy if state.localized else None,
+                enhanced=image if loc.enhancer is not None else None,
+                inlier_points_xyz=state.link_xyz if state.localized else None,
+            )
+        progress.advance(note=f"{sum(s.localized for s in states)} anchors")
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(max(1, threads // workers))
+    try:
+        with Progress(label, total=total, estimated=True, quiet=quiet) as progress, ThreadPoolExecutor(workers) as pool:
+            namer = FrameNamer()
+            for frame in frames:
+                if frame.camera is None:
+                    raise LocalizationError(
+                        "mission frames have no intrinsics",
+                        path=mission,
+                        hint="give --camera-info-topic or --calibration FILE.yaml",
+                    )
+                if not queries:
+                    warnings.extend(camera_warnings(frame.camera, [f.camera for f in loc.the_map.frames]))
+                name = namer(frame.stamp_ns)
+                query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
+                queries.append(query)
+                source.add(cache, name)
+                image = frame.rgb()
+                if loc.enhancer is not None:
+                    with timings.clock("enhance"):
+                        image = loc.enhancer.enhance(image)
+                if loc.ground is not None:
+                    from logproc.io.image_files import save_image
+                    from logproc.localization.plane.phase import kept_images_dir
+
+                    with timings.clock("plane"):
+                        save_image(kept_images_dir(cache.path) / f"{name}.jpg", image)
+                digest = frame.content_digest()
+                cached = {
+                    v: cache.get(variant_name(name, v)) for v in loc.variants if cache.holds(variant_name(name, v), digest)
+                }
+                # the skip could depend on the frames still out: take them back first
+                if lost.after > 0 and lost.failed_in_row + len(pending) >= lost.after:
+                    while pending:
+                        settle(progress)
+                pending.append((frame, query, image, digest, pool.submit(work, query, image, cached, lost.skip())))
+                while len(pending) > workers:
+                    settle(progress)
+            while pending:
+                settle(progress)
+    finally:
+        torch.set_num_threads(threads)
+    summed = sum(matching.seconds.values())
+    timings.merge({k: v * waited / summed for k, v in matching.seconds.items()} if summed > 0 else matching.seconds)
+    return GlobalPhase(queries, states, cache.path, dict(timings.seconds), warnings=warnings, counts=counts)
+
+
 def _extract(
     loc: Localizer, cache: FeatureCache, name: str, image: NDArray[np.uint8], digest: str,
     variants: Sequence[int], timings: Timings,
@@ -210,7 +378,7 @@ def _prior_frames(states: Sequence[FrameState], count: int) -> list[int]:
 
 
 def _global(
-    loc: Localizer, query: QueryFrame, source: WindowedFeatures, variants: Sequence[int], timings: Timings,
+    loc: Localizer, query: QueryFrame, source: FeatureSource, variants: Sequence[int], timings: Timings,
     prior: Sequence[int] = (),
 ) -> FrameState:
     """Retrieval and global matching of the frame's rotation ``variants`` (``prior`` map

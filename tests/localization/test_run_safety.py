@@ -141,3 +141,57 @@ def test_lost_mode_spaces_global_matching_out() -> None:
     lost.update(FrameState(status=LocalizationStatus.ANCHOR, cam_from_world=Pose.identity()))
     assert not lost.skip()
     assert not _Lost(after=0, stride=4).skip()
+
+
+def test_frames_matched_side_by_side_give_the_sequential_run_bit_for_bit(
+    simulated: object, simulated_map: object, test_recipe: Recipe, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Global matching in a thread pool (two threads) against one frame after the other: the
+    same frames matched, skipped by lost mode and localized, with the same poses."""
+    import torch
+
+    from logproc.localization import run
+
+    parallel_runs = []
+    real = run._parallel_global_phase
+    monkeypatch.setattr(run, "_parallel_global_phase", lambda *a, **k: parallel_runs.append(a[3]) or real(*a, **k))
+
+    blank = np.zeros((240, 320, 3), np.uint8)
+    mission = _rewrite(
+        simulated.mission_path, tmp_path / "gap.mcap",  # type: ignore[attr-defined]
+        image=lambda f: blank if 4 <= f.index < 13 else f.rgb(),
+    )
+    recipe = dataclasses.replace(
+        test_recipe,
+        plane=dataclasses.replace(test_recipe.plane, mode="off"),
+        global_match=dataclasses.replace(test_recipe.global_match, lost_after=2, lost_stride=3),
+    )
+    threads = torch.get_num_threads()
+    runs = []
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            out = tmp_path / f"out{n}.mcap"
+            result = run.localize(mission, simulated_map.map_dir, out, recipe, quiet=True)  # type: ignore[attr-defined]
+            runs.append((result, json.loads(_metadata(out)["logproc.stages"]["per_frame"])))
+    finally:
+        torch.set_num_threads(threads)
+    (one, one_counts), (two, two_counts) = runs
+    assert parallel_runs == [2]  # the second run matched two frames at a time
+    assert one_counts == two_counts and one_counts.get("lost", 0) >= 3  # lost mode acted
+    assert [r.status for r in one.results] == [r.status for r in two.results]
+    assert sum(r.world_from_cam is not None for r in one.results) >= 8
+    for a, b in zip(one.results, two.results, strict=True):
+        if a.world_from_cam is not None:
+            assert b.world_from_cam is not None
+            assert np.array_equal(a.world_from_cam.matrix, b.world_from_cam.matrix)
+
+
+def _metadata(path: Path) -> dict[str, dict[str, str]]:
+    from logproc.io.mcap_source import McapSource
+
+    source = McapSource(path)
+    try:
+        return source.metadata()
+    finally:
+        source.close()
