@@ -136,39 +136,14 @@ def global_phase(
         return _parallel_global_phase(
             loc, frames, cache, workers, mission=mission, quiet=quiet, observer=observer, label=label, total=total
         )
-    timings = Timings()
-    queries: list[QueryFrame] = []
-    states: list[FrameState] = []
-    source = WindowedFeatures([])
-    recipe = loc.recipe
-    lost = _Lost(recipe.global_match.lost_after, recipe.global_match.lost_stride)
-    warnings: list[str] = []
-    counts = {"turned": 0}  # frames per stage that settled them here, and rotated retries
+    built = _Built(_Lost(loc.recipe.global_match.lost_after, loc.recipe.global_match.lost_stride))
+    timings, queries, states, source = built.timings, built.queries, built.states, built.source
+    recipe, lost, warnings, counts = loc.recipe, built.lost, built.warnings, built.counts
     with Progress(label, total=total, estimated=True, quiet=quiet) as progress:
         namer = FrameNamer()
         for frame in frames:
-            if frame.camera is None:
-                raise LocalizationError(
-                    "mission frames have no intrinsics",
-                    path=mission,
-                    hint="give --camera-info-topic or --calibration FILE.yaml",
-                )
-            if not queries:
-                warnings.extend(camera_warnings(frame.camera, [f.camera for f in loc.the_map.frames]))
-            name = namer(frame.stamp_ns)
-            query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
-            queries.append(query)
-            source.add(cache, name)
-            image = frame.rgb()
-            if loc.enhancer is not None:
-                with timings.clock("enhance"):
-                    image = loc.enhancer.enhance(image)
-            if loc.ground is not None:  # kept only where the plane stage can run
-                from logproc.io.image_files import save_image
-                from logproc.localization.plane.phase import kept_images_dir
-
-                with timings.clock("plane"):
-                    save_image(kept_images_dir(cache.path) / f"{name}.jpg", image)
+            query, image = _read_frame(loc, frame, namer, queries, source, cache, warnings, timings, mission)
+            name = query.name
             digest = frame.content_digest()
             later = recipe.features.rotate_on_failure
             _extract(loc, cache, name, image, digest, [0] if later else loc.variants, timings)
@@ -185,20 +160,73 @@ def global_phase(
                     counts["turned"] += 1
                     if again.localized or again.best_failed_inliers > state.best_failed_inliers:
                         state = again
-            counts[state.stage] = counts.get(state.stage, 0) + 1
-            lost.update(state)
-            states.append(state)
-            if observer is not None:
-                observer.log_frame(
-                    frame,
-                    state.to_result(query),
-                    keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
-                    inlier_keypoints_xy=state.link_xy if state.localized else None,
-                    enhanced=image if loc.enhancer is not None else None,
-                    inlier_points_xyz=state.link_xyz if state.localized else None,
-                )
-            progress.advance(note=f"{sum(s.localized for s in states)} anchors")
+            built.take(loc, frame, query, state, image, observer, progress)
     return GlobalPhase(queries, states, cache.path, dict(timings.seconds), warnings=warnings, counts=counts)
+
+
+@dataclass
+class _Built:
+    """What the global phase builds frame by frame: its timings, the queries, their states,
+    the features' window, lost mode, warnings, and frames per stage that settled them (with
+    ``turned``: rotated retries)."""
+
+    lost: _Lost
+    timings: Timings = field(default_factory=Timings)
+    queries: list[QueryFrame] = field(default_factory=list)
+    states: list[FrameState] = field(default_factory=list)
+    source: WindowedFeatures = field(default_factory=lambda: WindowedFeatures([]))
+    warnings: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=lambda: {"turned": 0})
+
+    def take(
+        self, loc: Localizer, frame: Frame, query: QueryFrame, state: FrameState, image: NDArray[np.uint8],
+        observer: Observer | None, progress: Progress,
+    ) -> None:
+        """Frame ``query``'s final state of the phase."""
+        self.counts[state.stage] = self.counts.get(state.stage, 0) + 1
+        self.lost.update(state)
+        self.states.append(state)
+        if observer is not None:
+            observer.log_frame(
+                frame,
+                state.to_result(query),
+                keypoints_xy=self.source.features(query.index, 0).keypoints.astype(np.float64),
+                inlier_keypoints_xy=state.link_xy if state.localized else None,
+                enhanced=image if loc.enhancer is not None else None,
+                inlier_points_xyz=state.link_xyz if state.localized else None,
+            )
+        progress.advance(note=f"{sum(s.localized for s in self.states)} anchors")
+
+
+def _read_frame(
+    loc: Localizer, frame: Frame, namer: FrameNamer, queries: list[QueryFrame], source: WindowedFeatures,
+    cache: FeatureCache, warnings: list[str], timings: Timings, mission: Path,
+) -> tuple[QueryFrame, NDArray[np.uint8]]:
+    """The next frame as a query (appended to ``queries``, its features' name added to
+    ``source``) and its image, enhanced and, where the plane stage can run, kept."""
+    if frame.camera is None:
+        raise LocalizationError(
+            "mission frames have no intrinsics",
+            path=mission,
+            hint="give --camera-info-topic or --calibration FILE.yaml",
+        )
+    if not queries:
+        warnings.extend(camera_warnings(frame.camera, [f.camera for f in loc.the_map.frames]))
+    name = namer(frame.stamp_ns)
+    query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
+    queries.append(query)
+    source.add(cache, name)
+    image = frame.rgb()
+    if loc.enhancer is not None:
+        with timings.clock("enhance"):
+            image = loc.enhancer.enhance(image)
+    if loc.ground is not None:
+        from logproc.io.image_files import save_image
+        from logproc.localization.plane.phase import kept_images_dir
+
+        with timings.clock("plane"):
+            save_image(kept_images_dir(cache.path) / f"{name}.jpg", image)
+    return query, image
 
 
 #: most frames matched side by side (beyond, the interpreter's lock is the limit)
@@ -260,14 +288,9 @@ def _parallel_global_phase(
 
     import torch
 
-    timings = Timings()
-    queries: list[QueryFrame] = []
-    states: list[FrameState] = []
-    source = WindowedFeatures([])
-    recipe = loc.recipe
-    lost = _Lost(recipe.global_match.lost_after, recipe.global_match.lost_stride)
-    warnings: list[str] = []
-    counts = {"turned": 0}
+    built = _Built(_Lost(loc.recipe.global_match.lost_after, loc.recipe.global_match.lost_stride))
+    timings, queries, states, source = built.timings, built.queries, built.states, built.source
+    lost, warnings, counts = built.lost, built.warnings, built.counts
     Outcome = tuple[FrameState, Timings, dict[int, Features]]
     pending: collections.deque[tuple[Frame, QueryFrame, NDArray[np.uint8], str, Future[Outcome]]]
     pending = collections.deque()
@@ -295,19 +318,7 @@ def _parallel_global_phase(
         matching.merge(spent.seconds)
         for v, f in new.items():
             cache.put(variant_name(query.name, v), f, source=digest)
-        counts[state.stage] = counts.get(state.stage, 0) + 1
-        lost.update(state)
-        states.append(state)
-        if observer is not None:
-            observer.log_frame(
-                frame,
-                state.to_result(query),
-                keypoints_xy=source.features(query.index, 0).keypoints.astype(np.float64),
-                inlier_keypoints_xy=state.link_xy if state.localized else None,
-                enhanced=image if loc.enhancer is not None else None,
-                inlier_points_xyz=state.link_xyz if state.localized else None,
-            )
-        progress.advance(note=f"{sum(s.localized for s in states)} anchors")
+        built.take(loc, frame, query, state, image, observer, progress)
 
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, threads // workers))
@@ -315,28 +326,8 @@ def _parallel_global_phase(
         with Progress(label, total=total, estimated=True, quiet=quiet) as progress, ThreadPoolExecutor(workers) as pool:
             namer = FrameNamer()
             for frame in frames:
-                if frame.camera is None:
-                    raise LocalizationError(
-                        "mission frames have no intrinsics",
-                        path=mission,
-                        hint="give --camera-info-topic or --calibration FILE.yaml",
-                    )
-                if not queries:
-                    warnings.extend(camera_warnings(frame.camera, [f.camera for f in loc.the_map.frames]))
-                name = namer(frame.stamp_ns)
-                query = QueryFrame(len(queries), name, frame.stamp_ns, frame.log_time_ns, frame.frame_id, frame.camera)
-                queries.append(query)
-                source.add(cache, name)
-                image = frame.rgb()
-                if loc.enhancer is not None:
-                    with timings.clock("enhance"):
-                        image = loc.enhancer.enhance(image)
-                if loc.ground is not None:
-                    from logproc.io.image_files import save_image
-                    from logproc.localization.plane.phase import kept_images_dir
-
-                    with timings.clock("plane"):
-                        save_image(kept_images_dir(cache.path) / f"{name}.jpg", image)
+                query, image = _read_frame(loc, frame, namer, queries, source, cache, warnings, timings, mission)
+                name = query.name
                 digest = frame.content_digest()
                 cached = {
                     v: cache.get(variant_name(name, v)) for v in loc.variants if cache.holds(variant_name(name, v), digest)
