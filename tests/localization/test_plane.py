@@ -205,6 +205,12 @@ def test_localize_stops_matching_map_frames_once_a_pose_is_confident(
     assert pairs[2] == localizer.config.map_frames  # never confident enough: every batch
 
 
+def test_a_guess_no_map_frame_sees_fails_instead_of_raising(texture: np.ndarray, localizer: PlaneLocalizer) -> None:
+    truth = mission_pose(3)
+    far = Pose(truth.rotation, truth.translation + np.array([30.0, 0.0, 0.0]))  # beyond the survey
+    assert localizer.localize(render(texture, truth), CAMERA, far.inverse()) is None
+
+
 def test_ratio_matches_are_opencvs_brute_force_knn_with_the_ratio_test() -> None:
     import cv2
 

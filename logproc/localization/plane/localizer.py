@@ -114,7 +114,7 @@ class PlaneLocalizer:
             return None
         H_q = image_from_ortho(self.plane, grid, guess, camera)
         chosen = self._map_frames_for(grid, mask)
-        batch = cfg.match_batch or len(chosen)
+        batch = cfg.match_batch or max(1, len(chosen))
         parts: list[Correspondences] = []
         est = None
         for start in range(0, len(chosen), batch):
