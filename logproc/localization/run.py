@@ -332,8 +332,7 @@ def _parallel_global_phase(
                 cached = {
                     v: cache.get(variant_name(name, v)) for v in loc.variants if cache.holds(variant_name(name, v), digest)
                 }
-                # the skip could depend on the frames still out: take them back first
-                if lost.after > 0 and lost.failed_in_row + len(pending) >= lost.after:
+                if lost.undecided(len(pending)):  # take the frames still out back first
                     while pending:
                         settle(progress)
                 pending.append((frame, query, image, digest, pool.submit(work, query, image, cached, lost.skip())))
@@ -427,6 +426,11 @@ class _Lost:
 
     def update(self, state: FrameState) -> None:
         self.failed_in_row = 0 if state.localized else self.failed_in_row + 1
+
+    def undecided(self, unknown: int) -> bool:
+        """Whether the next frame's skip depends on the ``unknown`` frames before it whose
+        results are not back yet (each could fail, or reset the count)."""
+        return self.after > 0 and self.failed_in_row + unknown >= self.after
 
 
 def finish_mission(

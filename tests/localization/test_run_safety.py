@@ -141,6 +141,11 @@ def test_lost_mode_spaces_global_matching_out() -> None:
     lost.update(FrameState(status=LocalizationStatus.ANCHOR, cam_from_world=Pose.identity()))
     assert not lost.skip()
     assert not _Lost(after=0, stride=4).skip()
+    waiting = _Lost(after=3, stride=4)
+    waiting.update(FrameState())  # one failure so far
+    assert not waiting.undecided(1)  # even if the frame out fails: 2 < 3
+    assert waiting.undecided(2)  # two more failures would reach lost mode
+    assert not _Lost(after=0, stride=4).undecided(10)
 
 
 def test_frames_matched_side_by_side_give_the_sequential_run_bit_for_bit(

@@ -242,7 +242,7 @@ def _ratio_matches(
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Nearest neighbours of ``a`` (N, D) in ``b`` (M >= 2, D) that pass Lowe's ratio test on
     L2 distances: indices (K,) into ``a`` and into ``b``. What OpenCV's brute-force
-    ``knnMatch(k=2)`` gives, as one matrix product (~3x faster)."""
+    ``knnMatch(k=2)`` gives, as one matrix product."""
     import torch
 
     ta = torch.from_numpy(np.ascontiguousarray(a, np.float32))
