@@ -12,6 +12,7 @@ from logproc.frontend.features import Features
 from logproc.frontend.matching import Matcher, Matches
 from logproc.geometry import Camera
 from logproc.localization.config import GlobalMatchConfig
+from logproc.localization.mission_features import as_extracted
 from logproc.localization.pose_estimation import (
     Correspondences,
     PoseEstimate,
@@ -87,18 +88,21 @@ def match_map_frames(
     matcher: Matcher,
     *,
     triangulated_only: bool = False,
+    variant: int = 0,
 ) -> tuple[Correspondences, NDArray[np.int64]]:
-    """Match the query with map frames; links and, per link, the map frame it came through.
-    ``triangulated_only``: the map frames' keypoints without a 3-D point are left out of the
-    matching (a fraction of the matcher's work; their matches could not become links)."""
+    """Match the query (features of rotation ``variant``) with map frames; links and, per
+    link, the map frame it came through. ``triangulated_only``: the map frames' keypoints
+    without a 3-D point are left out of the matching (a fraction of the matcher's work; their
+    matches could not become links)."""
     if not map_indices:
         return Correspondences.empty(), np.zeros(0, np.int64)
+    matched = as_extracted(query, variant)
     if triangulated_only:
         subsets = [the_map.triangulated(j) for j in map_indices]
-        all_matches = matcher.match_many(query, [f for f, _ in subsets])
+        all_matches = matcher.match_many(matched, [f for f, _ in subsets])
         all_matches = [m.reindexed(index) for m, (_, index) in zip(all_matches, subsets, strict=True)]
     else:
-        all_matches = matcher.match_many(query, [the_map.features[j] for j in map_indices])
+        all_matches = matcher.match_many(matched, [the_map.features[j] for j in map_indices])
     parts, sources = [], []
     for j, matches in zip(map_indices, all_matches, strict=True):
         c = map_correspondences(query, the_map, j, matches)
@@ -208,7 +212,7 @@ def global_match(
         for start in range(0, len(retrieved), batch):
             c, s = match_map_frames(
                 query, the_map, retrieved[start : start + batch], matcher,
-                triangulated_only=config.map_keypoints == "triangulated",
+                triangulated_only=config.map_keypoints == "triangulated", variant=variant,
             )
             parts.append(c)
             sources.append(s)

@@ -2,7 +2,8 @@
 read back through a small LRU so memory stays flat along a mission.
 
 A frame's features come in *variants*: the image rotated in-plane by 0, 90, 180 or 270
-degrees before extraction, keypoints mapped back to the unrotated image.
+degrees before extraction, keypoints mapped back to the unrotated image (where poses are
+estimated); a matcher sees them where they were extracted (:func:`as_extracted`).
 """
 
 from __future__ import annotations
@@ -91,3 +92,17 @@ def extract_variants(
         kp = unrotate_keypoints(f.keypoints, v, w, h) if v else f.keypoints
         out[v] = Features(kp, f.scores, f.descriptors, (w, h))
     return out
+
+
+def as_extracted(features: Features, variant: int) -> Features:
+    """A variant's features with their keypoints in the turned image they were extracted from
+    (and its size): a matcher that encodes keypoint positions (LightGlue) must see them where
+    their descriptors were computed. Same keypoints in the same order; variant 0 unchanged."""
+    k = (variant // 90) % 4
+    if k == 0:
+        return features
+    w, h = features.image_size
+    turned = (h, w) if k % 2 else (w, h)
+    # turning the upright image back by -variant gives the turned one: the same mapping, inverted
+    kp = unrotate_keypoints(features.keypoints, 360 - 90 * k, *turned)
+    return Features(kp, features.scores, features.descriptors, turned)

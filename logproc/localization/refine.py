@@ -22,6 +22,7 @@ from logproc.frontend.matching import Matcher
 from logproc.geometry import Pose
 from logproc.localization.config import GlobalMatchConfig, RefineConfig, TemporalConfig
 from logproc.localization.global_match import state_from_estimate
+from logproc.localization.mission_features import as_extracted
 from logproc.localization.motion import distance_to_localized, jumps_away
 from logproc.localization.state import FeatureSource, FrameState, QueryFrame
 from logproc.localization.temporal import localize_from_neighbours, window_anchors
@@ -99,7 +100,9 @@ def triangulate_mission_points(
     known: PairMatchCache = {} if cache is None else cache
     for i, partners in by_first.items():
         todo = [j for j in partners if (i, j, states[i].variant) not in known]
-        for j, m in zip(todo, matcher.match_many(feats[i], [feats[j] for j in todo]) if todo else [], strict=True):
+        v = states[i].variant
+        found = matcher.match_many(as_extracted(feats[i], v), [as_extracted(feats[j], v) for j in todo]) if todo else []
+        for j, m in zip(todo, found, strict=True):
             known[i, j, states[i].variant] = m.indices.astype(np.int64)
         for j in partners:
             idx = known[i, j, states[i].variant]

@@ -23,6 +23,7 @@ from logproc.localization.global_match import (
     passes_ratio_guard,
     state_from_estimate,
 )
+from logproc.localization.mission_features import as_extracted
 from logproc.localization.motion import jumps_away
 from logproc.localization.pose_estimation import Correspondences, estimate_pose
 from logproc.localization.state import FeatureSource, FrameState, QueryFrame
@@ -75,7 +76,9 @@ def localize_from_neighbours(
     variant = Counter(states[a].variant for a in usable).most_common(1)[0][0]
     same = [a for a in usable if states[a].variant == variant]
     query = source.features(frame.index, variant)
-    all_matches = matcher.match_many(query, [source.features(a, variant) for a in same])
+    all_matches = matcher.match_many(
+        as_extracted(query, variant), [as_extracted(source.features(a, variant), variant) for a in same]
+    )
     parts = [anchor_correspondences(m, states[a], query.keypoints) for a, m in zip(same, all_matches, strict=True)]
     sources = [np.full(len(p), -1, np.int64) for p in parts]
     support: Counter[int] = Counter()
@@ -83,7 +86,7 @@ def localize_from_neighbours(
         support.update(states[a].map_support)
     chosen = [j for j, _ in support.most_common(map_frames)]
     if chosen:
-        corr_map, src_map = match_map_frames(query, the_map, chosen, matcher)
+        corr_map, src_map = match_map_frames(query, the_map, chosen, matcher, variant=variant)
         parts.append(corr_map)
         sources.append(src_map)
     corr = Correspondences.concat(parts)

@@ -66,3 +66,55 @@ def test_rotations_on_failure_only_cost_where_needed(
         assert counts.get("rot90", 0) < n
         located = sum(r.world_from_cam is not None for r in lazy.results)
         assert located >= sum(r.world_from_cam is not None for r in every.results) - 1
+
+
+
+def test_a_turned_copy_matches_the_map_like_the_upright_image(
+    simulated: object, simulated_map: object, test_recipe: Recipe
+) -> None:
+    """A map frame's image turned by 90 or 180 degrees: its copy turned back matches the map
+    frame as the upright image does (the matcher sees the copy's keypoints where they were
+    extracted), and its links land on the same map points, at the turned image's pixels."""
+    from logproc.frontend.features import make_extractor
+    from logproc.frontend.matching import make_matcher
+    from logproc.io import open_recording
+    from logproc.localization.global_match import match_map_frames
+    from logproc.localization.mission_features import extract_variants, rotate_image, unrotate_keypoints
+    from logproc.mapping.store import open_map
+
+    the_map = open_map(simulated_map.map_dir)  # type: ignore[attr-defined]
+    extractor = make_extractor(test_recipe.features)
+    matcher = make_matcher(test_recipe.matching, test_recipe.features.extractor)
+    with open_recording(simulated.map_path) as rec:  # type: ignore[attr-defined]
+        image = next(iter(rec.frames())).rgb()
+    upright, _ = match_map_frames(extract_variants(extractor, image, [0])[0], the_map, [0], matcher)
+    assert len(upright) > 30
+    for turn in (90, 180):
+        copy = extract_variants(extractor, np.ascontiguousarray(rotate_image(image, -turn)), [turn])[turn]
+        links, _ = match_map_frames(copy, the_map, [0], matcher, variant=turn)
+        assert len(links) > 0.8 * len(upright)
+        shared = np.intersect1d(links.point_ids, upright.point_ids)
+        assert len(shared) > 0.8 * len(upright)
+        # a point's pixel in the turned image, mapped upright, is its pixel in the upright one
+        h, w = image.shape[:2]
+        up_xy = dict(zip(upright.point_ids.tolist(), upright.points_xy.tolist(), strict=True))
+        mapped = unrotate_keypoints(links.points_xy.astype(np.float32), 360 - turn, w, h)
+        near = [np.hypot(*(xy - up_xy[p])) < 3 for p, xy in zip(links.point_ids.tolist(), mapped, strict=True) if p in up_xy]
+        assert np.mean(near) > 0.9
+
+
+def test_a_mission_turned_sideways_localizes_through_its_turned_copy(
+    simulated: object, simulated_map: object, test_recipe: Recipe, tmp_path: Path
+) -> None:
+    """The copy turned back upright matches the survey: the matcher sees its keypoints where
+    they were extracted, and the poses come out in the turned camera (same camera centres)."""
+    from logproc.localization.run import localize
+
+    recipe = dataclasses.replace(test_recipe, features=dataclasses.replace(test_recipe.features, query_rotations_deg=(0, 90)))
+    turned = _turned(simulated.mission_path, tmp_path / "turned.mcap")  # type: ignore[attr-defined]
+    up = localize(simulated.mission_path, simulated_map.map_dir, tmp_path / "up.mcap", recipe, quiet=True)  # type: ignore[attr-defined]
+    side = localize(turned, simulated_map.map_dir, tmp_path / "side.mcap", recipe, quiet=True)  # type: ignore[attr-defined]
+    both = [(a, b) for a, b in zip(up.results, side.results, strict=True) if a.world_from_cam and b.world_from_cam]
+    assert len(both) >= 0.8 * sum(r.world_from_cam is not None for r in up.results) > 0
+    gaps = [float(np.linalg.norm(a.world_from_cam.translation - b.world_from_cam.translation)) for a, b in both]  # type: ignore[union-attr]
+    assert float(np.median(gaps)) < 0.05
