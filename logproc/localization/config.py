@@ -35,12 +35,17 @@ class GlobalMatchConfig:
     #: which keypoints of a map frame the query is matched with: ``all``, or ``triangulated``
     #: (those with a 3-D point: the only ones a 2D-3D link can use)
     map_keypoints: Literal["all", "triangulated"] = "all"
+    #: anchors are judged against the anchors this many frames to either side, and one that
+    #: disagrees with them while they agree among themselves is dropped (aliasing: a turned or
+    #: shifted copy of the right place); 0: not judged
+    consensus_reach: int = 0
 
     def __post_init__(self) -> None:
         check_choices(self)
         check_ranges(
             self, positive=("min_inliers", "ransac_max_error_px", "lost_stride"),
-            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames"),
+            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames",
+                          "consensus_reach"),
             fraction=("min_inlier_ratio",),
         )
 

@@ -41,6 +41,12 @@ def run_decisions(loc: Localizer, *, has_imu: bool) -> dict[str, str]:
         if recipe.tracking.enabled
         else "off: every frame is matched globally"
     )
+    reach = recipe.global_match.consensus_reach
+    out["consensus"] = (
+        f"on: an anchor that disagrees with the anchors within {reach} frames, while they agree, is dropped"
+        if reach > 0
+        else "off: every anchor is kept"
+    )
     turned = [v for v in loc.variants if v != 0]
     out["rotations"] = (
         "off: upright frames only"

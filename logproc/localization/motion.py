@@ -12,8 +12,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from logproc.geometry import FloatArray
+from logproc.geometry import FloatArray, rotation_angle_deg
 from logproc.localization.state import FrameState
+from logproc.records import LocalizationStatus
 
 
 def _centre(state: FrameState) -> FloatArray:
@@ -67,3 +68,46 @@ def jumps_away(
     centre, step = predicted
     jump = float(np.linalg.norm(np.asarray(centre_xyz) - centre))
     return step > 0 and jump > max_steps * step * max(1, distance_to_localized(index, states))
+
+
+def outlier_anchors(
+    states: Sequence[FrameState], reach: int, *, max_rotation_deg: float = 45.0, max_steps: float = 4.0,
+    min_shift: float = 0.05,
+) -> list[int]:
+    """Anchors that disagree with the anchors within ``reach`` frames on either side while
+    those agree among themselves: aliased ground (a turned or shifted copy of the right place)
+    gives an isolated anchor a confident, wrong pose.
+
+    Two anchors ``gap`` frames apart agree when their rotations differ by at most
+    ``max_rotation_deg`` and their camera centres by at most ``max_steps`` typical steps per
+    frame of gap (the median step between consecutive neighbours), or ``min_shift`` times the
+    median distance to their linked points when that is more (a camera that hardly moves). An
+    anchor is an outlier when it agrees with fewer than half of its (at least two) neighbours
+    and two of them agree with each other. All anchors are judged on the same poses."""
+    anchors = [i for i, s in enumerate(states) if s.status is LocalizationStatus.ANCHOR and s.cam_from_world is not None]
+    if len(anchors) < 3:
+        return []
+    poses = {i: states[i].cam_from_world.inverse() for i in anchors}  # type: ignore[union-attr]
+    depth = {
+        i: float(np.median(np.linalg.norm(states[i].link_xyz - poses[i].translation, axis=1))) if len(states[i].link_xyz) else 0.0
+        for i in anchors
+    }
+
+    def agree(a: int, b: int, step: float) -> bool:
+        pa, pb = poses[a], poses[b]
+        if rotation_angle_deg(pa.rotation @ pb.rotation.T) > max_rotation_deg:
+            return False
+        allowed = max(max_steps * step * abs(a - b), min_shift * min(depth[a], depth[b]))
+        return float(np.linalg.norm(pa.translation - pb.translation)) <= allowed
+
+    out = []
+    for k, i in enumerate(anchors):
+        near = [j for j in anchors[max(0, k - reach) : k + reach + 1] if j != i and abs(j - i) <= reach]
+        if len(near) < 2:
+            continue
+        step = float(np.median([np.linalg.norm(poses[b].translation - poses[a].translation) / (b - a) for a, b in itertools.pairwise(near)]))
+        if 2 * sum(agree(i, j, step) for j in near) >= len(near):
+            continue
+        if any(agree(a, b, step) for a, b in itertools.combinations(near, 2)):
+            out.append(i)
+    return out

@@ -1,7 +1,8 @@
 """Localizing a mission: the one place that knows the order of the localization stages.
 
     per frame:      (enhance) -> features (+ rotated variants) -> retrieve -> global match
-    whole mission:  plane (flat ground) -> temporal match -> anchor reinforcement -> refine
+    whole mission:  anchor consensus -> plane (flat ground) -> temporal match -> anchor
+                    reinforcement -> refine
                     -> a LocalizationResult per frame -> output MCAP
 
 The per-frame part (:func:`global_phase`) is independent per frame, so runs of frames can go
@@ -514,6 +515,9 @@ def sequential_phase(
     timings = Timings()
     recipe = loc.recipe
     report = report if report is not None else {}
+    if recipe.global_match.consensus_reach > 0:
+        dropped = drop_outlier_anchors(states, recipe.global_match.consensus_reach)
+        report["consensus"] = {"anchors_dropped": len(dropped)}
     if recipe.plane.mode != "off" and plane is not None:
         from logproc.localization.plane.phase import plane_phase
 
@@ -537,6 +541,19 @@ def sequential_phase(
             refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
                    recipe.global_match, seed=recipe.seed)
     return dict(timings.seconds)
+
+
+def drop_outlier_anchors(states: list[FrameState], reach: int) -> list[int]:
+    """Anchors that disagree with their neighbours in time (:func:`outlier_anchors`) made
+    failed, in place, stage ``consensus`` (the later stages may localize them again); their
+    indices."""
+    from logproc.localization.motion import outlier_anchors
+
+    dropped = outlier_anchors(states, reach)
+    for i in dropped:
+        s = states[i]
+        states[i] = FrameState(stage="consensus", num_matches=s.num_matches, variant=s.variant, best_failed_inliers=s.num_inliers)
+    return dropped
 
 
 def merge_phases(phases: Sequence[GlobalPhase]) -> tuple[list[QueryFrame], list[FrameState], WindowedFeatures]:

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from logproc.geometry import Pose
-from logproc.localization.motion import distance_to_localized, expected_position, jumps_away
+from logproc.geometry import Pose, exp_so3
+from logproc.localization.motion import (
+    distance_to_localized,
+    expected_position,
+    jumps_away,
+    outlier_anchors,
+)
 from logproc.localization.state import FrameState
 from logproc.records import LocalizationStatus
 
@@ -47,3 +52,49 @@ def test_checks_look_only_within_reach() -> None:
     centre, _ = expected_position(7, far, reach=20)  # type: ignore[misc]
     np.testing.assert_allclose(centre, [0.7, 0, 0], atol=1e-12)
     assert distance_to_localized(7, far) == 5
+
+
+def _anchors(n: int, *, turn_deg_per_frame: float = 0.0) -> list[FrameState]:
+    """n anchors 0.1 apart along x, turning about z by ``turn_deg_per_frame``, each linked
+    to a ground point 2 below it."""
+    out = []
+    for i in range(n):
+        world_from_cam = Pose(exp_so3(np.array([0.0, 0.0, np.radians(turn_deg_per_frame * i)])), np.array([0.1 * i, 0.0, 2.0]))
+        out.append(FrameState(status=LocalizationStatus.ANCHOR, cam_from_world=world_from_cam.inverse(),
+                              link_xyz=np.array([[0.1 * i, 0.0, 0.0]])))
+    return out
+
+
+def _replaced(states: list[FrameState], i: int, world_from_cam: Pose) -> list[FrameState]:
+    out = list(states)
+    out[i] = FrameState(status=LocalizationStatus.ANCHOR, cam_from_world=world_from_cam.inverse(), link_xyz=states[i].link_xyz)
+    return out
+
+
+def test_an_anchor_turned_or_shifted_against_its_neighbours_is_an_outlier() -> None:
+    states = _anchors(12)
+    assert outlier_anchors(states, 5) == []
+    assert outlier_anchors(_anchors(12, turn_deg_per_frame=6.0), 5) == []  # a steady turn is motion
+    here = states[6].cam_from_world.inverse()  # type: ignore[union-attr]
+    turned = Pose(here.rotation @ exp_so3(np.array([0.0, 0.0, np.pi])), here.translation)
+    assert outlier_anchors(_replaced(states, 6, turned), 5) == [6]  # the tile grid's 180 deg copy
+    shifted = Pose(here.rotation, here.translation + np.array([0.0, 1.5, 0.0]))
+    assert outlier_anchors(_replaced(states, 6, shifted), 5) == [6]  # 15 steps off
+    nudged = Pose(here.rotation, here.translation + np.array([0.0, 0.08, 0.0]))
+    assert outlier_anchors(_replaced(states, 6, nudged), 5) == []  # within a step or so
+
+
+def test_anchors_without_a_consensus_are_kept() -> None:
+    states = _anchors(3)
+    here = states[1].cam_from_world.inverse()  # type: ignore[union-attr]
+    assert outlier_anchors(states[:2], 5) == []  # too few to judge
+    # every neighbour disagrees with every other: nobody to side with
+    scattered = _anchors(3)
+    for i, dy in ((0, 3.0), (2, -3.0)):
+        p = scattered[i].cam_from_world.inverse()  # type: ignore[union-attr]
+        scattered = _replaced(scattered, i, Pose(p.rotation, p.translation + np.array([0.0, dy, 0.0])))
+    assert outlier_anchors(scattered, 5) == []
+    # failed frames and far anchors are not neighbours
+    sparse = [*_anchors(2), FrameState(), FrameState(), *_anchors(1)]
+    far = Pose(here.rotation, here.translation + np.array([0.0, 5.0, 0.0]))
+    assert outlier_anchors(_replaced(sparse, 4, far), 2) == []

@@ -79,7 +79,11 @@ def test_a_turned_copy_matches_the_map_like_the_upright_image(
     from logproc.frontend.matching import make_matcher
     from logproc.io import open_recording
     from logproc.localization.global_match import match_map_frames
-    from logproc.localization.mission_features import extract_variants, rotate_image, unrotate_keypoints
+    from logproc.localization.mission_features import (
+        extract_variants,
+        rotate_image,
+        unrotate_keypoints,
+    )
     from logproc.mapping.store import open_map
 
     the_map = open_map(simulated_map.map_dir)  # type: ignore[attr-defined]
