@@ -6,10 +6,10 @@ DIR/manifest.json in the shared bench format, so that
     logproc bench --bench-dir DIR --configs default
 
 runs on it unchanged. Settings are chosen on the "tune" seeds and reported on the "report"
-seeds. Cases already rendered with the same config are skipped. Photo textures come from the
+seeds; the "holdout" seeds check, once, settings chosen on both. Cases already rendered with the same config are skipped. Photo textures come from the
 data folder (default ../shared/data beside the repository), only for scenes that have them.
 
-    python benchmarks/hard_scenes.py --out DIR [--seeds tune|report|all] [--scenes a,b]
+    python benchmarks/hard_scenes.py --out DIR [--seeds tune|report|holdout|all] [--scenes a,b]
         [--quick | --frames N --size WxH] [--data-dir PATH] [--overwrite]
 
 --quick renders the small version (30 frames per pass, 480x360); without it each scene's
@@ -37,7 +37,7 @@ DATA_DIR = REPO.parent / "shared" / "data"
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="the bench folder to write")
-    parser.add_argument("--seeds", choices=("tune", "report", "all"), default="all", help="which seed set (default all)")
+    parser.add_argument("--seeds", choices=(*SEED_SETS, "all"), default="all", help="which seed set (default all)")
     parser.add_argument("--scenes", default=None, metavar="A,B", help="only these scenes (default all)")
     parser.add_argument("--quick", action="store_true", help="the quick version (the suite's sizes.quick)")
     parser.add_argument("--frames", type=int, default=None, metavar="N", help="frames per pass (overrides the scenes')")

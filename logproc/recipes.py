@@ -25,6 +25,7 @@ from typing import Any, Literal, TypeVar
 from logproc.errors import LogprocError, RecipeError
 from logproc.frontend.config import EnhanceConfig, FeaturesConfig, MatchingConfig, RetrievalConfig
 from logproc.localization.config import (
+    ConsensusConfig,
     GlobalMatchConfig,
     PlaneConfig,
     RefineConfig,
@@ -61,6 +62,7 @@ class Recipe:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
+    consensus: ConsensusConfig = field(default_factory=ConsensusConfig)
     plane: PlaneConfig = field(default_factory=PlaneConfig)
     run: RunConfig = field(default_factory=RunConfig)
 

@@ -35,18 +35,42 @@ class GlobalMatchConfig:
     #: which keypoints of a map frame the query is matched with: ``all``, or ``triangulated``
     #: (those with a 3-D point: the only ones a 2D-3D link can use)
     map_keypoints: Literal["all", "triangulated"] = "all"
-    #: anchors are judged against the anchors this many frames to either side, and one that
-    #: disagrees with them while they agree among themselves is dropped (aliasing: a turned or
-    #: shifted copy of the right place); 0: not judged
-    consensus_reach: int = 0
 
     def __post_init__(self) -> None:
         check_choices(self)
         check_ranges(
             self, positive=("min_inliers", "ransac_max_error_px", "lost_stride"),
-            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames",
-                          "consensus_reach"),
+            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames"),
             fraction=("min_inlier_ratio",),
+        )
+
+
+@dataclass(frozen=True)
+class ConsensusConfig:
+    """Poses judged against the poses of the frames around them in time
+    (:func:`logproc.localization.motion.outlier_poses`): a short run that breaks the motion
+    the frames around it keep is dropped (aliasing: a turned or shifted copy of the right
+    place gives confident, wrong poses), its frames failed, stage ``consensus``."""
+
+    #: anchors judged against the anchors at most this many frames away, before the
+    #: whole-mission stages build on them (0: not judged)
+    anchors_reach: int = 0
+    #: every pose judged against the poses at most this many frames away once the stages
+    #: are done (0: not judged)
+    final_reach: int = 0
+    #: two poses agree when their camera centres differ by at most the typical motion over
+    #: their gap plus this many typical steps (or ``min_shift`` x the distance to the linked
+    #: points, when more), and their rotations by the typical turn plus ``max_turn_deg``
+    max_steps: float = 4.0
+    min_shift: float = 0.1
+    max_turn_deg: float = 10.0
+    #: the longest run of frames that can be dropped (a longer one is taken for the motion)
+    max_run: int = 4
+
+    def __post_init__(self) -> None:
+        check_ranges(
+            self, positive=("max_steps", "max_turn_deg", "max_run"),
+            non_negative=("anchors_reach", "final_reach", "min_shift"),
         )
 
 

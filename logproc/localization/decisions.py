@@ -41,11 +41,17 @@ def run_decisions(loc: Localizer, *, has_imu: bool) -> dict[str, str]:
         if recipe.tracking.enabled
         else "off: every frame is matched globally"
     )
-    reach = recipe.global_match.consensus_reach
+    consensus = recipe.consensus
+    judged = [
+        f"anchors within {consensus.anchors_reach} frames before the whole-mission stages"
+        if consensus.anchors_reach > 0 else "",
+        f"every pose within {consensus.final_reach} frames at the end" if consensus.final_reach > 0 else "",
+    ]
     out["consensus"] = (
-        f"on: an anchor that disagrees with the anchors within {reach} frames, while they agree, is dropped"
-        if reach > 0
-        else "off: every anchor is kept"
+        f"on: a run of at most {consensus.max_run} poses that breaks the motion the poses around it keep is dropped "
+        f"({'; '.join(j for j in judged if j)})"
+        if any(judged)
+        else "off: every pose is kept"
     )
     turned = [v for v in loc.variants if v != 0]
     out["rotations"] = (

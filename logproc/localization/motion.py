@@ -70,44 +70,92 @@ def jumps_away(
     return step > 0 and jump > max_steps * step * max(1, distance_to_localized(index, states))
 
 
-def outlier_anchors(
-    states: Sequence[FrameState], reach: int, *, max_rotation_deg: float = 45.0, max_steps: float = 4.0,
-    min_shift: float = 0.05,
+def outlier_poses(
+    states: Sequence[FrameState], reach: int, *, anchors_only: bool = False, max_run: int = 4,
+    max_steps: float = 4.0, min_shift: float = 0.1, max_turn_deg: float = 10.0,
 ) -> list[int]:
-    """Anchors that disagree with the anchors within ``reach`` frames on either side while
-    those agree among themselves: aliased ground (a turned or shifted copy of the right place)
-    gives an isolated anchor a confident, wrong pose.
+    """Localized frames (``anchors_only``: anchors) in short runs whose poses break a motion
+    that the poses around them keep: aliased ground (a turned or shifted copy of the right
+    place) gives a few frames confident, wrong poses.
 
-    Two anchors ``gap`` frames apart agree when their rotations differ by at most
-    ``max_rotation_deg`` and their camera centres by at most ``max_steps`` typical steps per
-    frame of gap (the median step between consecutive neighbours), or ``min_shift`` times the
-    median distance to their linked points when that is more (a camera that hardly moves). An
-    anchor is an outlier when it agrees with fewer than half of its (at least two) neighbours
-    and two of them agree with each other. All anchors are judged on the same poses."""
-    anchors = [i for i, s in enumerate(states) if s.status is LocalizationStatus.ANCHOR and s.cam_from_world is not None]
-    if len(anchors) < 3:
+    Two poses ``gap`` frames apart agree when their camera centres differ by at most ``gap``
+    typical steps plus a slack of ``max_steps`` typical steps (or ``min_shift`` times the
+    median distance to the linked points, when more), and their rotations by at most ``gap``
+    typical turns plus ``max_turn_deg``; typical: the median per frame between consecutive
+    judged frames within ``reach`` frames. A run of at most ``max_run`` judged frames is an
+    outlier when none of it agrees with the judged frame before it or the one after, and
+    those two agree with each other (at most ``reach`` frames apart), one of them with its
+    other neighbour too; at either end of the mission, when the frames on its one side agree
+    in a chain of more than twice its length. A mission whose frames jump between views (no
+    smooth motion) gives no such agreement, and nothing is dropped. All runs are judged on
+    the same poses."""
+    judged = [
+        i for i, s in enumerate(states)
+        if s.localized and s.cam_from_world is not None and (s.status is LocalizationStatus.ANCHOR or not anchors_only)
+    ]
+    n = len(judged)
+    if n < 3:
         return []
-    poses = {i: states[i].cam_from_world.inverse() for i in anchors}  # type: ignore[union-attr]
-    depth = {
-        i: float(np.median(np.linalg.norm(states[i].link_xyz - poses[i].translation, axis=1))) if len(states[i].link_xyz) else 0.0
-        for i in anchors
-    }
+    poses = [states[i].cam_from_world.inverse() for i in judged]  # type: ignore[union-attr]
+    depth = [
+        float(np.median(np.linalg.norm(states[i].link_xyz - poses[k].translation, axis=1))) if len(states[i].link_xyz) else np.nan
+        for k, i in enumerate(judged)
+    ]
 
-    def agree(a: int, b: int, step: float) -> bool:
-        pa, pb = poses[a], poses[b]
-        if rotation_angle_deg(pa.rotation @ pb.rotation.T) > max_rotation_deg:
-            return False
-        allowed = max(max_steps * step * abs(a - b), min_shift * min(depth[a], depth[b]))
-        return float(np.linalg.norm(pa.translation - pb.translation)) <= allowed
+    def shift(a: int, b: int) -> float:
+        return float(np.linalg.norm(poses[a].translation - poses[b].translation))
 
-    out = []
-    for k, i in enumerate(anchors):
-        near = [j for j in anchors[max(0, k - reach) : k + reach + 1] if j != i and abs(j - i) <= reach]
-        if len(near) < 2:
-            continue
-        step = float(np.median([np.linalg.norm(poses[b].translation - poses[a].translation) / (b - a) for a, b in itertools.pairwise(near)]))
-        if 2 * sum(agree(i, j, step) for j in near) >= len(near):
-            continue
-        if any(agree(a, b, step) for a, b in itertools.combinations(near, 2)):
-            out.append(i)
-    return out
+    def turn(a: int, b: int) -> float:
+        return rotation_angle_deg(poses[a].rotation @ poses[b].rotation.T)
+
+    steps = np.array([shift(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
+    turns = np.array([turn(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
+    frame = np.asarray(judged)
+    lo = np.searchsorted(frame, frame - reach, side="left")
+    hi = np.searchsorted(frame, frame + reach, side="right")
+    # typical step and turn per frame around each judged frame: consecutive pairs within reach
+    pairs = [(min(int(lo[k]), n - 2), max(min(int(lo[k]), n - 2) + 1, int(hi[k]) - 1)) for k in range(n)]
+    typical = [(float(np.median(steps[a:b])), float(np.median(turns[a:b]))) for a, b in pairs]
+
+    def agree(a: int, b: int) -> bool:
+        """Judged positions a < b."""
+        gap = judged[b] - judged[a]
+        step, turning = (max(x, y) for x, y in zip(typical[a], typical[b], strict=True))
+        near = [depth[k] for k in range(a, b + 1) if np.isfinite(depth[k])]
+        slack = max(max_steps * step, min_shift * float(np.median(near)) if near else 0.0)
+        return shift(a, b) <= step * gap + slack and turn(a, b) <= turning * gap + max_turn_deg
+
+    link = [judged[k + 1] - judged[k] <= reach and agree(k, k + 1) for k in range(n - 1)]
+
+    def chain(start: int, direction: int) -> int:
+        """Judged frames in the chain of agreeing neighbours from ``start`` in ``direction``."""
+        length, k = 1, start
+        while 0 <= k + direction < n and link[min(k, k + direction)]:
+            length, k = length + 1, k + direction
+        return length
+
+    out: set[int] = set()
+    for m in range(1, max_run + 1):
+        for k in range(n - m + 1):
+            run, before, after = range(k, k + m), k - 1, k + m
+            if before >= 0 and after < n:
+                if judged[after] - judged[before] > reach or not agree(before, after):
+                    continue
+                if not (chain(before, -1) > 1 or chain(after, 1) > 1):
+                    continue
+                if any(agree(min(r, o), max(r, o)) for r in run for o in (before, after)):
+                    continue
+            elif after < n:
+                if judged[after] - judged[k + m - 1] > reach or chain(after, 1) <= 2 * m or agree(k + m - 1, after):
+                    continue
+                if any(agree(r, after) for r in run):
+                    continue
+            elif before >= 0:
+                if judged[k] - judged[before] > reach or chain(before, -1) <= 2 * m:
+                    continue
+                if any(agree(before, r) for r in run):
+                    continue
+            else:
+                continue
+            out.update(judged[r] for r in run)
+    return sorted(out)

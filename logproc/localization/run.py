@@ -2,7 +2,7 @@
 
     per frame:      (enhance) -> features (+ rotated variants) -> retrieve -> global match
     whole mission:  anchor consensus -> plane (flat ground) -> temporal match -> anchor
-                    reinforcement -> refine
+                    reinforcement -> refine -> pose consensus
                     -> a LocalizationResult per frame -> output MCAP
 
 The per-frame part (:func:`global_phase`) is independent per frame, so runs of frames can go
@@ -31,6 +31,7 @@ from logproc.geometry import Camera
 from logproc.io.base import ReadReport
 from logproc.io.recording import ReadOptions, Recording
 from logproc.io.results import FrameAnnotations
+from logproc.localization.config import ConsensusConfig
 from logproc.localization.decisions import run_decisions
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
@@ -515,9 +516,9 @@ def sequential_phase(
     timings = Timings()
     recipe = loc.recipe
     report = report if report is not None else {}
-    if recipe.global_match.consensus_reach > 0:
-        dropped = drop_outlier_anchors(states, recipe.global_match.consensus_reach)
-        report["consensus"] = {"anchors_dropped": len(dropped)}
+    consensus = recipe.consensus
+    if consensus.anchors_reach > 0:
+        report["consensus"] = {"anchors_dropped": len(drop_outliers(states, consensus, anchors_only=True))}
     if recipe.plane.mode != "off" and plane is not None:
         from logproc.localization.plane.phase import plane_phase
 
@@ -540,16 +541,22 @@ def sequential_phase(
         with timings.clock("refine"):
             refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
                    recipe.global_match, seed=recipe.seed)
+    if consensus.final_reach > 0:
+        report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
     return dict(timings.seconds)
 
 
-def drop_outlier_anchors(states: list[FrameState], reach: int) -> list[int]:
-    """Anchors that disagree with their neighbours in time (:func:`outlier_anchors`) made
-    failed, in place, stage ``consensus`` (the later stages may localize them again); their
-    indices."""
-    from logproc.localization.motion import outlier_anchors
+def drop_outliers(states: list[FrameState], config: ConsensusConfig, *, anchors_only: bool) -> list[int]:
+    """Poses that disagree with their neighbours in time (:func:`outlier_poses`, within
+    ``config.anchors_reach`` or ``config.final_reach`` frames) made failed, in place, stage
+    ``consensus`` (after the anchors' check, the later stages may localize them again);
+    their indices."""
+    from logproc.localization.motion import outlier_poses
 
-    dropped = outlier_anchors(states, reach)
+    dropped = outlier_poses(
+        states, config.anchors_reach if anchors_only else config.final_reach, anchors_only=anchors_only,
+        max_run=config.max_run, max_steps=config.max_steps, min_shift=config.min_shift, max_turn_deg=config.max_turn_deg,
+    )
     for i in dropped:
         s = states[i]
         states[i] = FrameState(stage="consensus", num_matches=s.num_matches, variant=s.variant, best_failed_inliers=s.num_inliers)

@@ -2,8 +2,9 @@
 
 The suite manifest (``benchmarks/hard_scenes.toml``) lists scenes (environment, terrain,
 texture photos, passes, degradation, thresholds as fractions of the scene scale D), seed
-sets (``tune``: settings are chosen on them; ``report``: results are reported on them) and
-the conventions. :func:`render_suite` renders each (scene, seed) into ``DIR/<case>/`` with
+sets (``tune``: settings are chosen on them; ``report``: results are reported on them;
+``holdout``: kept for a check on seeds no setting has seen, once settings were chosen on the
+other two) and the conventions. :func:`render_suite` renders each (scene, seed) into ``DIR/<case>/`` with
 :func:`~logproc.synth.mission.simulate` and writes ``DIR/manifest.json`` in the format of the
 shared bench manifest (what :func:`logproc.eval.manifest.load_manifest` reads), so
 ``logproc bench --bench-dir DIR`` runs on it. Photo textures are paths under a data folder
@@ -12,6 +13,7 @@ given at render time; scenes without one never need it.
 
 from __future__ import annotations
 
+import itertools
 import json
 import tomllib
 from collections.abc import Callable, Iterable, Sequence
@@ -28,7 +30,7 @@ from logproc.synth.coverage import mission_coverage
 from logproc.synth.mission import MAP_EPOCH_NS, MISSION_EPOCH_NS, SCENE_JSON, SynthOutput, simulate
 from logproc.synth.plan import build_site, plan_simulation
 
-SEED_SETS = ("tune", "report")
+SEED_SETS = ("tune", "report", "holdout")
 MANIFEST_NAME = "manifest.json"
 COVERAGE_JSON = "coverage.json"
 
@@ -204,8 +206,9 @@ def load_suite(path: str | Path) -> Suite:
     for k in SEED_SETS:
         if not seeds.get(k):
             raise SynthError(f"seed set {k!r} is missing or empty", path=p)
-    if set(seeds["tune"]) & set(seeds["report"]):
-        raise SynthError("the tune and report seed sets overlap", path=p)
+    for k, other in itertools.combinations(SEED_SETS, 2):
+        if set(seeds[k]) & set(seeds[other]):
+            raise SynthError(f"the {k} and {other} seed sets overlap", path=p)
     sizes = {k: (int(v["frames"]), parse_size(v["size"])) for k, v in doc.get("sizes", {}).items()}
     conventions = {str(k): str(v) for k, v in doc.get("conventions", {}).items()}
     return Suite(p, str(doc.get("name", p.stem)), seeds, sizes, conventions, scenes)

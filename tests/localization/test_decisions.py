@@ -32,13 +32,16 @@ def test_a_map_that_is_not_flat_says_so() -> None:
     assert vanilla["rotations"] == "off: upright frames only"
     turned = run_decisions(_loc("planetary", variants=[0, 90, 180, 270]), has_imu=False)  # type: ignore[arg-type]
     assert turned["rotations"].startswith("on: copies turned by 90, 180, 270 deg")
-    assert vanilla["consensus"] == "off: every anchor is kept"
+    assert vanilla["consensus"] == "off: every pose is kept"
 
 
-def test_anchor_consensus_says_how_far_it_looks() -> None:
+def test_pose_consensus_says_what_it_judges_and_how_far_it_looks() -> None:
     from dataclasses import replace
 
     loc = _loc("vanilla")
     recipe = loc.recipe
-    loc.recipe = replace(recipe, global_match=replace(recipe.global_match, consensus_reach=5))
-    assert run_decisions(loc, has_imu=False)["consensus"].startswith("on: an anchor that disagrees with the anchors within 5 frames")  # type: ignore[arg-type]
+    loc.recipe = replace(recipe, consensus=replace(recipe.consensus, anchors_reach=10))
+    said = run_decisions(loc, has_imu=False)["consensus"]  # type: ignore[arg-type]
+    assert said.startswith("on: a run of at most 4 poses that breaks the motion") and "anchors within 10 frames" in said and "every pose" not in said
+    loc.recipe = replace(recipe, consensus=replace(recipe.consensus, final_reach=8))
+    assert "every pose within 8 frames at the end" in run_decisions(loc, has_imu=False)["consensus"]  # type: ignore[arg-type]

@@ -278,3 +278,26 @@ def test_borrowed_links_do_not_outvote_an_anchors_own(global_phase: tuple) -> No
     assert changed == 0 and states[i].cam_from_world is before
     replaced = reinforce_anchors(frames, states, source, loc.the_map, loc.matcher, config, loc.recipe.global_match, min_own_kept=0.0)
     assert replaced == 1  # without the guard the borrowed links win
+
+
+def test_consensus_drops_a_turned_anchor_and_temporal_matching_puts_it_back(global_phase: tuple) -> None:
+    """The simulated mission's anchors agree with each other (none dropped); one given the
+    pose of a copy turned by 180 deg about its optical axis is dropped (failed, stage
+    consensus), and the temporal step localizes it again where it is."""
+    from logproc.localization.config import ConsensusConfig
+    from logproc.localization.run import drop_outliers
+    from logproc.localization.temporal import temporal_match
+
+    loc, phase, source, gt = global_phase
+    frames = phase.frames
+    config = ConsensusConfig(anchors_reach=10, final_reach=10)
+    states = [dataclasses.replace(s) for s in phase.states]
+    assert sum(s.status is LocalizationStatus.ANCHOR for s in states) >= 10
+    assert drop_outliers(states, config, anchors_only=True) == [] and drop_outliers(states, config, anchors_only=False) == []
+    i = next(k for k in range(len(states) // 2, len(states)) if states[k].status is LocalizationStatus.ANCHOR)
+    flip = Pose(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))
+    states[i] = dataclasses.replace(states[i], cam_from_world=flip @ states[i].cam_from_world)  # type: ignore[operator]
+    assert drop_outliers(states, config, anchors_only=True) == [i]
+    assert states[i].stage == "consensus" and not states[i].localized
+    temporal_match(frames, states, source, loc.the_map, loc.matcher, loc.recipe.temporal, loc.recipe.global_match)
+    assert _accurate(frames, states, gt, [i]) == 1

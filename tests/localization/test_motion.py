@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from logproc.geometry import Pose, exp_so3
@@ -9,7 +11,7 @@ from logproc.localization.motion import (
     distance_to_localized,
     expected_position,
     jumps_away,
-    outlier_anchors,
+    outlier_poses,
 )
 from logproc.localization.state import FrameState
 from logproc.records import LocalizationStatus
@@ -73,28 +75,71 @@ def _replaced(states: list[FrameState], i: int, world_from_cam: Pose) -> list[Fr
 
 def test_an_anchor_turned_or_shifted_against_its_neighbours_is_an_outlier() -> None:
     states = _anchors(12)
-    assert outlier_anchors(states, 5) == []
-    assert outlier_anchors(_anchors(12, turn_deg_per_frame=6.0), 5) == []  # a steady turn is motion
+    assert outlier_poses(states, 5) == []
+    assert outlier_poses(_anchors(12, turn_deg_per_frame=6.0), 5) == []  # a steady turn is motion
     here = states[6].cam_from_world.inverse()  # type: ignore[union-attr]
     turned = Pose(here.rotation @ exp_so3(np.array([0.0, 0.0, np.pi])), here.translation)
-    assert outlier_anchors(_replaced(states, 6, turned), 5) == [6]  # the tile grid's 180 deg copy
+    assert outlier_poses(_replaced(states, 6, turned), 5) == [6]  # the tile grid's 180 deg copy
     shifted = Pose(here.rotation, here.translation + np.array([0.0, 1.5, 0.0]))
-    assert outlier_anchors(_replaced(states, 6, shifted), 5) == [6]  # 15 steps off
+    assert outlier_poses(_replaced(states, 6, shifted), 5) == [6]  # 15 steps off
     nudged = Pose(here.rotation, here.translation + np.array([0.0, 0.08, 0.0]))
-    assert outlier_anchors(_replaced(states, 6, nudged), 5) == []  # within a step or so
+    assert outlier_poses(_replaced(states, 6, nudged), 5) == []  # within a step or so
+    tilted = Pose(here.rotation @ exp_so3(np.array([np.radians(20.0), 0.0, 0.0])), here.translation)
+    assert outlier_poses(_replaced(states, 6, tilted), 5) == [6]  # 20 deg off a path that does not turn
+    # only anchors are judged (and count as neighbours) with anchors_only
+    tracked = _replaced(states, 6, turned)
+    tracked[6] = dataclasses.replace(tracked[6], status=LocalizationStatus.TEMPORAL)
+    assert outlier_poses(tracked, 5, anchors_only=True) == [] and outlier_poses(tracked, 5) == [6]
 
 
 def test_anchors_without_a_consensus_are_kept() -> None:
     states = _anchors(3)
     here = states[1].cam_from_world.inverse()  # type: ignore[union-attr]
-    assert outlier_anchors(states[:2], 5) == []  # too few to judge
+    assert outlier_poses(states[:2], 5) == []  # too few to judge
     # every neighbour disagrees with every other: nobody to side with
     scattered = _anchors(3)
     for i, dy in ((0, 3.0), (2, -3.0)):
         p = scattered[i].cam_from_world.inverse()  # type: ignore[union-attr]
         scattered = _replaced(scattered, i, Pose(p.rotation, p.translation + np.array([0.0, dy, 0.0])))
-    assert outlier_anchors(scattered, 5) == []
+    assert outlier_poses(scattered, 5) == []
     # failed frames and far anchors are not neighbours
     sparse = [*_anchors(2), FrameState(), FrameState(), *_anchors(1)]
     far = Pose(here.rotation, here.translation + np.array([0.0, 5.0, 0.0]))
-    assert outlier_anchors(_replaced(sparse, 4, far), 2) == []
+    assert outlier_poses(_replaced(sparse, 4, far), 2) == []
+
+
+def _path(centres_xy: list[tuple[float, float]], headings_deg: list[float]) -> list[FrameState]:
+    out = []
+    for (x, y), h in zip(centres_xy, headings_deg, strict=True):
+        world_from_cam = Pose(exp_so3(np.array([0.0, 0.0, np.radians(h)])), np.array([x, y, 2.0]))
+        out.append(FrameState(status=LocalizationStatus.ANCHOR, cam_from_world=world_from_cam.inverse(), link_xyz=np.array([[x, y, 0.0]])))
+    return out
+
+
+def test_missions_without_smooth_motion_or_with_a_speeding_turn_lose_nothing() -> None:
+    # key frames in pairs: a small step, then a jump to another view (an orbit sampled sparsely)
+    xy, heading = [], []
+    for p in range(9):
+        for q in range(2):
+            xy.append((0.9 * p + 0.08 * q, 0.3 * (p % 2)))
+            heading.append(40.0 * p + q)
+    assert outlier_poses(_path(xy, heading), 10) == []
+    # a turn that speeds up from 3 to 15 deg per frame and slows down again
+    rates = [3.0 + 12.0 * np.sin(np.pi * k / 20) for k in range(21)]
+    assert outlier_poses(_path([(0.1 * k, 0.0) for k in range(21)], list(np.cumsum(rates))), 10) == []
+
+
+def test_short_wrong_runs_are_outliers_long_ones_are_not() -> None:
+    states = _anchors(20)
+
+    def turned(states: list[FrameState], run: range) -> list[FrameState]:
+        for i in run:
+            here = states[i].cam_from_world.inverse()  # type: ignore[union-attr]
+            states = _replaced(states, i, Pose(here.rotation @ exp_so3(np.array([0.0, 0.0, np.pi])), here.translation))
+        return states
+
+    assert outlier_poses(turned(states, range(8, 11)), 10) == [8, 9, 10]  # three in the middle
+    assert outlier_poses(turned(states, range(0, 3)), 10) == [0, 1, 2]  # at the start, before a long chain
+    assert outlier_poses(turned(states, range(17, 20)), 10) == [17, 18, 19]  # at the end
+    assert outlier_poses(turned(states, range(6, 12)), 10) == []  # six in a row: more than max_run
+    assert outlier_poses(turned(states, range(6, 12)), 10, max_run=6) == list(range(6, 12))

@@ -37,6 +37,7 @@ def test_the_suite_manifest_loads_and_every_scene_validates(suite: Suite) -> Non
     assert {"tiles", "hall", "rubble", "plain", "planetary", "underwater"} <= terrains
     assert any(s.texture for s in suite.scenes)  # a real-photo floor
     assert not set(suite.seeds["tune"]) & set(suite.seeds["report"])
+    assert not (set(suite.seeds["tune"]) | set(suite.seeds["report"])) & set(suite.seeds["holdout"])
     names = [c.name for c in suite.cases(["tune", "report"], ["tile_grid"])]
     assert names == ["tile_grid-tune0", "tile_grid-report0", "tile_grid-report1"]
 
@@ -91,5 +92,5 @@ def test_a_bad_suite_is_a_synth_error(tmp_path: Path) -> None:
     with pytest.raises(SynthError, match="spiral"):
         load_suite(bad)
     bad.write_text(SUITE.read_text().replace("report = [1, 2]", "report = [0, 2]"))
-    with pytest.raises(SynthError, match="overlap"):
+    with pytest.raises(SynthError, match="the tune and report seed sets overlap"):
         load_suite(bad)
