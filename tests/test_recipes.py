@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from logproc.errors import RecipeError
-from logproc.recipes import load_recipe, preset_names
+from logproc.recipes import Recipe, load_recipe, preset_names
 
 
 def test_default_preset_loads() -> None:
@@ -43,7 +43,7 @@ def test_extends_and_overrides(tmp_path: Path) -> None:
     assert (recipe.name, recipe.temporal.window, recipe.temporal.iterations) == ("child", 12, 5)
     assert recipe.global_match.min_inliers == 20
     assert recipe.global_match.ransac_max_error_px == 12.0  # int/float coercion kept defaults
-    assert recipe.fingerprint("features") == load_recipe("default").fingerprint("features")
+    assert recipe.fingerprint("features") == Recipe().fingerprint("features")  # untouched: the defaults
     assert recipe.fingerprint("temporal") != load_recipe("default").fingerprint("temporal")
 
 

@@ -83,12 +83,14 @@ def outlier_poses(
     median distance to the linked points, when more), and their rotations by at most ``gap``
     typical turns plus ``max_turn_deg``; typical: the median per frame between consecutive
     judged frames within ``reach`` frames. A run of at most ``max_run`` judged frames is an
-    outlier when none of it agrees with the judged frame before it or the one after, and
-    those two agree with each other (at most ``reach`` frames apart), one of them with its
-    other neighbour too; at either end of the mission, when the frames on its one side agree
-    in a chain of more than twice its length. A mission whose frames jump between views (no
-    smooth motion) gives no such agreement, and nothing is dropped. All runs are judged on
-    the same poses."""
+    outlier when the judged frames before and after it agree (at most ``reach`` frames apart,
+    one of them with its other neighbour too), the motion around it is smooth (steps per
+    frame within 3x their median), and each of its frames lies off the motion interpolated
+    between them (its centre by more than a typical step, or ``min_shift`` times the distance
+    to its points, or its rotation turned away from both); at either end of the mission, when the frames on its
+    one side agree in a chain of more than twice its length and none of it agrees with the
+    first of them. A mission whose frames jump between views (no smooth motion) loses
+    nothing. All runs are judged on the same poses."""
     judged = [
         i for i, s in enumerate(states)
         if s.localized and s.cam_from_world is not None and (s.status is LocalizationStatus.ANCHOR or not anchors_only)
@@ -127,6 +129,28 @@ def outlier_poses(
 
     link = [judged[k + 1] - judged[k] <= reach and agree(k, k + 1) for k in range(n - 1)]
 
+    def smooth(first: int, stop: int) -> bool:
+        """The steps per frame between the judged frames within reach of positions
+        first..stop-1 (the run left out) vary little: their motion can be interpolated."""
+        ctx = [k for k in range(n) if (k < first or k >= stop) and min(abs(judged[k] - judged[first]), abs(judged[k] - judged[stop - 1])) <= reach]
+        rates = [shift(a, b) / (judged[b] - judged[a]) for a, b in itertools.pairwise(ctx)]
+        near = [depth[k] for k in ctx if np.isfinite(depth[k])]
+        floor = min_shift * float(np.median(near)) if near else 0.0
+        return len(rates) >= 2 and max(rates) <= 3 * float(np.median(rates)) + floor
+
+    def off_course(r: int, before: int, after: int) -> bool:
+        """Frame r lies off the motion interpolated between the frames before and after it:
+        its centre by more than a typical step (or ``min_shift`` x the distance to its points),
+        or its rotation turned away from both."""
+        alpha = (judged[r] - judged[before]) / (judged[after] - judged[before])
+        predicted = (1 - alpha) * poses[before].translation + alpha * poses[after].translation
+        step, turning = (max(x, y) for x, y in zip(typical[before], typical[after], strict=True))
+        near = [depth[k] for k in (before, r, after) if np.isfinite(depth[k])]
+        tolerance = step + (min_shift * float(np.median(near)) if near else 0.0)
+        if float(np.linalg.norm(poses[r].translation - predicted)) > tolerance:
+            return True
+        return all(turn(r, o) > turning * abs(judged[r] - judged[o]) + max_turn_deg for o in (before, after))
+
     def chain(start: int, direction: int) -> int:
         """Judged frames in the chain of agreeing neighbours from ``start`` in ``direction``."""
         length, k = 1, start
@@ -141,9 +165,9 @@ def outlier_poses(
             if before >= 0 and after < n:
                 if judged[after] - judged[before] > reach or not agree(before, after):
                     continue
-                if not (chain(before, -1) > 1 or chain(after, 1) > 1):
+                if not (chain(before, -1) > 1 or chain(after, 1) > 1) or not smooth(k, k + m):
                     continue
-                if any(agree(min(r, o), max(r, o)) for r in run for o in (before, after)):
+                if not all(off_course(r, before, after) for r in run):
                     continue
             elif after < n:
                 if judged[after] - judged[k + m - 1] > reach or chain(after, 1) <= 2 * m or agree(k + m - 1, after):

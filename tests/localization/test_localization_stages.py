@@ -13,7 +13,7 @@ from logproc.records import LocalizationStatus
 
 
 @pytest.fixture(scope="module")
-def global_phase(simulated: object, simulated_map: object, test_recipe: object, tmp_path_factory: pytest.TempPathFactory) -> tuple:
+def raw_global_phase(simulated: object, simulated_map: object, test_recipe: object, tmp_path_factory: pytest.TempPathFactory) -> tuple:
     from logproc.io import open_recording
     from logproc.localization.localizer import Localizer, feature_cache_name
     from logproc.localization.mission_features import WindowedFeatures
@@ -31,6 +31,17 @@ def global_phase(simulated: object, simulated_map: object, test_recipe: object, 
     cache.close()
 
 
+@pytest.fixture(scope="module")
+def global_phase(raw_global_phase: tuple) -> tuple:
+    """The global phase as the whole-mission stages get it: after the anchor consensus."""
+    from logproc.localization.run import drop_outliers
+
+    loc, phase, source, gt = raw_global_phase
+    states = [dataclasses.replace(s) for s in phase.states]
+    drop_outliers(states, loc.recipe.consensus, anchors_only=True)
+    return loc, dataclasses.replace(phase, states=states), source, gt
+
+
 def _accurate(frames: list, states: list[FrameState], gt: dict, indices: list[int]) -> int:
     good = 0
     for i in indices:
@@ -43,11 +54,18 @@ def _accurate(frames: list, states: list[FrameState], gt: dict, indices: list[in
     return good
 
 
-def test_global_matching_anchors_accurate(global_phase: tuple) -> None:
-    _, phase, _, gt = global_phase
-    anchors = [i for i, s in enumerate(phase.states) if s.status is LocalizationStatus.ANCHOR]
+def test_global_matching_anchors_accurate(raw_global_phase: tuple) -> None:
+    """Every anchor the consensus keeps is accurate, and it drops only inaccurate ones (a
+    turned copy of a frame can anchor it at a turned pose: this texture repeats when turned)."""
+    from logproc.localization.run import drop_outliers
+
+    loc, phase, _, gt = raw_global_phase
+    states = [dataclasses.replace(s) for s in phase.states]
+    dropped = drop_outliers(states, loc.recipe.consensus, anchors_only=True)
+    assert _accurate(phase.frames, phase.states, gt, dropped) == 0
+    anchors = [i for i, s in enumerate(states) if s.status is LocalizationStatus.ANCHOR]
     assert len(anchors) >= 0.8 * len(phase.states)
-    assert _accurate(phase.frames, phase.states, gt, anchors) == len(anchors)
+    assert _accurate(phase.frames, states, gt, anchors) == len(anchors)
     assert all(s.num_inliers >= 30 for s in phase.states if s.localized)
 
 
@@ -281,7 +299,7 @@ def test_borrowed_links_do_not_outvote_an_anchors_own(global_phase: tuple) -> No
 
 
 def test_consensus_drops_a_turned_anchor_and_temporal_matching_puts_it_back(global_phase: tuple) -> None:
-    """The simulated mission's anchors agree with each other (none dropped); one given the
+    """The simulated mission's anchors the consensus kept agree (none dropped again); one given the
     pose of a copy turned by 180 deg about its optical axis is dropped (failed, stage
     consensus), and the temporal step localizes it again where it is."""
     from logproc.localization.config import ConsensusConfig

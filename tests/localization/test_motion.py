@@ -84,6 +84,12 @@ def test_an_anchor_turned_or_shifted_against_its_neighbours_is_an_outlier() -> N
     assert outlier_poses(_replaced(states, 6, shifted), 5) == [6]  # 15 steps off
     nudged = Pose(here.rotation, here.translation + np.array([0.0, 0.08, 0.0]))
     assert outlier_poses(_replaced(states, 6, nudged), 5) == []  # within a step or so
+    # off the line between its neighbours by more than a step + 0.1 x the 2 m to its points
+    aside = Pose(here.rotation, here.translation + np.array([0.0, 0.35, 0.0]))
+    assert outlier_poses(_replaced(states, 6, aside), 5) == [6]
+    gapped = _replaced(states, 6, aside)
+    gapped[5] = FrameState()  # a failed frame between: interpolated over two frames
+    assert outlier_poses(gapped, 5) == [6]
     tilted = Pose(here.rotation @ exp_so3(np.array([np.radians(20.0), 0.0, 0.0])), here.translation)
     assert outlier_poses(_replaced(states, 6, tilted), 5) == [6]  # 20 deg off a path that does not turn
     # only anchors are judged (and count as neighbours) with anchors_only
