@@ -547,10 +547,10 @@ def sequential_phase(
 
 
 def drop_outliers(states: list[FrameState], config: ConsensusConfig, *, anchors_only: bool) -> list[int]:
-    """Poses that disagree with their neighbours in time (:func:`outlier_poses`, within
-    ``config.anchors_reach`` or ``config.final_reach`` frames) made failed, in place, stage
-    ``consensus`` (after the anchors' check, the later stages may localize them again);
-    their indices."""
+    """Short runs of poses that break the motion of the frames around them
+    (:func:`~logproc.localization.motion.outlier_poses`, within ``config.anchors_reach`` or
+    ``config.final_reach`` frames) made failed, in place, stage ``consensus`` (after the
+    anchors' check, the later stages may localize them again); their indices."""
     from logproc.localization.motion import outlier_poses
 
     dropped = outlier_poses(
