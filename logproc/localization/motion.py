@@ -8,7 +8,7 @@ O(n · reach), not O(n²)."""
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -119,12 +119,20 @@ def outlier_poses(
     pairs = [(min(int(lo[k]), n - 2), max(min(int(lo[k]), n - 2) + 1, int(hi[k]) - 1)) for k in range(n)]
     typical = [(float(np.median(steps[a:b])), float(np.median(turns[a:b]))) for a, b in pairs]
 
+    def floor(positions: Iterable[int]) -> float:
+        """``min_shift`` x the median distance to the linked points of these judged frames."""
+        near = [depth[k] for k in positions if np.isfinite(depth[k])]
+        return min_shift * float(np.median(near)) if near else 0.0
+
+    def motion(a: int, b: int) -> tuple[float, float]:
+        """The typical step and turn per frame around judged positions a and b (the larger)."""
+        return max(typical[a][0], typical[b][0]), max(typical[a][1], typical[b][1])
+
     def agree(a: int, b: int) -> bool:
         """Judged positions a < b."""
         gap = judged[b] - judged[a]
-        step, turning = (max(x, y) for x, y in zip(typical[a], typical[b], strict=True))
-        near = [depth[k] for k in range(a, b + 1) if np.isfinite(depth[k])]
-        slack = max(max_steps * step, min_shift * float(np.median(near)) if near else 0.0)
+        step, turning = motion(a, b)
+        slack = max(max_steps * step, floor(range(a, b + 1)))
         return shift(a, b) <= step * gap + slack and turn(a, b) <= turning * gap + max_turn_deg
 
     link = [judged[k + 1] - judged[k] <= reach and agree(k, k + 1) for k in range(n - 1)]
@@ -132,11 +140,9 @@ def outlier_poses(
     def smooth(first: int, stop: int) -> bool:
         """The steps per frame between the judged frames within reach of positions
         first..stop-1 (the run left out) vary little: their motion can be interpolated."""
-        ctx = [k for k in range(n) if (k < first or k >= stop) and min(abs(judged[k] - judged[first]), abs(judged[k] - judged[stop - 1])) <= reach]
+        ctx = [*range(int(lo[first]), first), *range(stop, int(hi[stop - 1]))]
         rates = [shift(a, b) / (judged[b] - judged[a]) for a, b in itertools.pairwise(ctx)]
-        near = [depth[k] for k in ctx if np.isfinite(depth[k])]
-        floor = min_shift * float(np.median(near)) if near else 0.0
-        return len(rates) >= 2 and max(rates) <= 3 * float(np.median(rates)) + floor
+        return len(rates) >= 2 and max(rates) <= 3 * float(np.median(rates)) + floor(ctx)
 
     def off_course(r: int, before: int, after: int) -> bool:
         """Frame r lies off the motion interpolated between the frames before and after it:
@@ -144,19 +150,20 @@ def outlier_poses(
         or its rotation turned away from both."""
         alpha = (judged[r] - judged[before]) / (judged[after] - judged[before])
         predicted = (1 - alpha) * poses[before].translation + alpha * poses[after].translation
-        step, turning = (max(x, y) for x, y in zip(typical[before], typical[after], strict=True))
-        near = [depth[k] for k in (before, r, after) if np.isfinite(depth[k])]
-        tolerance = step + (min_shift * float(np.median(near)) if near else 0.0)
-        if float(np.linalg.norm(poses[r].translation - predicted)) > tolerance:
+        step, turning = motion(before, after)
+        if float(np.linalg.norm(poses[r].translation - predicted)) > step + floor((before, r, after)):
             return True
         return all(turn(r, o) > turning * abs(judged[r] - judged[o]) + max_turn_deg for o in (before, after))
 
-    def chain(start: int, direction: int) -> int:
-        """Judged frames in the chain of agreeing neighbours from ``start`` in ``direction``."""
-        length, k = 1, start
-        while 0 <= k + direction < n and link[min(k, k + direction)]:
-            length, k = length + 1, k + direction
-        return length
+    def chained(start: int, direction: int, length: int) -> bool:
+        """At least ``length`` judged frames chain (agree one to the next) from ``start`` in
+        ``direction``; the walk stops there, so a long, consistent mission costs O(n)."""
+        k = start
+        for _ in range(length - 1):
+            if not (0 <= k + direction < n and link[min(k, k + direction)]):
+                return False
+            k += direction
+        return True
 
     out: set[int] = set()
     for m in range(1, max_run + 1):
@@ -165,17 +172,17 @@ def outlier_poses(
             if before >= 0 and after < n:
                 if judged[after] - judged[before] > reach or not agree(before, after):
                     continue
-                if not (chain(before, -1) > 1 or chain(after, 1) > 1) or not smooth(k, k + m):
+                if not (chained(before, -1, 2) or chained(after, 1, 2)) or not smooth(k, k + m):
                     continue
                 if not all(off_course(r, before, after) for r in run):
                     continue
             elif after < n:
-                if judged[after] - judged[k + m - 1] > reach or chain(after, 1) <= 2 * m or agree(k + m - 1, after):
+                if judged[after] - judged[k + m - 1] > reach or not chained(after, 1, 2 * m + 1):
                     continue
                 if any(agree(r, after) for r in run):
                     continue
             elif before >= 0:
-                if judged[k] - judged[before] > reach or chain(before, -1) <= 2 * m:
+                if judged[k] - judged[before] > reach or not chained(before, -1, 2 * m + 1):
                     continue
                 if any(agree(before, r) for r in run):
                     continue

@@ -90,6 +90,7 @@ def triangulate_mission_points(
     involved = sorted({i for p in pairs for i in p})
     local = {i: k for k, i in enumerate(involved)}
     feats = {i: source.features(i, states[i].variant) for i in involved}
+    matchable = {i: as_extracted(f, states[i].variant) for i, f in feats.items()}  # what the matcher sees
     poses = [states[i].cam_from_world.inverse() for i in involved]  # type: ignore[union-attr]
     cams = [frames[i].camera for i in involved]
     matches = []
@@ -100,8 +101,7 @@ def triangulate_mission_points(
     known: PairMatchCache = {} if cache is None else cache
     for i, partners in by_first.items():
         todo = [j for j in partners if (i, j, states[i].variant) not in known]
-        v = states[i].variant
-        found = matcher.match_many(as_extracted(feats[i], v), [as_extracted(feats[j], v) for j in todo]) if todo else []
+        found = matcher.match_many(matchable[i], [matchable[j] for j in todo]) if todo else []
         for j, m in zip(todo, found, strict=True):
             known[i, j, states[i].variant] = m.indices.astype(np.int64)
         for j in partners:
