@@ -87,9 +87,9 @@ def outlier_poses(
     one of them with its other neighbour too), the motion around it is smooth (steps per
     frame within 3x their median), and each of its frames lies off the motion interpolated
     between them (its centre by more than a typical step, or ``min_shift`` times the distance
-    to its points, or its rotation turned away from both); at either end of the mission, when the frames on its
-    one side agree in a chain of more than twice its length and none of it agrees with the
-    first of them. A mission whose frames jump between views (no smooth motion) loses
+    to its points, or its rotation turned away from both); at either end of the mission, when
+    the frames on its one side agree in a chain of more than twice its length and none of it
+    agrees with the first of them. A mission whose frames jump between views (no smooth motion) loses
     nothing. All runs are judged on the same poses."""
     judged = [
         i for i, s in enumerate(states)
