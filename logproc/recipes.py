@@ -3,7 +3,8 @@
 Each stage owns its settings (``logproc.frontend.config``, ``logproc.mapping.config``,
 ``logproc.localization.config``); a :class:`Recipe` composes them. A recipe file has one
 table per stage (``[features]``, ``[matching]``, ``[enhance]``,
-``[map]``, ``[retrieval]``, ``[global_match]``, ``[tracking]``, ``[temporal]``, ``[refine]``, ``[plane]``,
+``[map]``, ``[retrieval]``, ``[global_match]``, ``[tracking]``, ``[temporal]``, ``[refine]``, ``[consensus]``,
+``[gravity]``, ``[plane]``,
 ``[run]``) plus top-level
 ``name``, ``description`` and ``extends`` (the name of a preset or a path it overrides).
 Unknown keys are rejected with the list of valid ones; wrong types are rejected with the
@@ -27,6 +28,7 @@ from logproc.frontend.config import EnhanceConfig, FeaturesConfig, MatchingConfi
 from logproc.localization.config import (
     ConsensusConfig,
     GlobalMatchConfig,
+    GravityConfig,
     PlaneConfig,
     RefineConfig,
     TemporalConfig,
@@ -63,6 +65,7 @@ class Recipe:
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     consensus: ConsensusConfig = field(default_factory=ConsensusConfig)
+    gravity: GravityConfig = field(default_factory=GravityConfig)
     plane: PlaneConfig = field(default_factory=PlaneConfig)
     run: RunConfig = field(default_factory=RunConfig)
 

@@ -1,5 +1,5 @@
 """Localization's settings, one dataclass per stage; a recipe's ``[global_match]``,
-``[temporal]``, ``[refine]`` and ``[plane]`` tables are these."""
+``[temporal]``, ``[refine]``, ``[consensus]``, ``[gravity]`` and ``[plane]`` tables are these."""
 
 from __future__ import annotations
 
@@ -72,6 +72,23 @@ class ConsensusConfig:
             self, positive=("max_steps", "max_turn_deg", "max_run"),
             non_negative=("anchors_reach", "final_reach", "min_shift"),
         )
+
+
+@dataclass(frozen=True)
+class GravityConfig:
+    """Poses judged against the mission's IMU (:func:`logproc.localization.gravity.tilted_poses`):
+    a pose whose "up" leans from the IMU's by more than ``max_tilt_deg`` is dropped (aliasing:
+    a repetitive floor seen from a wrong height and tilt), its frame failed, stage ``gravity``.
+    The map's up is its ground plane's normal: maps that are not flat are not judged."""
+
+    #: anchors before the whole-mission stages and every pose at the end (0: not judged)
+    max_tilt_deg: float = 0.0
+    #: the IMU's up at a frame: its specific force averaged over this many seconds either
+    #: side, each sample turned into the frame's axes by the gyro (accelerations average out)
+    up_window_s: float = 4.0
+
+    def __post_init__(self) -> None:
+        check_ranges(self, positive=("up_window_s",), non_negative=("max_tilt_deg",))
 
 
 @dataclass(frozen=True)

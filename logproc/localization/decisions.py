@@ -23,14 +23,28 @@ def run_decisions(loc: Localizer, *, has_imu: bool) -> dict[str, str]:
         )
     else:
         out["plane"] = f"off: {loc.ground_missing_why}"
-    if plane.mode != "off" and loc.ground is not None:
-        out["imu"] = (
-            "on: gravity from the IMU orients the plane stage's search"
-            if has_imu and plane.gravity == "imu"
-            else ("off: the recipe takes no gravity from the IMU" if has_imu else "off: the mission has no IMU")
-        )
-    else:
+    gravity = recipe.gravity
+    tilt_judged = gravity.max_tilt_deg > 0 and loc.ground is not None
+    uses = [
+        "orients the plane stage's search" if plane.mode != "off" and loc.ground is not None and plane.gravity == "imu" else "",
+        "judges every pose's tilt" if tilt_judged else "",
+    ]
+    if not any(uses):
         out["imu"] = "off: no stage uses it" + ("" if has_imu else " (the mission has no IMU)")
+    else:
+        out["imu"] = f"on: gravity from the IMU {' and '.join(u for u in uses if u)}" if has_imu else "off: the mission has no IMU"
+    if gravity.max_tilt_deg <= 0:
+        out["gravity"] = "off: the recipe judges no pose against the IMU"
+    elif loc.ground is None:
+        out["gravity"] = "off: the map is not flat or not judged flat, so it has no up to compare with"
+    elif not has_imu:
+        out["gravity"] = "off: the mission has no IMU"
+    else:
+        out["gravity"] = (
+            f"on: a pose whose up leans more than {gravity.max_tilt_deg:g} deg from the IMU's "
+            f"(specific force over +-{gravity.up_window_s:g} s, turned by the gyro) is dropped; "
+            "the map's up is its ground plane's normal"
+        )
     enhance = recipe.enhance
     out["enhance"] = (
         "off: raw images" if loc.enhancer is None else f"on: {enhance.method} enhancement of map and mission images"

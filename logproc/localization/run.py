@@ -27,12 +27,13 @@ from numpy.typing import NDArray
 from logproc.errors import LocalizationError
 from logproc.frontend.feature_cache import FeatureCache, FrameNamer
 from logproc.frontend.features import Features
-from logproc.geometry import Camera
+from logproc.geometry import Camera, FloatArray
 from logproc.io.base import ReadReport
 from logproc.io.recording import ReadOptions, Recording
 from logproc.io.results import FrameAnnotations
 from logproc.localization.config import ConsensusConfig
 from logproc.localization.decisions import run_decisions
+from logproc.localization.imu import ImuAtFrames, mission_imu
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
 from logproc.localization.state import FeatureSource, FrameState, QueryFrame, ranked_map_frames
@@ -458,22 +459,26 @@ def finish_mission(
     frames, states, source = merge_phases(phases)
     if not frames:
         raise LocalizationError("the mission recording has no camera frames", path=mission)
-    imu: list[ImuSample] = []
+    imu_samples: list[ImuSample] = []
     try:
         with options.open(mission) as rec:
             report: dict[str, Any] = {"per_frame": _summed([p.counts for p in phases])}
             decided = run_decisions(loc, has_imu=rec.detected().imu is not None)
+            with timings.clock("imu"):
+                imu = (
+                    mission_imu([q.stamp_ns for q in frames], rec, loc.recipe.gravity.up_window_s)
+                    if loc.recipe.plane.mode != "off" or judges_gravity(loc)
+                    else ImuAtFrames.none(len(frames))
+                )
             if loc.recipe.plane.mode != "off":
                 from logproc.localization.plane.phase import plane_inputs_for
 
-                feature_files = [p.feature_file for p in phases for _ in p.frames]
-                with timings.clock("plane"):
-                    plane = plane_inputs_for(frames, feature_files, rec)
+                plane = plane_inputs_for(frames, [p.feature_file for p in phases for _ in p.frames], imu)
             else:
                 plane = None
-            timings.merge(sequential_phase(loc, frames, states, source, quiet=quiet, plane=plane, report=report))
+            timings.merge(sequential_phase(loc, frames, states, source, quiet=quiet, plane=plane, imu=imu, report=report))
             if observer is not None and rec.detected().imu:
-                imu = list(rec.imu())
+                imu_samples = list(rec.imu())
             result = write_localization(
                 loc, frames, states, output, mission=mission, map_dir=map_dir, timings=timings,
                 copy_input=rec if copy_input else None, stages=report, decisions=decided,
@@ -486,8 +491,8 @@ def finish_mission(
     if observer is not None:
         observer.log_trajectory(result.results)
         observer.log_stats(result.results)
-        if imu:
-            observer.log_imu(imu)
+        if imu_samples:
+            observer.log_imu(imu_samples)
     return result
 
 
@@ -506,10 +511,12 @@ def sequential_phase(
     *,
     quiet: bool = False,
     plane: Any = None,
+    imu: ImuAtFrames | None = None,
     report: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Plane stage (given its inputs), temporal matching and refinement over the whole
-    mission, in place on ``states``; ``report`` gets what the optional stages did."""
+    mission, in place on ``states``, between the pose checks (gravity with ``imu``, then the
+    consensus); ``report`` gets what the optional stages did."""
     from logproc.localization.refine import refine
     from logproc.localization.temporal import reinforce_anchors, temporal_match
 
@@ -517,6 +524,9 @@ def sequential_phase(
     recipe = loc.recipe
     report = report if report is not None else {}
     consensus = recipe.consensus
+    ups = imu.up if imu is not None and judges_gravity(loc) else None
+    if ups is not None:
+        report["gravity"] = {"anchors_dropped": len(drop_tilted(loc, states, ups, anchors_only=True))}
     if consensus.anchors_reach > 0:
         report["consensus"] = {"anchors_dropped": len(drop_outliers(states, consensus, anchors_only=True))}
     if recipe.plane.mode != "off" and plane is not None:
@@ -541,9 +551,28 @@ def sequential_phase(
         with timings.clock("refine"):
             refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
                    recipe.global_match, seed=recipe.seed)
+    if ups is not None:
+        report["gravity"]["poses_dropped"] = len(drop_tilted(loc, states, ups, anchors_only=False))
     if consensus.final_reach > 0:
         report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
     return dict(timings.seconds)
+
+
+def judges_gravity(loc: Localizer) -> bool:
+    """Whether poses are judged against the IMU's gravity: the recipe asks for it and the map
+    has an up (its ground plane's normal); a mission without IMU is then not judged."""
+    return loc.recipe.gravity.max_tilt_deg > 0 and loc.ground is not None
+
+
+def drop_tilted(loc: Localizer, states: list[FrameState], ups: Sequence[FloatArray | None], *, anchors_only: bool) -> list[int]:
+    """Poses that lean from the IMU's up (:func:`~logproc.localization.gravity.tilted_poses`,
+    the map's up its ground normal) made failed, in place, stage ``gravity``; their indices."""
+    from logproc.localization.gravity import tilted_poses
+
+    assert loc.ground is not None
+    dropped = tilted_poses(states, ups, loc.ground.normal_xyz, loc.recipe.gravity.max_tilt_deg, anchors_only=anchors_only)
+    _fail(states, dropped, "gravity")
+    return dropped
 
 
 def drop_outliers(states: list[FrameState], config: ConsensusConfig, *, anchors_only: bool) -> list[int]:
@@ -557,10 +586,16 @@ def drop_outliers(states: list[FrameState], config: ConsensusConfig, *, anchors_
         states, config.anchors_reach if anchors_only else config.final_reach, anchors_only=anchors_only,
         max_run=config.max_run, max_steps=config.max_steps, min_shift=config.min_shift, max_turn_deg=config.max_turn_deg,
     )
-    for i in dropped:
-        s = states[i]
-        states[i] = FrameState(stage="consensus", num_matches=s.num_matches, variant=s.variant, best_failed_inliers=s.num_inliers)
+    _fail(states, dropped, "consensus")
     return dropped
+
+
+def _fail(states: list[FrameState], indices: Sequence[int], stage: str) -> None:
+    """Frames ``indices`` made failed by the check ``stage``, in place (their inliers kept for
+    diagnostics)."""
+    for i in indices:
+        s = states[i]
+        states[i] = FrameState(stage=stage, num_matches=s.num_matches, variant=s.variant, best_failed_inliers=s.num_inliers)
 
 
 def merge_phases(phases: Sequence[GlobalPhase]) -> tuple[list[QueryFrame], list[FrameState], WindowedFeatures]:

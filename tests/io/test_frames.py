@@ -25,7 +25,7 @@ from logproc.io import (
 from logproc.io.imu_merge import MergeCounts, merge_split_imu, split_imu_pair
 from logproc.io.options import add_recording_options, read_options
 from logproc.io.recording import ReadOptions
-from logproc.localization.plane.imu import imu_at_frames
+from logproc.localization.imu import imu_at_frames
 from logproc.records import ImuSample, PoseSample
 
 #: body_from_cam: the camera 5 cm ahead of and 2 cm above the body, axes turned 90 deg about z

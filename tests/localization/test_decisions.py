@@ -45,3 +45,15 @@ def test_pose_consensus_says_what_it_judges_and_how_far_it_looks() -> None:
     assert said.startswith("on: a run of at most 4 poses that breaks the motion") and "anchors within 10 frames" in said and "every pose" not in said
     loc.recipe = replace(recipe, consensus=replace(recipe.consensus, final_reach=8))
     assert "every pose within 8 frames at the end" in run_decisions(loc, has_imu=False)["consensus"]  # type: ignore[arg-type]
+
+
+def test_the_gravity_check_runs_on_a_flat_map_with_an_imu_and_says_why_not_elsewhere() -> None:
+    flat = _loc("default", ground=SimpleNamespace(inlier_fraction=0.8))
+    said = run_decisions(flat, has_imu=True)  # type: ignore[arg-type]
+    assert said["gravity"].startswith("on: a pose whose up leans more than 10 deg") and "ground plane's normal" in said["gravity"]
+    assert said["imu"] == "on: gravity from the IMU orients the plane stage's search and judges every pose's tilt"
+    assert run_decisions(flat, has_imu=False)["gravity"] == "off: the mission has no IMU"  # type: ignore[arg-type]
+    rough = run_decisions(_loc("default", ground_missing_why="the map is not flat"), has_imu=True)  # type: ignore[arg-type]
+    assert rough["gravity"].startswith("off: the map is not flat") and rough["imu"].startswith("off: no stage uses it")
+    baseline = run_decisions(_loc("vanilla", ground=SimpleNamespace(inlier_fraction=0.8)), has_imu=True)  # type: ignore[arg-type]
+    assert baseline["gravity"] == "off: the recipe judges no pose against the IMU"

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from logproc.geometry import Pose, rotation_error_deg, translation_error
+from logproc.geometry import Pose, exp_so3, rotation_error_deg, translation_error
 from logproc.localization.state import FrameState
 from logproc.records import LocalizationStatus
 
@@ -319,3 +319,34 @@ def test_consensus_drops_a_turned_anchor_and_temporal_matching_puts_it_back(glob
     assert states[i].stage == "consensus" and not states[i].localized
     temporal_match(frames, states, source, loc.the_map, loc.matcher, loc.recipe.temporal, loc.recipe.global_match)
     assert _accurate(frames, states, gt, [i]) == 1
+
+
+UP_Z = np.array([0.0, 0.0, 1.0])
+
+
+def test_a_leaning_anchor_is_dropped_and_temporal_matching_puts_it_back(global_phase: tuple) -> None:
+    """On the simulated mission with an IMU that agrees with the true poses, no anchor is dropped;
+    one anchor given a pose pitched 20° about its camera centre is (failed, stage gravity), and
+    the temporal step localizes it again where it is."""
+    from logproc.localization.plane.ground import GroundPlane
+    from logproc.localization.run import drop_tilted
+    from logproc.localization.temporal import temporal_match
+
+    loc, phase, source, gt = global_phase
+    frames = phase.frames
+    ground = GroundPlane(np.zeros(3), UP_Z, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), 0.9, 1.0)
+    judging = dataclasses.replace(loc, ground=ground, recipe=dataclasses.replace(loc.recipe, gravity=dataclasses.replace(loc.recipe.gravity, max_tilt_deg=10.0)))
+    ups = [gt[q.stamp_ns].rotation.T @ UP_Z for q in frames]
+    states = [dataclasses.replace(s) for s in phase.states]
+    assert drop_tilted(judging, states, ups, anchors_only=True) == []
+    i = next(k for k in range(len(states) // 2, len(states)) if states[k].status is LocalizationStatus.ANCHOR)
+    world_from_cam = states[i].cam_from_world.inverse()  # type: ignore[union-attr]
+    pitch = exp_so3(np.radians(20.0) * np.array([1.0, 0.0, 0.0]))
+    states[i] = dataclasses.replace(states[i], cam_from_world=Pose(world_from_cam.rotation @ pitch, world_from_cam.translation).inverse())
+    assert drop_tilted(judging, states, ups, anchors_only=True) == [i]
+    assert states[i].stage == "gravity" and not states[i].localized
+    temporal_match(frames, states, source, loc.the_map, loc.matcher, loc.recipe.temporal, loc.recipe.global_match)
+    est = states[i].cam_from_world
+    assert est is not None
+    truth = gt[frames[i].stamp_ns]
+    assert translation_error(est.inverse(), truth) < 0.05 and rotation_error_deg(est.inverse(), truth) < 1.0

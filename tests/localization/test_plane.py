@@ -14,8 +14,8 @@ import pytest
 
 from logproc.geometry import Camera, Pose, exp_so3, log_so3, rotation_error_deg, translation_error
 from logproc.localization.config import PlaneConfig
+from logproc.localization.imu import ImuAtFrames, imu_at_frames
 from logproc.localization.plane.ground import GroundPlane, fit_ground_plane
-from logproc.localization.plane.imu import ImuAtFrames, imu_at_frames
 from logproc.localization.plane.localizer import PlaneLocalizer
 from logproc.localization.plane.track import plane_localize
 from logproc.localization.state import FrameState, QueryFrame

@@ -16,10 +16,9 @@ from numpy.typing import NDArray
 from logproc.errors import LocalizationError
 from logproc.frontend.lru import LruLoader
 from logproc.io.image_files import load_image
-from logproc.io.recording import Recording
 from logproc.localization.config import PlaneConfig
+from logproc.localization.imu import ImuAtFrames
 from logproc.localization.plane.ground import GroundPlane, fit_ground_plane
-from logproc.localization.plane.imu import ImuAtFrames, imu_at_frames
 from logproc.localization.plane.localizer import PlaneLocalizer
 from logproc.localization.plane.track import plane_localize
 from logproc.localization.state import FrameState, QueryFrame
@@ -57,15 +56,8 @@ class PlaneInputs:
     imu: ImuAtFrames
 
 
-def plane_inputs_for(frames: Sequence[QueryFrame], feature_files: Sequence[Path], rec: Recording) -> PlaneInputs:
-    """The images kept beside each frame's feature cache, and the IMU at each frame in the
-    camera's axes (one streaming pass over it; the IMU's rotation from the recording's TF or
-    ``--imu-extrinsic``)."""
-    imu = (
-        imu_at_frames([q.stamp_ns for q in frames], rec.imu(), cam_from_imu=rec.cam_from_imu())
-        if rec.detected().imu is not None
-        else ImuAtFrames.none(len(frames))
-    )
+def plane_inputs_for(frames: Sequence[QueryFrame], feature_files: Sequence[Path], imu: ImuAtFrames) -> PlaneInputs:
+    """The images kept beside each frame's feature cache, with the IMU at each frame."""
     paths = [kept_images_dir(f) / f"{q.name}.jpg" for q, f in zip(frames, feature_files, strict=True)]
     return PlaneInputs(paths, imu)
 

@@ -15,6 +15,7 @@ from logproc.geometry import (
     rotation_error_deg,
     translation_error,
 )
+from logproc.localization.imu import ImuAtFrames
 from logproc.localization.plane.adjust import (
     MapLinks,
     RelativeRotation,
@@ -22,7 +23,6 @@ from logproc.localization.plane.adjust import (
     match_neighbours,
     pair_inliers,
 )
-from logproc.localization.plane.imu import ImuAtFrames
 from logproc.localization.plane.localizer import PlaneFix, PlaneLocalizer
 from logproc.localization.plane.ortho import align_up, pinhole, undistorted
 from logproc.localization.state import FrameState, QueryFrame

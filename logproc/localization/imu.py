@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,6 +16,9 @@ from logproc.geometry import (
 )
 from logproc.records import ImuSample
 
+if TYPE_CHECKING:
+    from logproc.io.recording import Recording
+
 Image = NDArray[np.uint8]
 
 
@@ -22,9 +26,10 @@ Image = NDArray[np.uint8]
 class ImuAtFrames:
     """What the IMU says at each frame stamp, in the camera's axes (the IMU's vectors turned by
     ``cam_from_imu``'s rotation, see :func:`imu_at_frames`):
-    ``up`` (3,) the mean specific force within a window around the stamp, normalised (the "up"
-    direction); ``attitude`` (3, 3) the gyro integrated from the first sample, start_from_body
-    (relative rotations between frames: ``attitude[j].T @ attitude[i]``). None where no sample."""
+    ``up`` (3,) the specific force averaged within a window around the stamp, each sample turned
+    into the frame's axes by the gyro, normalised (the "up" direction); ``attitude`` (3, 3) the
+    gyro integrated from the first sample, start_from_body (relative rotations between frames:
+    ``attitude[j].T @ attitude[i]``). None where no sample."""
 
     up: list[FloatArray | None]
     attitude: list[FloatArray | None]
@@ -37,31 +42,29 @@ class ImuAtFrames:
 def imu_at_frames(
     stamps_ns: Sequence[int],
     samples: Iterable[ImuSample],
-    half_window_ns: int = 250_000_000,
+    half_window_ns: int = 4_000_000_000,
     cam_from_imu: Pose | None = None,
 ) -> ImuAtFrames:
     """Stream the IMU samples (time order) once: memory grows with the frames, not the rate.
 
-    ``cam_from_imu`` (default identity: the IMU's axes taken as the camera's) turns each
-    sample's specific force and angular rate into the camera frame (its rotation only: the
-    lever arm does not change either for a rigid body's gravity direction and attitude).
+    A frame's up averages the specific force over ``half_window_ns`` either side, each sample
+    turned into the start's axes by the gyro and back into the frame's: the vehicle's
+    accelerations average out while its turns do not blur gravity. ``cam_from_imu`` (default
+    identity: the IMU's axes taken as the camera's) turns each sample's specific force and
+    angular rate into the camera frame (its rotation only: the lever arm does not change either
+    for a rigid body's gravity direction and attitude).
     """
     rot = np.eye(3) if cam_from_imu is None else cam_from_imu.rotation
     stamps = np.asarray(stamps_ns, dtype=np.int64)
     order = np.argsort(stamps, kind="stable")
     sorted_stamps = stamps[order]
-    sums = np.zeros((len(stamps), 3))
+    sums = np.zeros((len(stamps), 3))  # in the start's axes
     counts = np.zeros(len(stamps), dtype=np.int64)
     attitude: list[FloatArray | None] = [None] * len(stamps)
-    rotation = np.eye(3)
+    rotation = np.eye(3)  # start_from_body at the current sample
     last: ImuSample | None = None
     next_frame = 0  # index into order: the next frame stamp the integration reaches
     for sample in samples:
-        lo = int(np.searchsorted(sorted_stamps, sample.stamp_ns - half_window_ns))
-        hi = int(np.searchsorted(sorted_stamps, sample.stamp_ns + half_window_ns, side="right"))
-        if hi > lo:
-            sums[order[lo:hi]] += rot @ np.asarray(sample.linear_acceleration_xyz, dtype=np.float64)
-            counts[order[lo:hi]] += 1
         if last is not None:
             rate = rot @ np.asarray(last.angular_velocity_xyz, dtype=np.float64)
             while next_frame < len(order) and sorted_stamps[next_frame] <= sample.stamp_ns:
@@ -72,9 +75,24 @@ def imu_at_frames(
         else:
             while next_frame < len(order) and sorted_stamps[next_frame] < sample.stamp_ns:
                 next_frame += 1  # frames before the first sample get no attitude
+        lo = int(np.searchsorted(sorted_stamps, sample.stamp_ns - half_window_ns))
+        hi = int(np.searchsorted(sorted_stamps, sample.stamp_ns + half_window_ns, side="right"))
+        if hi > lo:
+            sums[order[lo:hi]] += rotation @ (rot @ np.asarray(sample.linear_acceleration_xyz, dtype=np.float64))
+            counts[order[lo:hi]] += 1
         last = sample
     up: list[FloatArray | None] = []
-    for total, n in zip(sums, counts, strict=True):
-        norm = float(np.linalg.norm(total))
-        up.append(total / norm if n and norm > 1e-9 else None)
+    for total, n, at in zip(sums, counts, attitude, strict=True):
+        local = at.T @ total if at is not None else total
+        norm = float(np.linalg.norm(local))
+        up.append(local / norm if n and at is not None and norm > 1e-9 else None)
     return ImuAtFrames(up, attitude)
+
+
+def mission_imu(stamps_ns: Sequence[int], rec: Recording, up_window_s: float) -> ImuAtFrames:
+    """The IMU at each frame stamp of the mission ``rec`` in the camera's axes (one streaming
+    pass; the IMU's rotation from the recording's TF or ``--imu-extrinsic``); all None where
+    the mission has no IMU."""
+    if rec.detected().imu is None:
+        return ImuAtFrames.none(len(stamps_ns))
+    return imu_at_frames(stamps_ns, rec.imu(), int(up_window_s * 1e9), cam_from_imu=rec.cam_from_imu())

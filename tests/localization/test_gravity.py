@@ -1,0 +1,108 @@
+"""Poses judged against the mission's IMU: its up direction, the tilt check, the whole run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from logproc.geometry import Pose, exp_so3, translation_error
+from logproc.localization.gravity import tilt_deg, tilted_poses
+from logproc.localization.imu import imu_at_frames
+from logproc.localization.state import FrameState
+from logproc.records import ImuSample, LocalizationStatus
+
+Z_UP = np.array([0.0, 0.0, 1.0])
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1.0, 1.0))))
+
+
+def test_the_imu_up_averages_the_accelerations_out_and_follows_the_turns() -> None:
+    """A body that turns (0.2 rad/s about a tilted axis) and sways (2 m/s², 2 s period) for
+    12 s: the up of a 4 s window turned by the gyro is within 1° of gravity, a 0.25 s window's
+    is not (the sway tilts it by up to ~11°)."""
+    rate = np.array([0.05, 0.1, 0.2])
+    samples = []
+    for k in range(1201):  # 12 s at 100 Hz
+        t = k * 0.01
+        world_from_body = exp_so3(np.array([0.3, 0.0, 0.0])) @ exp_so3(rate * t)
+        accel_world = np.array([2.0 * np.sin(np.pi * t), 0.0, 0.0])
+        force = world_from_body.T @ (accel_world + 9.81 * Z_UP)
+        samples.append(ImuSample(k * 10_000_000, k * 10_000_000, "imu", rate.copy(), force))
+    stamps = [int(s * 1e9) for s in np.arange(4.0, 8.01, 0.25)]
+    truth = [(exp_so3(np.array([0.3, 0.0, 0.0])) @ exp_so3(rate * t * 1e-9)).T @ Z_UP for t in stamps]
+    long = imu_at_frames(stamps, iter(samples))
+    short = imu_at_frames(stamps, iter(samples), half_window_ns=250_000_000)
+    long_err = [_angle_deg(u, t) for u, t in zip(long.up, truth, strict=True) if u is not None]
+    short_err = [_angle_deg(u, t) for u, t in zip(short.up, truth, strict=True) if u is not None]
+    assert len(long_err) == len(stamps) == len(short_err)
+    assert max(long_err) < 1.0
+    assert max(short_err) > 5.0
+
+
+def _state(world_from_cam: Pose, status: LocalizationStatus = LocalizationStatus.ANCHOR) -> FrameState:
+    return FrameState(status=status, stage="global_match", cam_from_world=world_from_cam.inverse(), num_inliers=100)
+
+
+def test_a_pose_that_leans_is_dropped_a_turned_one_is_not() -> None:
+    """Gravity fixes roll and pitch, not heading: a pose pitched 15° off is caught, one turned
+    180° about the vertical is not (the consensus judges that one)."""
+    down = Pose(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 2.0]))  # looking straight down
+    up_cam = down.rotation.T @ Z_UP
+    pitched = Pose(exp_so3(np.radians(15.0) * np.array([1.0, 0.0, 0.0])) @ down.rotation, down.translation)
+    turned = Pose(exp_so3(np.pi * Z_UP) @ down.rotation, down.translation + 0.5)
+    states = [_state(down), _state(pitched), _state(turned), _state(pitched, LocalizationStatus.TEMPORAL), FrameState()]
+    ups = [up_cam, up_cam, up_cam, up_cam, up_cam]
+    assert tilt_deg(states[1], up_cam, Z_UP) == pytest.approx(15.0, abs=1e-6)
+    assert tilted_poses(states, ups, Z_UP, 10.0, anchors_only=True) == [1]
+    assert tilted_poses(states, ups, Z_UP, 10.0, anchors_only=False) == [1, 3]
+    assert tilted_poses(states, ups, Z_UP, 20.0, anchors_only=False) == []
+    assert tilted_poses(states, [None] * 5, Z_UP, 10.0, anchors_only=False) == []  # no IMU: not judged
+
+
+def _localize(simulated: object, simulated_map: object, work: Path, *extra: str) -> tuple[dict[str, str], dict[str, object], list]:
+    from logproc.cli import main
+    from logproc.io import open_recording, read_results
+
+    recipe = work / "recipe.toml"
+    recipe.write_text(
+        'extends = "default"\nname = "test"\n'
+        "[features]\nmax_keypoints = 512\nresize_max = 320\n"
+        "[map]\nneighbours = 6\ncovisible_pairs = 2\n"
+        "[retrieval]\ntop_k = 4\nnum_clusters = 16\n"
+        "[global_match]\nmin_inliers = 30\n"
+    )
+    out = work / "out.mcap"
+    argv = ["--quiet", "localize", str(simulated.mission_path), "--map", str(simulated_map.map_dir), "-o", str(out), "--recipe", str(recipe), *extra]  # type: ignore[attr-defined]
+    assert main(argv) == 0
+    with open_recording(out) as rec:
+        meta = rec.metadata()
+    return meta["logproc.decisions"], json.loads(meta["logproc.stages"]["gravity"]), read_results(out)
+
+
+def test_localize_judges_poses_by_the_missions_imu(simulated: object, simulated_map: object, tmp_path: Path) -> None:
+    """The simulated mission's own IMU: the anchors it drops are the wrong ones (this texture
+    repeats when turned: a turned copy can anchor a frame 100° off), every pose left is accurate
+    and the output says the check ran. Told the IMU is mounted 30° off (--imu-extrinsic), the
+    same run drops every anchor global matching gave."""
+    from logproc.io.extrinsics import write_extrinsic
+
+    (tmp_path / "a").mkdir()
+    decisions, report, results = _localize(simulated, simulated_map, tmp_path / "a")
+    assert decisions["gravity"].startswith("on: a pose whose up leans more than 10 deg from the IMU's")
+    assert "judges every pose's tilt" in decisions["imu"]
+    assert int(report["anchors_dropped"]) <= 3 and report["poses_dropped"] == 0  # type: ignore[call-overload]
+    truth = {s.stamp_ns: s.parent_from_child for s in simulated.mission_gt}  # type: ignore[attr-defined]
+    posed = [r for r in results if r.world_from_cam is not None]
+    assert len(posed) >= 0.9 * len(results)
+    assert all(translation_error(r.world_from_cam, truth[r.stamp_ns]) < 0.05 for r in posed)  # type: ignore[arg-type]
+    tilted = tmp_path / "imu_from_cam.yaml"
+    write_extrinsic(tilted, Pose(exp_so3(np.radians(30.0) * np.array([1.0, 0.0, 0.0])), np.zeros(3)))
+    (tmp_path / "b").mkdir()
+    _, report, results = _localize(simulated, simulated_map, tmp_path / "b", "--imu-extrinsic", str(tilted))
+    assert int(report["anchors_dropped"]) >= 0.8 * len(results)  # type: ignore[call-overload]
+    assert all(r.status is not LocalizationStatus.ANCHOR for r in results)
