@@ -4,7 +4,7 @@ Each stage owns its settings (``logproc.frontend.config``, ``logproc.mapping.con
 ``logproc.localization.config``); a :class:`Recipe` composes them. A recipe file has one
 table per stage (``[features]``, ``[matching]``, ``[enhance]``,
 ``[map]``, ``[retrieval]``, ``[global_match]``, ``[tracking]``, ``[temporal]``, ``[refine]``, ``[consensus]``,
-``[gravity]``, ``[plane]``,
+``[imu]``, ``[plane]``,
 ``[run]``) plus top-level
 ``name``, ``description`` and ``extends`` (the name of a preset or a path it overrides).
 Unknown keys are rejected with the list of valid ones; wrong types are rejected with the
@@ -28,7 +28,7 @@ from logproc.frontend.config import EnhanceConfig, FeaturesConfig, MatchingConfi
 from logproc.localization.config import (
     ConsensusConfig,
     GlobalMatchConfig,
-    GravityConfig,
+    ImuCheckConfig,
     PlaneConfig,
     RefineConfig,
     TemporalConfig,
@@ -65,7 +65,7 @@ class Recipe:
     temporal: TemporalConfig = field(default_factory=TemporalConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
     consensus: ConsensusConfig = field(default_factory=ConsensusConfig)
-    gravity: GravityConfig = field(default_factory=GravityConfig)
+    imu: ImuCheckConfig = field(default_factory=ImuCheckConfig)
     plane: PlaneConfig = field(default_factory=PlaneConfig)
     run: RunConfig = field(default_factory=RunConfig)
 

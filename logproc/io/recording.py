@@ -426,27 +426,38 @@ class Recording(RecordingTopics):
         ``/tf_static`` between the IMU messages' frame and the camera frame. Identity when
         ``none``, when the frames are the same or unnamed, or when nothing links them (then
         with a warning in the read report)."""
+        return self._imu_axes()[0]
+
+    def imu_axes_known(self) -> bool:
+        """Whether :meth:`cam_from_imu` is known rather than assumed: given (``imu_extrinsic``
+        a file, a TF frame or ``none``), the same frame as the camera's, or linked by
+        ``/tf_static``; not when a frame is unnamed or nothing links them."""
+        return self._imu_axes()[1]
+
+    def _imu_axes(self) -> tuple[Pose, bool]:
         spec = self.options.imu_extrinsic
         if spec.mode == "none":
-            return Pose.identity()
+            return Pose.identity(), True
         if spec.mode == "file":
             assert spec.body_from_cam is not None
-            return spec.body_from_cam.inverse()
+            return spec.body_from_cam.inverse(), True
         if spec.mode == "tf":
-            return self._tf_extrinsic(str(spec.frame), "imu extrinsic", "pass --imu-extrinsic FILE (imu_from_cam)").inverse()
+            return self._tf_extrinsic(str(spec.frame), "imu extrinsic", "pass --imu-extrinsic FILE (imu_from_cam)").inverse(), True
         cam = self.camera_frame_id()
         imu_frame = self.imu_frame_id()
-        if not cam or not imu_frame or imu_frame == cam:
-            return Pose.identity()
+        if not cam or not imu_frame:
+            return Pose.identity(), False
+        if imu_frame == cam:
+            return Pose.identity(), True
         imu_from_cam = self.static_tf().lookup(imu_frame, cam)
         if imu_from_cam is not None:
-            return imu_from_cam.inverse()
+            return imu_from_cam.inverse(), True
         self._note(
             f"IMU frame {imu_frame} is not the camera frame {cam} and no /tf_static transform "
             "links them: the IMU axes are taken as the camera's (pass --imu-extrinsic FILE "
             "with imu_from_cam, or --imu-extrinsic none to keep them so quietly)"
         )
-        return Pose.identity()
+        return Pose.identity(), False
 
     def imu_frame_id(self) -> str:
         """The IMU messages' ``header.frame_id`` (the gyro's for a split IMU; "" when unknown)."""

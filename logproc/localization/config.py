@@ -1,5 +1,5 @@
 """Localization's settings, one dataclass per stage; a recipe's ``[global_match]``,
-``[temporal]``, ``[refine]``, ``[consensus]``, ``[gravity]`` and ``[plane]`` tables are these."""
+``[temporal]``, ``[refine]``, ``[consensus]``, ``[imu]`` and ``[plane]`` tables are these."""
 
 from __future__ import annotations
 
@@ -75,20 +75,33 @@ class ConsensusConfig:
 
 
 @dataclass(frozen=True)
-class GravityConfig:
-    """Poses judged against the mission's IMU (:func:`logproc.localization.gravity.tilted_poses`):
-    a pose whose "up" leans from the IMU's by more than ``max_tilt_deg`` is dropped (aliasing:
-    a repetitive floor seen from a wrong height and tilt), its frame failed, stage ``gravity``.
-    The map's up is its ground plane's normal: maps that are not flat are not judged."""
+class ImuCheckConfig:
+    """Poses judged against the mission's IMU (:mod:`logproc.localization.imu_checks`), the
+    frames of those dropped failed: stage ``gravity`` for a pose whose up leans from the IMU's
+    (a repetitive floor matched from a wrong height and tilt; the map's up comes from the
+    anchors near its ground plane's normal, so maps that are not flat are not judged), stage ``gyro`` for one whose
+    rotation the gyro contradicts against most poses around it (a turned copy of the right
+    place). Anchors before the whole-mission stages, every pose at the end."""
 
-    #: anchors before the whole-mission stages and every pose at the end (0: not judged)
+    #: the largest lean from the IMU's up (0: not judged)
     max_tilt_deg: float = 0.0
+    #: the map's up: the largest group of anchors whose world-up (their pose turning the IMU's
+    #: up) agrees within ``max_tilt_deg``, among those within this of the ground plane's normal
+    #: (none: not judged)
+    max_slope_deg: float = 15.0
     #: the IMU's up at a frame: its specific force averaged over this many seconds either
     #: side, each sample turned into the frame's axes by the gyro (accelerations average out)
     up_window_s: float = 4.0
+    #: a frame whose window holds less than this many seconds of samples is not judged
+    min_up_span_s: float = 2.0
+    #: two poses agree when the rotation between them is within this of the gyro's (0: not
+    #: judged); a pose that disagrees with more of the poses within ``gyro_reach`` frames than
+    #: agree is dropped, the most contradicted first
+    max_gyro_deg: float = 0.0
+    gyro_reach: int = 30
 
     def __post_init__(self) -> None:
-        check_ranges(self, positive=("up_window_s",), non_negative=("max_tilt_deg",))
+        check_ranges(self, positive=("up_window_s", "gyro_reach"), non_negative=("max_tilt_deg", "max_slope_deg", "max_gyro_deg", "min_up_span_s"))
 
 
 @dataclass(frozen=True)

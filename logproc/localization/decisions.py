@@ -9,7 +9,11 @@ if TYPE_CHECKING:
     from logproc.localization.localizer import Localizer
 
 
-def run_decisions(loc: Localizer, *, has_imu: bool) -> dict[str, str]:
+#: why the IMU checks are off when the IMU's axes in the camera's are assumed
+AXES_UNKNOWN = "off: the IMU's axes in the camera's are not known (pass --imu-extrinsic FILE with imu_from_cam)"
+
+
+def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True) -> dict[str, str]:
     """stage or input -> ``"on: why"`` / ``"off: why"`` for this map, mission and recipe."""
     recipe = loc.recipe
     out: dict[str, str] = {}
@@ -23,27 +27,38 @@ def run_decisions(loc: Localizer, *, has_imu: bool) -> dict[str, str]:
         )
     else:
         out["plane"] = f"off: {loc.ground_missing_why}"
-    gravity = recipe.gravity
-    tilt_judged = gravity.max_tilt_deg > 0 and loc.ground is not None
+    checks = recipe.imu
+    tilt_judged = checks.max_tilt_deg > 0 and loc.ground is not None
     uses = [
-        "orients the plane stage's search" if plane.mode != "off" and loc.ground is not None and plane.gravity == "imu" else "",
+        "orients the plane stage's search with gravity" if plane.mode != "off" and loc.ground is not None and plane.gravity == "imu" else "",
         "judges every pose's tilt" if tilt_judged else "",
+        "judges the rotations between poses" if checks.max_gyro_deg > 0 else "",
     ]
     if not any(uses):
         out["imu"] = "off: no stage uses it" + ("" if has_imu else " (the mission has no IMU)")
     else:
-        out["imu"] = f"on: gravity from the IMU {' and '.join(u for u in uses if u)}" if has_imu else "off: the mission has no IMU"
-    if gravity.max_tilt_deg <= 0:
-        out["gravity"] = "off: the recipe judges no pose against the IMU"
+        out["imu"] = f"on: the IMU {', '.join(u for u in uses if u)}" if has_imu else "off: the mission has no IMU"
+    out["gyro"] = (
+        f"on: a pose whose rotation to the poses within {checks.gyro_reach} frames differs from the gyro's by more than "
+        f"{checks.max_gyro_deg:g} deg for most of them is dropped"
+        if checks.max_gyro_deg > 0 and has_imu and imu_axes_known
+        else ("off: the recipe judges no pose against the gyro" if checks.max_gyro_deg <= 0
+              else "off: the mission has no IMU" if not has_imu else AXES_UNKNOWN)
+    )
+    if checks.max_tilt_deg <= 0:
+        out["gravity"] = "off: the recipe judges no pose against gravity"
     elif loc.ground is None:
         out["gravity"] = "off: the map is not flat or not judged flat, so it has no up to compare with"
     elif not has_imu:
         out["gravity"] = "off: the mission has no IMU"
+    elif not imu_axes_known:
+        out["gravity"] = AXES_UNKNOWN
     else:
         out["gravity"] = (
-            f"on: a pose whose up leans more than {gravity.max_tilt_deg:g} deg from the IMU's "
-            f"(specific force over +-{gravity.up_window_s:g} s, turned by the gyro) is dropped; "
-            "the map's up is its ground plane's normal"
+            f"on: a pose whose up leans more than {checks.max_tilt_deg:g} deg from the IMU's "
+            f"(specific force over +-{checks.up_window_s:g} s, turned by the gyro) is dropped; "
+            f"the map's up is the largest group of anchors that agree on it within {checks.max_slope_deg:g} deg "
+            "of the ground plane's normal"
         )
     enhance = recipe.enhance
     out["enhance"] = (

@@ -29,14 +29,19 @@ class ImuAtFrames:
     ``up`` (3,) the specific force averaged within a window around the stamp, each sample turned
     into the frame's axes by the gyro, normalised (the "up" direction); ``attitude`` (3, 3) the
     gyro integrated from the first sample, start_from_body (relative rotations between frames:
-    ``attitude[j].T @ attitude[i]``). None where no sample."""
+    ``attitude[j].T @ attitude[i]``). None where no sample. ``up_span_s`` the seconds between
+    the first and the last sample a frame's up averages (a short span averages less of the
+    vehicle's accelerations out). ``axes_known``: whether the IMU's axes in the camera's were
+    known rather than assumed (see :meth:`~logproc.io.recording.Recording.imu_axes_known`)."""
 
     up: list[FloatArray | None]
     attitude: list[FloatArray | None]
+    up_span_s: list[float]
+    axes_known: bool = True
 
     @staticmethod
     def none(num_frames: int) -> ImuAtFrames:
-        return ImuAtFrames([None] * num_frames, [None] * num_frames)
+        return ImuAtFrames([None] * num_frames, [None] * num_frames, [0.0] * num_frames)
 
 
 def imu_at_frames(
@@ -60,6 +65,8 @@ def imu_at_frames(
     sorted_stamps = stamps[order]
     sums = np.zeros((len(stamps), 3))  # in the start's axes
     counts = np.zeros(len(stamps), dtype=np.int64)
+    first_ns = np.zeros(len(stamps), dtype=np.int64)
+    last_ns = np.zeros(len(stamps), dtype=np.int64)
     attitude: list[FloatArray | None] = [None] * len(stamps)
     rotation = np.eye(3)  # start_from_body at the current sample
     last: ImuSample | None = None
@@ -79,6 +86,9 @@ def imu_at_frames(
         hi = int(np.searchsorted(sorted_stamps, sample.stamp_ns + half_window_ns, side="right"))
         if hi > lo:
             sums[order[lo:hi]] += rotation @ (rot @ np.asarray(sample.linear_acceleration_xyz, dtype=np.float64))
+            fresh = order[lo:hi][counts[order[lo:hi]] == 0]
+            first_ns[fresh] = sample.stamp_ns
+            last_ns[order[lo:hi]] = sample.stamp_ns
             counts[order[lo:hi]] += 1
         last = sample
     up: list[FloatArray | None] = []
@@ -86,7 +96,7 @@ def imu_at_frames(
         local = at.T @ total if at is not None else total
         norm = float(np.linalg.norm(local))
         up.append(local / norm if n and at is not None and norm > 1e-9 else None)
-    return ImuAtFrames(up, attitude)
+    return ImuAtFrames(up, attitude, ((last_ns - first_ns) * 1e-9).tolist())
 
 
 def mission_imu(stamps_ns: Sequence[int], rec: Recording, up_window_s: float) -> ImuAtFrames:
@@ -95,4 +105,5 @@ def mission_imu(stamps_ns: Sequence[int], rec: Recording, up_window_s: float) ->
     the mission has no IMU."""
     if rec.detected().imu is None:
         return ImuAtFrames.none(len(stamps_ns))
-    return imu_at_frames(stamps_ns, rec.imu(), int(up_window_s * 1e9), cam_from_imu=rec.cam_from_imu())
+    at = imu_at_frames(stamps_ns, rec.imu(), int(up_window_s * 1e9), cam_from_imu=rec.cam_from_imu())
+    return ImuAtFrames(at.up, at.attitude, at.up_span_s, axes_known=rec.imu_axes_known())

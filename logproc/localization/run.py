@@ -34,6 +34,7 @@ from logproc.io.results import FrameAnnotations
 from logproc.localization.config import ConsensusConfig
 from logproc.localization.decisions import run_decisions
 from logproc.localization.imu import ImuAtFrames, mission_imu
+from logproc.localization.imu_checks import anchors_up, gyro_outliers, judged_ups, tilted_poses
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
 from logproc.localization.state import FeatureSource, FrameState, QueryFrame, ranked_map_frames
@@ -463,11 +464,12 @@ def finish_mission(
     try:
         with options.open(mission) as rec:
             report: dict[str, Any] = {"per_frame": _summed([p.counts for p in phases])}
-            decided = run_decisions(loc, has_imu=rec.detected().imu is not None)
+            has_imu = rec.detected().imu is not None
+            decided = run_decisions(loc, has_imu=has_imu, imu_axes_known=has_imu and rec.imu_axes_known())
             with timings.clock("imu"):
                 imu = (
-                    mission_imu([q.stamp_ns for q in frames], rec, loc.recipe.gravity.up_window_s)
-                    if loc.recipe.plane.mode != "off" or judges_gravity(loc)
+                    mission_imu([q.stamp_ns for q in frames], rec, loc.recipe.imu.up_window_s)
+                    if loc.recipe.plane.mode != "off" or judges_gravity(loc) or loc.recipe.imu.max_gyro_deg > 0
                     else ImuAtFrames.none(len(frames))
                 )
             if loc.recipe.plane.mode != "off":
@@ -515,8 +517,8 @@ def sequential_phase(
     report: dict[str, Any] | None = None,
 ) -> dict[str, float]:
     """Plane stage (given its inputs), temporal matching and refinement over the whole
-    mission, in place on ``states``, between the pose checks (gravity with ``imu``, then the
-    consensus); ``report`` gets what the optional stages did."""
+    mission, in place on ``states``, between the pose checks (gravity and gyro with ``imu``,
+    then the consensus); ``report`` gets what the optional stages did."""
     from logproc.localization.refine import refine
     from logproc.localization.temporal import reinforce_anchors, temporal_match
 
@@ -524,9 +526,20 @@ def sequential_phase(
     recipe = loc.recipe
     report = report if report is not None else {}
     consensus = recipe.consensus
-    ups = imu.up if imu is not None and judges_gravity(loc) else None
+    known = imu is not None and imu.axes_known  # IMU axes assumed, not known: judge nothing by them
+    ups = judged_ups(imu, recipe.imu.min_up_span_s) if imu is not None and known and judges_gravity(loc) else None
+    attitudes = imu.attitude if imu is not None and known and recipe.imu.max_gyro_deg > 0 else None
+    up = None
     if ups is not None:
-        report["gravity"] = {"anchors_dropped": len(drop_tilted(loc, states, ups, anchors_only=True))}
+        assert loc.ground is not None
+        up = anchors_up(states, ups, loc.ground.normal_xyz, recipe.imu.max_tilt_deg, recipe.imu.max_slope_deg)
+        report["gravity"] = {
+            "up_xyz": None if up is None else up.tolist(),
+            "slope_deg": None if up is None else float(np.degrees(np.arccos(np.clip(up @ loc.ground.normal_xyz, -1.0, 1.0)))),
+            "anchors_dropped": 0 if up is None else len(drop_tilted(loc, states, ups, up, anchors_only=True)),
+        }
+    if attitudes is not None:
+        report["gyro"] = {"anchors_dropped": len(drop_turned(loc, states, attitudes, anchors_only=True))}
     if consensus.anchors_reach > 0:
         report["consensus"] = {"anchors_dropped": len(drop_outliers(states, consensus, anchors_only=True))}
     if recipe.plane.mode != "off" and plane is not None:
@@ -552,7 +565,9 @@ def sequential_phase(
             refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
                    recipe.global_match, seed=recipe.seed)
     if ups is not None:
-        report["gravity"]["poses_dropped"] = len(drop_tilted(loc, states, ups, anchors_only=False))
+        report["gravity"]["poses_dropped"] = 0 if up is None else len(drop_tilted(loc, states, ups, up, anchors_only=False))
+    if attitudes is not None:
+        report["gyro"]["poses_dropped"] = len(drop_turned(loc, states, attitudes, anchors_only=False))
     if consensus.final_reach > 0:
         report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
     return dict(timings.seconds)
@@ -561,17 +576,27 @@ def sequential_phase(
 def judges_gravity(loc: Localizer) -> bool:
     """Whether poses are judged against the IMU's gravity: the recipe asks for it and the map
     has an up (its ground plane's normal); a mission without IMU is then not judged."""
-    return loc.recipe.gravity.max_tilt_deg > 0 and loc.ground is not None
+    return loc.recipe.imu.max_tilt_deg > 0 and loc.ground is not None
 
 
-def drop_tilted(loc: Localizer, states: list[FrameState], ups: Sequence[FloatArray | None], *, anchors_only: bool) -> list[int]:
-    """Poses that lean from the IMU's up (:func:`~logproc.localization.gravity.tilted_poses`,
-    the map's up its ground normal) made failed, in place, stage ``gravity``; their indices."""
-    from logproc.localization.gravity import tilted_poses
-
-    assert loc.ground is not None
-    dropped = tilted_poses(states, ups, loc.ground.normal_xyz, loc.recipe.gravity.max_tilt_deg, anchors_only=anchors_only)
+def drop_tilted(
+    loc: Localizer, states: list[FrameState], ups: Sequence[FloatArray | None], world_up: FloatArray, *, anchors_only: bool
+) -> list[int]:
+    """Poses that lean from the IMU's up (:func:`~logproc.localization.imu_checks.tilted_poses`;
+    ``world_up`` (3,) the map's, :func:`~logproc.localization.imu_checks.anchors_up`) made
+    failed, in place, stage ``gravity``; their indices."""
+    dropped = tilted_poses(states, ups, world_up, loc.recipe.imu.max_tilt_deg, anchors_only=anchors_only)
     _fail(states, dropped, "gravity")
+    return dropped
+
+
+def drop_turned(loc: Localizer, states: list[FrameState], attitudes: Sequence[FloatArray | None], *, anchors_only: bool) -> list[int]:
+    """Poses the gyro contradicts against most poses around them
+    (:func:`~logproc.localization.imu_checks.gyro_outliers`) made failed, in place, stage
+    ``gyro``; their indices."""
+    config = loc.recipe.imu
+    dropped = gyro_outliers(states, attitudes, config.max_gyro_deg, config.gyro_reach, anchors_only=anchors_only)
+    _fail(states, dropped, "gyro")
     return dropped
 
 

@@ -18,7 +18,7 @@ def test_flat_map_turns_the_plane_stage_on_and_says_why() -> None:
     loc = _loc("full", ground=SimpleNamespace(inlier_fraction=0.52))
     out = run_decisions(loc, has_imu=True)  # type: ignore[arg-type]
     assert out["plane"].startswith("on (auto): the map is flat (52% of its points")
-    assert out["imu"].startswith("on: gravity")
+    assert out["imu"].startswith("on: the IMU orients the plane stage's search with gravity")
     assert run_decisions(loc, has_imu=False)["imu"] == "off: the mission has no IMU"  # type: ignore[arg-type]
 
 
@@ -26,13 +26,14 @@ def test_a_map_that_is_not_flat_says_so() -> None:
     why = "the map is not flat (fewer than 35% of its points on one plane)"
     out = run_decisions(_loc("full", ground_missing_why=why), has_imu=True)  # type: ignore[arg-type]
     assert out["plane"] == f"off: {why}"
-    assert out["imu"].startswith("off: no stage uses it")
+    assert out["imu"] == "on: the IMU judges the rotations between poses"  # the gyro needs no flat ground
     vanilla = run_decisions(_loc("vanilla"), has_imu=False)  # type: ignore[arg-type]
     assert vanilla["plane"].startswith("off: the recipe") and vanilla["tracking"].startswith("off:")
     assert vanilla["rotations"] == "off: upright frames only"
     turned = run_decisions(_loc("planetary", variants=[0, 90, 180, 270]), has_imu=False)  # type: ignore[arg-type]
     assert turned["rotations"].startswith("on: copies turned by 90, 180, 270 deg")
     assert vanilla["consensus"] == "off: every pose is kept"
+    assert vanilla["imu"] == "off: no stage uses it (the mission has no IMU)" and vanilla["gyro"].startswith("off: the recipe")
 
 
 def test_pose_consensus_says_what_it_judges_and_how_far_it_looks() -> None:
@@ -51,9 +52,15 @@ def test_the_gravity_check_runs_on_a_flat_map_with_an_imu_and_says_why_not_elsew
     flat = _loc("default", ground=SimpleNamespace(inlier_fraction=0.8))
     said = run_decisions(flat, has_imu=True)  # type: ignore[arg-type]
     assert said["gravity"].startswith("on: a pose whose up leans more than 10 deg") and "ground plane's normal" in said["gravity"]
-    assert said["imu"] == "on: gravity from the IMU orients the plane stage's search and judges every pose's tilt"
+    assert said["imu"] == (
+        "on: the IMU orients the plane stage's search with gravity, judges every pose's tilt, judges the rotations between poses"
+    )
+    assert said["gyro"].startswith("on: a pose whose rotation to the poses within 30 frames differs from the gyro's by more than 8 deg")
+    assumed = run_decisions(flat, has_imu=True, imu_axes_known=False)  # type: ignore[arg-type]
+    assert assumed["gravity"] == assumed["gyro"] == "off: the IMU's axes in the camera's are not known (pass --imu-extrinsic FILE with imu_from_cam)"
     assert run_decisions(flat, has_imu=False)["gravity"] == "off: the mission has no IMU"  # type: ignore[arg-type]
     rough = run_decisions(_loc("default", ground_missing_why="the map is not flat"), has_imu=True)  # type: ignore[arg-type]
-    assert rough["gravity"].startswith("off: the map is not flat") and rough["imu"].startswith("off: no stage uses it")
+    assert rough["gravity"].startswith("off: the map is not flat") and rough["gyro"].startswith("on:")
     baseline = run_decisions(_loc("vanilla", ground=SimpleNamespace(inlier_fraction=0.8)), has_imu=True)  # type: ignore[arg-type]
-    assert baseline["gravity"] == "off: the recipe judges no pose against the IMU"
+    assert baseline["gravity"] == "off: the recipe judges no pose against gravity"
+    assert baseline["gyro"] == "off: the recipe judges no pose against the gyro"

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from logproc.geometry import Pose, exp_so3, translation_error
-from logproc.localization.gravity import tilt_deg, tilted_poses
 from logproc.localization.imu import imu_at_frames
+from logproc.localization.imu_checks import judged_ups, tilt_deg, tilted_poses
 from logproc.localization.state import FrameState
 from logproc.records import ImuSample, LocalizationStatus
 
@@ -42,6 +42,9 @@ def test_the_imu_up_averages_the_accelerations_out_and_follows_the_turns() -> No
     assert len(long_err) == len(stamps) == len(short_err)
     assert max(long_err) < 1.0
     assert max(short_err) > 5.0
+    assert long.up_span_s[0] == pytest.approx(8.0) and short.up_span_s[0] == pytest.approx(0.5)
+    assert [u is not None for u in judged_ups(short, 0.4)] == [True] * len(stamps)
+    assert judged_ups(short, 1.0) == [None] * len(stamps)  # too short a span is not judged
 
 
 def _state(world_from_cam: Pose, status: LocalizationStatus = LocalizationStatus.ANCHOR) -> FrameState:
@@ -87,22 +90,86 @@ def _localize(simulated: object, simulated_map: object, work: Path, *extra: str)
 def test_localize_judges_poses_by_the_missions_imu(simulated: object, simulated_map: object, tmp_path: Path) -> None:
     """The simulated mission's own IMU: the anchors it drops are the wrong ones (this texture
     repeats when turned: a turned copy can anchor a frame 100° off), every pose left is accurate
-    and the output says the check ran. Told the IMU is mounted 30° off (--imu-extrinsic), the
-    same run drops every anchor global matching gave."""
+    and the output says the checks ran. Told the IMU is mounted 30° off (--imu-extrinsic), no
+    group of anchors puts the up near the ground's normal: nothing is judged by gravity, and
+    the accurate anchors stay."""
     from logproc.io.extrinsics import write_extrinsic
 
     (tmp_path / "a").mkdir()
     decisions, report, results = _localize(simulated, simulated_map, tmp_path / "a")
     assert decisions["gravity"].startswith("on: a pose whose up leans more than 10 deg from the IMU's")
     assert "judges every pose's tilt" in decisions["imu"]
-    assert int(report["anchors_dropped"]) <= 3 and report["poses_dropped"] == 0  # type: ignore[call-overload]
+    assert decisions["gyro"].startswith("on: a pose whose rotation to the poses within 30 frames")
+    assert 1 <= int(report["anchors_dropped"]) <= 3 and report["poses_dropped"] == 0  # type: ignore[call-overload]
+    assert report["slope_deg"] < 3.0  # type: ignore[operator]
     truth = {s.stamp_ns: s.parent_from_child for s in simulated.mission_gt}  # type: ignore[attr-defined]
-    posed = [r for r in results if r.world_from_cam is not None]
-    assert len(posed) >= 0.9 * len(results)
-    assert all(translation_error(r.world_from_cam, truth[r.stamp_ns]) < 0.05 for r in posed)  # type: ignore[arg-type]
+
+    def accurate(results: list) -> int:
+        return sum(r.world_from_cam is not None and translation_error(r.world_from_cam, truth[r.stamp_ns]) < 0.05 for r in results)
+
+    assert accurate(results) == sum(r.world_from_cam is not None for r in results) >= 0.9 * len(results)
     tilted = tmp_path / "imu_from_cam.yaml"
     write_extrinsic(tilted, Pose(exp_so3(np.radians(30.0) * np.array([1.0, 0.0, 0.0])), np.zeros(3)))
     (tmp_path / "b").mkdir()
     _, report, results = _localize(simulated, simulated_map, tmp_path / "b", "--imu-extrinsic", str(tilted))
-    assert int(report["anchors_dropped"]) >= 0.8 * len(results)  # type: ignore[call-overload]
-    assert all(r.status is not LocalizationStatus.ANCHOR for r in results)
+    assert report["up_xyz"] is None and report["anchors_dropped"] == 0 and report["poses_dropped"] == 0
+    anchors = [r for r in results if r.status is LocalizationStatus.ANCHOR]
+    assert accurate(anchors) >= 0.75 * len(results)
+
+
+def _turning_mission(n: int, bias_rad_s: float = 0.0) -> tuple[list[Pose], list[np.ndarray]]:
+    """``n`` frames 0.2 s apart of a camera looking down while it turns (0.3 rad/s about the
+    vertical) and moves, its world_from_cam, and the gyro's start_from_cam (with a heading bias)."""
+    down = np.diag([1.0, -1.0, -1.0])
+    poses, attitudes = [], []
+    for k in range(n):
+        t = 0.2 * k
+        turn = exp_so3(np.array([0.0, 0.0, 0.3 * t]))
+        poses.append(Pose(turn @ down, np.array([0.5 * t, 0.1 * t, 2.0])))
+        drift = exp_so3(np.array([0.0, 0.0, bias_rad_s * t]))
+        attitudes.append(down.T @ drift @ turn @ down)  # start_from_cam: cam0 -> cam_k
+    return poses, attitudes
+
+
+def test_the_gyro_outvotes_a_long_run_of_turned_poses() -> None:
+    """Six poses in a row turned 180° about the vertical (longer than the consensus drops) among
+    24 right ones: the gyro drops exactly those six; a heading bias of 0.002 rad/s drops none of
+    the right ones; frames without an attitude and, with ``anchors_only``, temporal poses are
+    not judged."""
+    from logproc.localization.imu_checks import gyro_outliers
+
+    poses, attitudes = _turning_mission(30)
+    flip = exp_so3(np.array([0.0, 0.0, np.pi]))
+    run = range(10, 16)
+    states = [_state(Pose(flip @ p.rotation, p.translation) if k in run else p) for k, p in enumerate(poses)]
+    assert gyro_outliers(states, attitudes, 8.0, 30, anchors_only=True) == list(run)
+    assert gyro_outliers([_state(p) for p in poses], _turning_mission(30, bias_rad_s=0.002)[1], 8.0, 30, anchors_only=False) == []
+    no_attitude = [None if k in run else a for k, a in enumerate(attitudes)]
+    assert gyro_outliers(states, no_attitude, 8.0, 30, anchors_only=True) == []
+    temporal = [_state(s.cam_from_world.inverse(), LocalizationStatus.TEMPORAL) if k in run else s for k, s in enumerate(states)]  # type: ignore[union-attr]
+    assert gyro_outliers(temporal, attitudes, 8.0, 30, anchors_only=True) == []
+    assert gyro_outliers(temporal, attitudes, 8.0, 30, anchors_only=False) == list(run)
+
+
+def test_the_maps_up_is_the_anchors_group_nearest_the_ground_normal() -> None:
+    """Sloping ground: every anchor puts the up 12° from the ground plane's normal, so that is
+    the up and no anchor leans from it. A tiled floor: eleven anchors agree on an up 18° off
+    (a wrong height and tilt), two near the normal: the two win. Nothing within 15°: None."""
+    from logproc.localization.imu_checks import anchors_up
+
+    down = Pose(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 2.0]))
+    up_cam = down.rotation.T @ Z_UP
+
+    def leaning(deg: float, about: np.ndarray) -> FrameState:
+        return _state(Pose(exp_so3(np.radians(deg) * about) @ down.rotation, down.translation))
+
+    x, y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    slope = [leaning(12.0 + 0.3 * k, x) for k in range(10)]
+    up = anchors_up(slope, [up_cam] * 10, Z_UP, 10.0, 15.0)
+    assert up is not None and 11.0 < _angle_deg(up, Z_UP) < 16.0
+    assert tilted_poses(slope, [up_cam] * 10, up, 10.0, anchors_only=True) == []
+    tiles = [leaning(-18.0 - 0.2 * k, x) for k in range(11)] + [leaning(0.5, y), leaning(1.3, x)]
+    up = anchors_up(tiles, [up_cam] * 13, Z_UP, 10.0, 15.0)
+    assert up is not None and _angle_deg(up, Z_UP) < 1.5
+    assert tilted_poses(tiles, [up_cam] * 13, up, 10.0, anchors_only=True) == list(range(11))
+    assert anchors_up(tiles[:11], [up_cam] * 11, Z_UP, 10.0, 15.0) is None

@@ -335,15 +335,15 @@ def test_a_leaning_anchor_is_dropped_and_temporal_matching_puts_it_back(global_p
     loc, phase, source, gt = global_phase
     frames = phase.frames
     ground = GroundPlane(np.zeros(3), UP_Z, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), 0.9, 1.0)
-    judging = dataclasses.replace(loc, ground=ground, recipe=dataclasses.replace(loc.recipe, gravity=dataclasses.replace(loc.recipe.gravity, max_tilt_deg=10.0)))
+    judging = dataclasses.replace(loc, ground=ground, recipe=dataclasses.replace(loc.recipe, imu=dataclasses.replace(loc.recipe.imu, max_tilt_deg=10.0)))
     ups = [gt[q.stamp_ns].rotation.T @ UP_Z for q in frames]
     states = [dataclasses.replace(s) for s in phase.states]
-    assert drop_tilted(judging, states, ups, anchors_only=True) == []
+    assert drop_tilted(judging, states, ups, UP_Z, anchors_only=True) == []
     i = next(k for k in range(len(states) // 2, len(states)) if states[k].status is LocalizationStatus.ANCHOR)
     world_from_cam = states[i].cam_from_world.inverse()  # type: ignore[union-attr]
     pitch = exp_so3(np.radians(20.0) * np.array([1.0, 0.0, 0.0]))
     states[i] = dataclasses.replace(states[i], cam_from_world=Pose(world_from_cam.rotation @ pitch, world_from_cam.translation).inverse())
-    assert drop_tilted(judging, states, ups, anchors_only=True) == [i]
+    assert drop_tilted(judging, states, ups, UP_Z, anchors_only=True) == [i]
     assert states[i].stage == "gravity" and not states[i].localized
     temporal_match(frames, states, source, loc.the_map, loc.matcher, loc.recipe.temporal, loc.recipe.global_match)
     est = states[i].cam_from_world

@@ -38,6 +38,7 @@ def test_the_suite_manifest_loads_and_every_scene_validates(suite: Suite) -> Non
     assert any(s.texture for s in suite.scenes)  # a real-photo floor
     assert not set(suite.seeds["tune"]) & set(suite.seeds["report"])
     assert not (set(suite.seeds["tune"]) | set(suite.seeds["report"])) & set(suite.seeds["holdout"])
+    assert not (set(suite.seeds["tune"]) | set(suite.seeds["report"]) | set(suite.seeds["holdout"])) & set(suite.seeds["unseen"])
     names = [c.name for c in suite.cases(["tune", "report"], ["tile_grid"])]
     assert names == ["tile_grid-tune0", "tile_grid-report0", "tile_grid-report1"]
 
