@@ -79,9 +79,10 @@ class ImuCheckConfig:
     """Poses judged against the mission's IMU (:mod:`logproc.localization.imu_checks`), the
     frames of those dropped failed: stage ``gravity`` for a pose whose up leans from the IMU's
     (a repetitive floor matched from a wrong height and tilt; the map's up comes from the
-    anchors near its ground plane's normal, so maps that are not flat are not judged), stage ``gyro`` for one whose
-    rotation the gyro contradicts against most poses around it (a turned copy of the right
-    place). Anchors before the whole-mission stages, every pose at the end."""
+    anchors near its ground plane's normal, so maps that are not flat are not judged), stage
+    ``gyro`` for one whose rotation the gyro contradicts against most poses around it (a
+    turned copy of the right place). Anchors before the whole-mission stages, every pose at
+    the end; only where the IMU's axes in the camera's are known."""
 
     #: the largest lean from the IMU's up (0: not judged)
     max_tilt_deg: float = 0.0
@@ -101,7 +102,10 @@ class ImuCheckConfig:
     gyro_reach: int = 30
 
     def __post_init__(self) -> None:
-        check_ranges(self, positive=("up_window_s", "gyro_reach"), non_negative=("max_tilt_deg", "max_slope_deg", "max_gyro_deg", "min_up_span_s"))
+        check_ranges(
+            self, positive=("up_window_s", "gyro_reach"),
+            non_negative=("max_tilt_deg", "max_slope_deg", "max_gyro_deg", "min_up_span_s"),
+        )
 
 
 @dataclass(frozen=True)

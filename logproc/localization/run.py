@@ -575,7 +575,8 @@ def sequential_phase(
 
 def judges_gravity(loc: Localizer) -> bool:
     """Whether poses are judged against the IMU's gravity: the recipe asks for it and the map
-    has an up (its ground plane's normal); a mission without IMU is then not judged."""
+    is flat (the map's up is sought near its ground plane's normal); a mission without IMU is
+    then not judged."""
     return loc.recipe.imu.max_tilt_deg > 0 and loc.ground is not None
 
 

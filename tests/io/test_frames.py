@@ -332,6 +332,8 @@ def test_imu_rotation_from_tf_static_is_applied(tmp_path: Path) -> None:
         at = imu_at_frames([T0 + DT, T0 + 2 * DT], r.imu(), cam_from_imu=cam_from_imu)
         assert r.report().warnings() == []
     np.testing.assert_allclose(cam_from_imu.rotation, BODY_FROM_CAM.rotation.T, atol=1e-9)
+    with open_recording(rec) as r:
+        assert r.imu_axes_known()  # from /tf_static: the IMU checks may judge by it
     up_cam = BODY_FROM_CAM.rotation.T @ np.array([0.0, 0.0, 1.0])
     assert at.up[0] is not None
     np.testing.assert_allclose(at.up[0], up_cam, atol=1e-9)
@@ -352,12 +354,14 @@ def test_imu_rotation_from_file_and_warning_without_tf(tmp_path: Path) -> None:
     rec = _write(tmp_path / "rec.mcap", pose_topic=None, imu_frame="imu0")
     with open_recording(rec) as r:
         assert _same(r.cam_from_imu(), Pose.identity())
+        assert not r.imu_axes_known()  # assumed: the IMU checks judge nothing by it
         (line,) = r.report().warnings()
     assert "IMU frame imu0 is not the camera frame cam0" in line and "--imu-extrinsic FILE" in line
     efile = tmp_path / "imu_from_cam.yaml"
     write_extrinsic(efile, BODY_FROM_CAM)
     with open_recording(rec, imu_extrinsic=Extrinsic.parse(efile)) as r:
         assert _same(r.cam_from_imu(), BODY_FROM_CAM.inverse())
+        assert r.imu_axes_known()
         assert r.report().warnings() == []
     with open_recording(rec, imu_extrinsic=Extrinsic.parse("none")) as r:
         assert _same(r.cam_from_imu(), Pose.identity()) and r.report().warnings() == []
