@@ -262,6 +262,12 @@ def translation_error(a: Pose, b: Pose) -> float:
     return float(np.linalg.norm(a.translation - b.translation))
 
 
+def angle_between_deg(a: FloatArray, b: FloatArray) -> float:
+    """Angle (degrees) between two directions (3,), either length."""
+    cos = float(a @ b) / (float(np.linalg.norm(a)) * float(np.linalg.norm(b)))
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
 def rotation_error_deg(a: Pose, b: Pose) -> float:
     """Angle (degrees) of ``a.rotation^T b.rotation``; a quaternion and its negation agree."""
     return rotation_angle_deg(a.rotation.T @ b.rotation)

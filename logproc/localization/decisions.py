@@ -13,6 +13,13 @@ if TYPE_CHECKING:
 AXES_UNKNOWN = "off: the IMU's axes in the camera's are not known (pass --imu-extrinsic FILE with imu_from_cam)"
 
 
+def judges_gravity(loc: Localizer) -> bool:
+    """Whether poses are judged against the IMU's gravity: the recipe asks for it and the map
+    is flat (the map's up is sought near its ground plane's normal); a mission without IMU is
+    then not judged."""
+    return loc.recipe.imu.max_tilt_deg > 0 and loc.ground is not None
+
+
 def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True) -> dict[str, str]:
     """stage or input -> ``"on: why"`` / ``"off: why"`` for this map, mission and recipe."""
     recipe = loc.recipe
@@ -28,10 +35,9 @@ def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True)
     else:
         out["plane"] = f"off: {loc.ground_missing_why}"
     checks = recipe.imu
-    tilt_judged = checks.max_tilt_deg > 0 and loc.ground is not None
     uses = [
         "orients the plane stage's search with gravity" if plane.mode != "off" and loc.ground is not None and plane.gravity == "imu" else "",
-        "judges every pose's tilt" if tilt_judged else "",
+        "judges every pose's tilt" if judges_gravity(loc) else "",
         "judges the rotations between poses" if checks.max_gyro_deg > 0 else "",
     ]
     if not any(uses):

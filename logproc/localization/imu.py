@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
 
 from logproc.geometry import (
     FloatArray,
@@ -18,9 +18,6 @@ from logproc.records import ImuSample
 
 if TYPE_CHECKING:
     from logproc.io.recording import Recording
-
-Image = NDArray[np.uint8]
-
 
 @dataclass(frozen=True)
 class ImuAtFrames:
@@ -106,4 +103,4 @@ def mission_imu(stamps_ns: Sequence[int], rec: Recording, up_window_s: float) ->
     if rec.detected().imu is None:
         return ImuAtFrames.none(len(stamps_ns))
     at = imu_at_frames(stamps_ns, rec.imu(), int(up_window_s * 1e9), cam_from_imu=rec.cam_from_imu())
-    return ImuAtFrames(at.up, at.attitude, at.up_span_s, axes_known=rec.imu_axes_known())
+    return dataclasses.replace(at, axes_known=rec.imu_axes_known())

@@ -6,22 +6,21 @@ turned copy of the right place: a tile grid turned by 90 or 180 deg) is outvoted
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 
 import numpy as np
 
-from logproc.geometry import FloatArray
+from logproc.geometry import FloatArray, angle_between_deg
 from logproc.localization.imu import ImuAtFrames
-from logproc.localization.state import FrameState
-from logproc.records import LocalizationStatus
+from logproc.localization.state import FrameState, judged_frames
 
 
 def tilt_deg(state: FrameState, up_cam: FloatArray, world_up: FloatArray) -> float:
     """Angle (degrees) between the map's up ``world_up`` (3,) seen from the pose of ``state``
     and the IMU's up ``up_cam`` (3,, camera axes)."""
     assert state.cam_from_world is not None
-    seen = state.cam_from_world.rotation @ world_up
-    return float(np.degrees(np.arccos(np.clip(seen @ up_cam / np.linalg.norm(seen), -1.0, 1.0))))
+    return angle_between_deg(state.cam_from_world.rotation @ world_up, up_cam)
 
 
 def judged_ups(imu: ImuAtFrames, min_span_s: float) -> list[FloatArray | None]:
@@ -44,11 +43,7 @@ def anchors_up(
     ground plane's ``normal`` (3,) gives its mean (a rough or sloping ground's plane is not
     level; a wrong group of anchors leans far from it). None when no group lies that close.
     At most ``max_anchors``, evenly spread, are grouped."""
-    seen = [
-        s.cam_from_world.rotation.T @ u  # type: ignore[union-attr]
-        for s, u in zip(states, ups_cam, strict=True)
-        if u is not None and s.status is LocalizationStatus.ANCHOR
-    ]
+    seen = [states[i].cam_from_world.rotation.T @ ups_cam[i] for i in judged_frames(states, anchors_only=True, where=ups_cam)]  # type: ignore[union-attr, operator]
     if not seen:
         return None
     step = max(1, -(-len(seen) // max_anchors))
@@ -59,7 +54,7 @@ def anchors_up(
     for members in together:
         mean = g[members].sum(axis=0)
         mean /= np.linalg.norm(mean)
-        slope = float(np.degrees(np.arccos(np.clip(mean @ normal / np.linalg.norm(normal), -1.0, 1.0))))
+        slope = angle_between_deg(mean, normal)
         if slope <= max_slope_deg and (best is None or (int(members.sum()), -slope) > best[:2]):
             best = (int(members.sum()), -slope, mean)
     return None if best is None else best[2]
@@ -76,13 +71,10 @@ def tilted_poses(
     """Indices of the localized frames (only anchors with ``anchors_only``) whose pose leans
     more than ``max_tilt_deg`` from the IMU's up ``ups_cam[i]`` (3,, camera axes; None: no
     IMU there, not judged); ``world_up`` (3,) the map's up."""
-    out = []
-    for i, (state, up) in enumerate(zip(states, ups_cam, strict=True)):
-        if up is None or not state.localized or (anchors_only and state.status is not LocalizationStatus.ANCHOR):
-            continue
-        if tilt_deg(state, up, world_up) > max_tilt_deg:
-            out.append(i)
-    return out
+    return [
+        i for i in judged_frames(states, anchors_only=anchors_only, where=ups_cam)
+        if tilt_deg(states[i], ups_cam[i], world_up) > max_tilt_deg  # type: ignore[arg-type]
+    ]
 
 
 def gyro_outliers(
@@ -99,14 +91,11 @@ def gyro_outliers(
     ``max_deg`` of the gyro's; the pose that disagrees with the most more than it agrees with
     is dropped, then the next, until every pose left agrees with at least as many as it
     disagrees with (itself counted)."""
-    judged = [
-        i for i, (s, a) in enumerate(zip(states, attitudes, strict=True))
-        if a is not None and s.localized and (not anchors_only or s.status is LocalizationStatus.ANCHOR)
-    ]
+    judged = judged_frames(states, anchors_only=anchors_only, where=attitudes)  # ascending
     # world_from_start: the same for every right pose, up to the gyro's drift
     starts = {i: states[i].cam_from_world.rotation.T @ attitudes[i].T for i in judged}  # type: ignore[union-attr]
     cos_max = np.cos(np.radians(max_deg))
-    near = {i: [j for j in judged if abs(j - i) <= reach] for i in judged}
+    near = {i: judged[bisect.bisect_left(judged, i - reach) : bisect.bisect_right(judged, i + reach)] for i in judged}
     agree = {i: {j for j in near[i] if (np.trace(starts[i].T @ starts[j]) - 1.0) / 2.0 >= cos_max} for i in judged}
     margins = {i: 2 * len(agree[i]) - len(near[i]) for i in judged}  # agreeing minus disagreeing
     dropped: list[int] = []

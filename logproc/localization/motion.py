@@ -13,8 +13,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from logproc.geometry import FloatArray, rotation_angle_deg
-from logproc.localization.state import FrameState
-from logproc.records import LocalizationStatus
+from logproc.localization.state import FrameState, judged_frames
 
 
 def _centre(state: FrameState) -> FloatArray:
@@ -89,12 +88,9 @@ def outlier_poses(
     between them (its centre by more than a typical step, or ``min_shift`` times the distance
     to its points, or its rotation turned away from both); at either end of the mission, when
     the frames on its one side agree in a chain of more than twice its length and none of it
-    agrees with the first of them. A mission whose frames jump between views (no smooth motion) loses
-    nothing. All runs are judged on the same poses."""
-    judged = [
-        i for i, s in enumerate(states)
-        if s.localized and s.cam_from_world is not None and (s.status is LocalizationStatus.ANCHOR or not anchors_only)
-    ]
+    agrees with the first of them. A mission whose frames jump between views (no smooth
+    motion) loses nothing. All runs are judged on the same poses."""
+    judged = judged_frames(states, anchors_only=anchors_only)
     n = len(judged)
     if n < 3:
         return []

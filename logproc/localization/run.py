@@ -27,12 +27,12 @@ from numpy.typing import NDArray
 from logproc.errors import LocalizationError
 from logproc.frontend.feature_cache import FeatureCache, FrameNamer
 from logproc.frontend.features import Features
-from logproc.geometry import Camera, FloatArray
+from logproc.geometry import Camera, FloatArray, angle_between_deg
 from logproc.io.base import ReadReport
 from logproc.io.recording import ReadOptions, Recording
 from logproc.io.results import FrameAnnotations
 from logproc.localization.config import ConsensusConfig
-from logproc.localization.decisions import run_decisions
+from logproc.localization.decisions import judges_gravity, run_decisions
 from logproc.localization.imu import ImuAtFrames, mission_imu
 from logproc.localization.imu_checks import anchors_up, gyro_outliers, judged_ups, tilted_poses
 from logproc.localization.localizer import Localizer
@@ -535,7 +535,7 @@ def sequential_phase(
         up = anchors_up(states, ups, loc.ground.normal_xyz, recipe.imu.max_tilt_deg, recipe.imu.max_slope_deg)
         report["gravity"] = {
             "up_xyz": None if up is None else up.tolist(),
-            "slope_deg": None if up is None else float(np.degrees(np.arccos(np.clip(up @ loc.ground.normal_xyz, -1.0, 1.0)))),
+            "slope_deg": None if up is None else angle_between_deg(up, loc.ground.normal_xyz),
             "anchors_dropped": 0 if up is None else len(drop_tilted(loc, states, ups, up, anchors_only=True)),
         }
     if attitudes is not None:
@@ -571,13 +571,6 @@ def sequential_phase(
     if consensus.final_reach > 0:
         report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
     return dict(timings.seconds)
-
-
-def judges_gravity(loc: Localizer) -> bool:
-    """Whether poses are judged against the IMU's gravity: the recipe asks for it and the map
-    is flat (the map's up is sought near its ground plane's normal); a mission without IMU is
-    then not judged."""
-    return loc.recipe.imu.max_tilt_deg > 0 and loc.ground is not None
 
 
 def drop_tilted(

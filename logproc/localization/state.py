@@ -9,7 +9,7 @@ LRU in front), so memory stays flat along a long mission.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -87,6 +87,17 @@ class FrameState:
             camera_frame_id=frame.frame_id,
             covariance=None if pose is None or self.covariance is None else tuple(self.covariance.reshape(-1).tolist()),
         )
+
+
+def judged_frames(states: Sequence[FrameState], *, anchors_only: bool, where: Sequence[object | None] | None = None) -> list[int]:
+    """Indices of the frames with a pose (``anchors_only``: anchors only) that a pose check
+    judges; with ``where``, only those whose ``where[i]`` is not None (e.g. an IMU reading)."""
+    return [
+        i for i, s in enumerate(states)
+        if s.localized and s.cam_from_world is not None
+        and (not anchors_only or s.status is LocalizationStatus.ANCHOR)
+        and (where is None or where[i] is not None)
+    ]
 
 
 def ranked_map_frames(support: Mapping[int, int]) -> list[int]:
