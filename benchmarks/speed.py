@@ -33,7 +33,7 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 RECIPES = REPO / "benchmarks" / "recipes"
-LOCALIZE_STAGES = ("load_map", "enhance", "features", "imu", "tracking", "retrieval", "global_match", "plane", "temporal",
+LOCALIZE_STAGES = ("load_map", "enhance", "features", "imu", "tracking", "retrieval", "global_match", "densify", "plane", "temporal",
                    "refine", "write")
 
 

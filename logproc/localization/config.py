@@ -35,12 +35,17 @@ class GlobalMatchConfig:
     #: which keypoints of a map frame the query is matched with: ``all``, or ``triangulated``
     #: (those with a 3-D point: the only ones a 2D-3D link can use)
     map_keypoints: Literal["all", "triangulated"] = "all"
+    #: an anchor's pose is estimated again with the points of this many map frames nearest
+    #: it, projected and matched by descriptor within ``densify_radius_px`` (0: not done; see
+    #: :mod:`logproc.localization.densify`)
+    densify_frames: int = 0
+    densify_radius_px: float = 6.0
 
     def __post_init__(self) -> None:
         check_choices(self)
         check_ranges(
-            self, positive=("min_inliers", "ransac_max_error_px", "lost_stride"),
-            non_negative=("match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames"),
+            self, positive=("min_inliers", "ransac_max_error_px", "lost_stride", "densify_radius_px"),
+            non_negative=("densify_frames", "match_batch", "early_stop_inliers", "min_links_per_frame", "lost_after", "prior_frames"),
             fraction=("min_inlier_ratio",),
         )
 

@@ -76,6 +76,13 @@ def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True)
         if recipe.tracking.enabled
         else "off: every frame is matched globally"
     )
+    gm = recipe.global_match
+    out["densify"] = (
+        f"on: each anchor's pose is estimated again with the points of the {gm.densify_frames} map frames nearest it, "
+        f"matched by projection within {gm.densify_radius_px:g} px"
+        if gm.densify_frames > 0
+        else "off: anchors keep the pose of the map frames matched"
+    )
     consensus = recipe.consensus
     judged = [
         f"anchors within {consensus.anchors_reach} frames before the whole-mission stages"

@@ -40,7 +40,7 @@ class Localizer:
     #: the map's ground plane when the plane stage can run on it, else None and why not
     ground: GroundPlane | None = None
     ground_missing_why: str = ""
-    #: the map's points as tracking matches them (None when tracking is off)
+    #: the map's points as tracking and densifying match them (None when both are off)
     points: MapPoints | None = None
 
     @staticmethod
@@ -69,7 +69,7 @@ class Localizer:
             variants=sorted({v % 360 for v in recipe.features.query_rotations_deg} | {0}),
             ground=ground,
             ground_missing_why=why,
-            points=MapPoints.of(the_map) if recipe.tracking.enabled else None,
+            points=MapPoints.of(the_map) if recipe.tracking.enabled or recipe.global_match.densify_frames > 0 else None,
         )
 
     def feature_cache_name(self, chunk: int | None = None) -> str:

@@ -245,7 +245,7 @@ def _frame_workers(loc: Localizer) -> int:
 
     recipe = loc.recipe
     if (
-        loc.points is not None
+        recipe.tracking.enabled
         or recipe.global_match.prior_frames > 0
         or recipe.features.rotate_on_failure
         or getattr(loc.matcher, "device", torch.device("cpu")).type != "cpu"
@@ -386,9 +386,16 @@ def _global(
             idx, sim = loc.index.query([source.features(query.index, v)], recipe.retrieval.top_k)
             scores[v] = (idx[0], sim[0])
     with timings.clock("global_match"):
-        return global_match(
+        state = global_match(
             query, source, scores, loc.the_map, loc.matcher, recipe.global_match, seed=recipe.seed, prior=prior
         )
+    if state.status is LocalizationStatus.ANCHOR and loc.points is not None and recipe.global_match.densify_frames > 0:
+        from logproc.localization.densify import densified
+
+        with timings.clock("densify"):
+            state = densified(query, source.features(query.index, state.variant), state, loc.the_map, loc.points,
+                              recipe.global_match, seed=recipe.seed)
+    return state
 
 
 def _tracked(
@@ -397,7 +404,7 @@ def _tracked(
 ) -> FrameState | None:
     """The last frame of ``frames`` tracked from the ones before it, or None (tracking off, no
     prediction, or no pose that passes the guards)."""
-    if loc.points is None:
+    if loc.points is None or not loc.recipe.tracking.enabled:
         return None
     from logproc.localization.tracking import predict, track_frame
 

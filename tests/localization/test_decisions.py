@@ -64,3 +64,11 @@ def test_the_gravity_check_runs_on_a_flat_map_with_an_imu_and_says_why_not_elsew
     baseline = run_decisions(_loc("vanilla", ground=SimpleNamespace(inlier_fraction=0.8)), has_imu=True)  # type: ignore[arg-type]
     assert baseline["gravity"] == "off: the recipe judges no pose against gravity"
     assert baseline["gyro"] == "off: the recipe judges no pose against the gyro"
+
+
+def test_densified_anchors_are_said_with_their_map_frames_and_radius() -> None:
+    assert run_decisions(_loc("default"), has_imu=False)["densify"] == (  # type: ignore[arg-type]
+        "on: each anchor's pose is estimated again with the points of the 12 map frames nearest it, "
+        "matched by projection within 10 px"
+    )
+    assert run_decisions(_loc("vanilla"), has_imu=False)["densify"].startswith("off:")  # type: ignore[arg-type]
