@@ -31,8 +31,8 @@ def densified(
     on its links and those of the points of the ``config.densify_frames`` map frames nearest
     it projected within ``config.densify_radius_px``; unchanged when that pose explains fewer
     links than the anchor had, fails the aliasing guard, or moves more than a tenth of the
-    distance to its points (the inlier count that made it an anchor is kept)."""
-    if state.cam_from_world is None or config.densify_frames <= 0:
+    distance to its points. Its links, inlier count and map support stay those matching gave."""
+    if state.cam_from_world is None or config.densify_frames <= 0 or not len(state.link_xyz):
         return state
     world_from_cam = state.cam_from_world.inverse()
     near = nearest_map_frames(points, world_from_cam, config.densify_frames)
