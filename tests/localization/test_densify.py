@@ -1,5 +1,5 @@
-"""Densifying an anchor: the map points near its pose, matched by projection, give it more
-links; a pose they would move far is left as it was."""
+"""Densifying an anchor: the map points near its pose, matched by projection, give it a pose
+estimated on more links (its own links stay); a pose they would move far is left as it was."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def _anchor_from_one_map_frame(simulated: object, simulated_map: object, test_re
     return q, feats, state, the_map, points, truth
 
 
-def test_densified_anchor_has_more_links_and_keeps_its_inlier_count(
+def test_densified_anchor_gets_a_new_pose_and_keeps_its_links_and_inlier_count(
     simulated: object, simulated_map: object, test_recipe: Recipe
 ) -> None:
     from logproc.localization.densify import densified
@@ -54,6 +54,8 @@ def test_densified_anchor_has_more_links_and_keeps_its_inlier_count(
     assert np.array_equal(dense.link_keypoint, state.link_keypoint)  # the links matching gave
     assert dense.num_inliers == state.num_inliers and dense.map_support == state.map_support
     assert dense.cam_from_world is not None and dense.covariance is not None
+    assert state.cam_from_world is not None
+    assert not np.allclose(dense.cam_from_world.translation, state.cam_from_world.translation)  # estimated again
     # 2 m altitude: centimetres
     assert translation_error(dense.cam_from_world.inverse(), truth) < 0.05
     off = densified(q, feats, state, the_map, points, dataclasses.replace(config, densify_frames=0))
