@@ -52,9 +52,7 @@ def densified(
     depth = float(np.median(np.linalg.norm(state.link_xyz - world_from_cam.translation, axis=1)))
     if translation_error(estimate.world_from_cam, world_from_cam) > 0.1 * depth:
         return state
-    inl = np.flatnonzero(estimate.inliers)
-    _, first = np.unique(both.keypoint_idx[inl], return_index=True)
-    keep = inl[first]
+    keep = estimate.inlier_links(both)
     # the links stay those matching gave: the whole-mission stages (the plane stage's joint
     # adjustment, refinement's mission points) weigh every link, and projected ones on
     # low-texture ground are noisier

@@ -57,8 +57,7 @@ def state_from_estimate(
     ``sources`` (M,) tells for each correspondence the map frame it came through (-1: none);
     with the frame's ``camera``, the pose's covariance comes from the inlier links."""
     inl = np.flatnonzero(estimate.inliers)
-    _, first = np.unique(corr.keypoint_idx[inl], return_index=True)
-    keep = inl[first]
+    keep = estimate.inlier_links(corr)
     support: dict[int, int] = {}
     for s in sources[inl]:
         if s >= 0:

@@ -81,6 +81,13 @@ class PoseEstimate:
     def world_from_cam(self) -> Pose:
         return self.cam_from_world.inverse()
 
+    def inlier_links(self, corr: Correspondences) -> NDArray[np.int64]:
+        """Indices into ``corr`` (the correspondences estimated on) of the inliers, the first
+        one of each query keypoint."""
+        inl = np.flatnonzero(self.inliers)
+        _, first = np.unique(corr.keypoint_idx[inl], return_index=True)
+        return inl[first]
+
 
 def estimate_pose(
     corr: Correspondences,
