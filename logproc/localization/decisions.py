@@ -79,7 +79,8 @@ def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True)
     gm = recipe.global_match
     out["densify"] = (
         f"on: each anchor's pose is estimated again with the points of the {gm.densify_frames} map frames nearest it, "
-        f"matched by projection within {gm.densify_radius_px:g} px"
+        f"matched by projection within {gm.densify_radius_px:g} px, and kept within the anchor's covariance "
+        f"(squared Mahalanobis distance <= {gm.densify_max_mahalanobis2:g})"
         if gm.densify_frames > 0
         else "off: anchors keep the pose of the map frames matched"
     )

@@ -14,7 +14,7 @@ import dataclasses
 import numpy as np
 
 from logproc.frontend.features import Features
-from logproc.geometry import translation_error
+from logproc.geometry import FloatArray, Pose, log_so3, translation_error
 from logproc.localization.config import GlobalMatchConfig
 from logproc.localization.global_match import passes_ratio_guard
 from logproc.localization.pose_estimation import Correspondences, estimate_pose, pose_covariance
@@ -30,8 +30,9 @@ def densified(
     """``state`` (an anchor; ``query`` its variant's features) with its pose estimated again
     on its links and those of the points of the ``config.densify_frames`` map frames nearest
     it projected within ``config.densify_radius_px``; unchanged when that pose explains fewer
-    links than the anchor had, fails the aliasing guard, or moves more than a tenth of the
-    distance to its points. Its links, inlier count and map support stay those matching gave."""
+    links than the anchor had, fails the aliasing guard, moves more than a tenth of the
+    distance to its points, or beyond ``config.densify_max_mahalanobis2`` under the anchor's
+    covariance. Its links, inlier count and map support stay those matching gave."""
     if state.cam_from_world is None or config.densify_frames <= 0 or not len(state.link_xyz):
         return state
     world_from_cam = state.cam_from_world.inverse()
@@ -52,6 +53,10 @@ def densified(
     depth = float(np.median(np.linalg.norm(state.link_xyz - world_from_cam.translation, axis=1)))
     if translation_error(estimate.world_from_cam, world_from_cam) > 0.1 * depth:
         return state
+    if state.covariance is not None and mahalanobis2(estimate.world_from_cam, world_from_cam, state.covariance) > (
+        config.densify_max_mahalanobis2
+    ):
+        return state  # the projected links pull the pose beyond what the anchor's own allow
     keep = estimate.inlier_links(both)
     # the links stay those matching gave: the whole-mission stages (the plane stage's joint
     # adjustment, refinement's mission points) weigh every link, and projected ones on
@@ -61,3 +66,15 @@ def densified(
         cam_from_world=estimate.cam_from_world,
         covariance=pose_covariance(frame.camera, estimate.cam_from_world, both.points_xy[keep], both.points_xyz[keep]),
     )
+
+
+def mahalanobis2(pose: Pose, reference: Pose, covariance: FloatArray) -> float:
+    """Squared Mahalanobis distance of world_from_cam ``pose`` from ``reference`` under
+    ``covariance`` (6, 6) in :func:`~logproc.localization.pose_estimation.pose_covariance`'s
+    order: the centre's change (m), then the rotation's as a world-frame rotation vector (rad).
+    Infinite where the covariance is singular."""
+    delta = np.r_[pose.translation - reference.translation, log_so3(pose.rotation @ reference.rotation.T)]
+    try:
+        return float(delta @ np.linalg.solve(covariance, delta))
+    except np.linalg.LinAlgError:
+        return float("inf")

@@ -66,9 +66,10 @@ def test_the_gravity_check_runs_on_a_flat_map_with_an_imu_and_says_why_not_elsew
     assert baseline["gyro"] == "off: the recipe judges no pose against the gyro"
 
 
-def test_densified_anchors_are_said_with_their_map_frames_and_radius() -> None:
+def test_densified_anchors_are_said_with_their_map_frames_radius_and_gate() -> None:
     assert run_decisions(_loc("default"), has_imu=False)["densify"] == (  # type: ignore[arg-type]
         "on: each anchor's pose is estimated again with the points of the 12 map frames nearest it, "
-        "matched by projection within 10 px"
+        "matched by projection within 10 px, and kept within the anchor's covariance "
+        "(squared Mahalanobis distance <= 22.5)"
     )
     assert run_decisions(_loc("vanilla"), has_imu=False)["densify"].startswith("off:")  # type: ignore[arg-type]

@@ -90,3 +90,32 @@ def test_localize_with_densify_times_it_and_stays_accurate(
     assert len(anchors) >= len(loc.results) // 2
     errors = [translation_error(r.world_from_cam, gt[r.stamp_ns]) for r in anchors]  # type: ignore[arg-type]
     assert np.median(errors) < 0.05 and max(errors) < 0.3
+
+
+def test_a_move_beyond_the_anchors_covariance_is_left_as_it_was(
+    simulated: object, simulated_map: object, test_recipe: Recipe
+) -> None:
+    from logproc.localization.densify import densified, mahalanobis2
+
+    q, feats, state, the_map, points, _ = _anchor_from_one_map_frame(simulated, simulated_map, test_recipe)
+    config = dataclasses.replace(test_recipe.global_match, densify_frames=6)
+    dense = densified(q, feats, state, the_map, points, config)
+    assert dense is not state and state.covariance is not None
+    assert dense.cam_from_world is not None and state.cam_from_world is not None
+    moved = mahalanobis2(dense.cam_from_world.inverse(), state.cam_from_world.inverse(), state.covariance)
+    assert 0 < moved < config.densify_max_mahalanobis2 < 1000.0 * moved
+    # the same anchor claiming a thousand times less variance: the same move is too far
+    sure = dataclasses.replace(state, covariance=state.covariance / 1000.0)
+    assert densified(q, feats, sure, the_map, points, config) is sure
+
+
+def test_mahalanobis2_weighs_position_and_rotation_by_the_covariance() -> None:
+    from logproc.geometry import exp_so3
+    from logproc.localization.densify import mahalanobis2
+
+    reference = Pose(np.eye(3), np.zeros(3))
+    covariance = np.diag([0.01**2] * 3 + [np.radians(1.0) ** 2] * 3)
+    assert abs(mahalanobis2(Pose(np.eye(3), np.array([0.02, 0.0, 0.0])), reference, covariance) - 4.0) < 1e-9
+    turned = Pose(exp_so3(np.array([0.0, 0.0, np.radians(3.0)])), np.zeros(3))
+    assert abs(mahalanobis2(turned, reference, covariance) - 9.0) < 1e-6
+    assert mahalanobis2(turned, reference, np.zeros((6, 6))) == float("inf")
