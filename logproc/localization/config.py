@@ -202,7 +202,7 @@ class PlaneConfig:
     #: 0: each guess renders and extracts its map frames on its own grid; N > 0: each map
     #: frame's ortho view (its whole footprint, extracted once) keeps N x ``[features]
     #: max_keypoints`` and a guess matches the best of those inside its view
-    map_keypoints_scale: int = 0
+    map_keypoints_scale: int = 2
     #: match those map frames this many at a time (0: all at once) and stop once a pose has
     #: ``early_stop_inliers`` inliers
     match_batch: int = 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -59,6 +60,10 @@ class PlaneFix:
     def num_inliers(self) -> int:
         return self.estimate.num_inliers
 
+
+#: XFeat rescales its input to multiples of 32 px: views of other sizes are squeezed unevenly,
+#: the same on a guess's view and a map view rendered on its grid, not on two views of their own
+_SIZE_MULTIPLE = 32
 
 #: a guess's ortho resolution is coarsened (where its view is too large for ``max_ortho_px``)
 #: in steps of this factor, so that the map's ortho views extracted at each step are reused
@@ -132,11 +137,14 @@ class PlaneLocalizer:
         grid = grid_around(footprint, self.resolution, max_px)
         if grid is None:
             return None
-        step = self._resolution_step(grid.resolution) if self.map_extractor is not None else 0
-        if step > 0:
-            grid = grid_around(footprint, self.resolution * _RESOLUTION_STEP**step, max_px)
-            if grid is None:
-                return None
+        step = 0
+        if self.map_extractor is not None:
+            step = self._resolution_step(grid.resolution)
+            if step > 0:
+                grid = grid_around(footprint, self.resolution * _RESOLUTION_STEP**step, max_px)
+                if grid is None:
+                    return None
+            grid = _padded(grid)
         ortho, mask = render_ortho(image, self.plane, grid, guess, camera, cfg.max_incidence_deg)
         fq = features_in_mask(self.extractor.extract(ortho), mask)
         if len(fq) < 8:
@@ -182,6 +190,7 @@ class PlaneLocalizer:
         grid = grid_around(ground_footprint(self.plane, pose, cam, cfg.max_incidence_deg), resolution, 2 * cfg.max_ortho_px)
         if grid is None or grid.resolution > resolution * (1 + 1e-9):
             return None
+        grid = _padded(grid)
         ortho, mask = render_ortho(self.map_images(j), self.plane, grid, pose, cam, cfg.max_incidence_deg)
         assert self.map_extractor is not None
         return grid, features_in_mask(self.map_extractor.extract(ortho), mask)
@@ -290,6 +299,12 @@ class PlaneLocalizer:
                 k, d = _sift(ortho, mask)
                 self._tiles.append((j, grid, d, k))
         return self._tiles
+
+
+def _padded(grid: OrthoGrid) -> OrthoGrid:
+    """``grid`` widened to whole multiples of :data:`_SIZE_MULTIPLE` pixels (same origin)."""
+    m = _SIZE_MULTIPLE
+    return dataclasses.replace(grid, width=-(-grid.width // m) * m, height=-(-grid.height // m) * m)
 
 
 def _rot_z(angle: float) -> FloatArray:
