@@ -199,10 +199,6 @@ class PlaneConfig:
     max_ortho_px: int = 768  # longest side of an ortho view (the resolution coarsens beyond)
     max_incidence_deg: float = 78.0  # ground seen more obliquely than this is not rendered
     map_frames: int = 5  # map frames rendered and matched per pose guess
-    #: 0: each guess renders and extracts its map frames on its own grid; N > 0: each map
-    #: frame's ortho view (its whole footprint, extracted once) keeps N x ``[features]
-    #: max_keypoints`` and a guess matches the best of those inside its view
-    map_keypoints_scale: int = 2
     #: match those map frames this many at a time (0: all at once) and stop once a pose has
     #: ``early_stop_inliers`` inliers
     match_batch: int = 0
@@ -233,7 +229,7 @@ class PlaneConfig:
             self,
             positive=("tolerance", "resolution", "max_ortho_px", "max_incidence_deg", "map_frames", "min_inliers",
                       "ransac_max_error_px", "max_jump_height", "max_jump_deg", "search_stride", "adjust_gap"),
-            non_negative=("map_keypoints_scale", "max_gap", "search_frames", "search_candidates", "gyro_sigma_deg", "match_batch",
+            non_negative=("max_gap", "search_frames", "search_candidates", "gyro_sigma_deg", "match_batch",
                           "early_stop_inliers"),
             fraction=("min_plane_fraction",),
         )

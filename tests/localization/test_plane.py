@@ -17,7 +17,6 @@ from logproc.localization.config import PlaneConfig
 from logproc.localization.imu import ImuAtFrames, imu_at_frames
 from logproc.localization.plane.ground import GroundPlane, fit_ground_plane
 from logproc.localization.plane.localizer import PlaneLocalizer
-from logproc.localization.plane.ortho import grid_around, ground_footprint
 from logproc.localization.plane.track import plane_localize
 from logproc.localization.state import FrameState, QueryFrame
 from logproc.records import ImuSample, LocalizationStatus
@@ -108,9 +107,6 @@ def localizer(survey: tuple[list[Pose], list[np.ndarray]]) -> PlaneLocalizer:
         make_extractor(FeaturesConfig(extractor="xfeat", max_keypoints=512)),
         make_matcher(MatchingConfig(), "xfeat"),
         PlaneConfig(mode="on", min_inliers=30),
-        map_extractor=make_extractor(FeaturesConfig(extractor="xfeat", max_keypoints=1024, resize_max=None)),
-        max_keypoints=512,
-        working_px=640,
     )
 
 
@@ -200,60 +196,13 @@ def test_localize_stops_matching_map_frames_once_a_pose_is_confident(
         counting = _CountingMatcher(localizer.matcher)
         config = replace(localizer.config, match_batch=batch, early_stop_inliers=stop)
         loc = PlaneLocalizer(FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
-                             localizer.extractor, counting, config, map_extractor=localizer.map_extractor)
+                             localizer.extractor, counting, config)
         est = loc.localize(image, CAMERA, guess.inverse(), passes=1)
         assert est is not None and translation_error(est.cam_from_world.inverse(), truth) < 0.006, batch
         pairs[batch] = counting.pairs
     assert pairs[0] == localizer.config.map_frames  # all at once
     assert pairs[1] == 1  # the first map frame gave a confident pose
     assert pairs[2] == localizer.config.map_frames  # never confident enough: every batch
-
-
-class _CountingExtractor:
-    """An extractor that counts the images it is given."""
-
-    def __init__(self, inner: Any) -> None:
-        self.inner, self.name, self.descriptor_dim, self.images = inner, inner.name, inner.descriptor_dim, 0
-
-    def extract(self, image: Any) -> Any:
-        self.images += 1
-        return self.inner.extract(image)
-
-    def extract_batch(self, images: Any) -> Any:
-        self.images += len(images)
-        return self.inner.extract_batch(images)
-
-
-def test_map_ortho_views_are_extracted_once_and_cut_to_each_guess(
-    texture: np.ndarray, localizer: PlaneLocalizer
-) -> None:
-    guesses = []
-    for k in (3, 4):
-        truth = mission_pose(k)
-        guesses.append((render(texture, truth), truth, Pose(truth.rotation, truth.translation + 0.01)))
-    config = replace(localizer.config, match_batch=0)
-    extracted, localizers = {}, {}
-    for once in (True, False):
-        query = _CountingExtractor(localizer.extractor)
-        maps = _CountingExtractor(localizer.map_extractor) if once else None
-        loc = PlaneLocalizer(FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
-                             query, localizer.matcher, config, map_extractor=maps, max_keypoints=300)
-        for image, truth, guess in guesses:
-            est = loc.localize(image, CAMERA, guess.inverse(), passes=1)
-            assert est is not None and translation_error(est.cam_from_world.inverse(), truth) < 0.006, once
-        extracted[once] = query.images + (maps.images if maps is not None else 0)
-        localizers[once] = loc
-    # each guess: its ortho view, and the map frames' views on its grid...
-    assert extracted[False] == 2 * (1 + config.map_frames)
-    # ...or each map frame matched rendered and extracted once, on its own footprint (two
-    # neighbouring guesses share most of their map frames)
-    assert 2 + config.map_frames <= extracted[True] < extracted[False]
-    grid = grid_around(ground_footprint(FLOOR, guesses[0][2].inverse(), CAMERA, config.max_incidence_deg),
-                       localizer.resolution, config.max_ortho_px)
-    assert grid is not None
-    view = localizers[True]._map_features_in(0, 0, grid, np.ones((grid.height, grid.width), bool))
-    assert len(view) <= 300 and np.all(view.keypoints >= 0)
-    assert np.all(view.keypoints < [grid.width, grid.height]) and view.image_size == (grid.width, grid.height)
 
 
 def test_a_guess_no_map_frame_sees_fails_instead_of_raising(texture: np.ndarray, localizer: PlaneLocalizer) -> None:

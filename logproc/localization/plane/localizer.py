@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -10,8 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.frontend.features import Extractor, Features
-from logproc.frontend.lru import LruLoader
+from logproc.frontend.features import Extractor
 from logproc.frontend.matching import Matcher
 from logproc.geometry import (
     Camera,
@@ -61,25 +59,9 @@ class PlaneFix:
         return self.estimate.num_inliers
 
 
-#: XFeat rescales its input to multiples of 32 px: views of other sizes are squeezed unevenly,
-#: the same on a guess's view and a map view rendered on its grid, not on two views of their own
-_SIZE_MULTIPLE = 32
-
-#: a guess's ortho resolution is coarsened (where its view is too large for ``max_ortho_px``)
-#: in steps of this factor, so that the map's ortho views extracted at each step are reused
-_RESOLUTION_STEP = 1.1
-
-
 class PlaneLocalizer:
     """Ortho matching against a flat map. ``map_images(i)`` gives map frame i's image (RGB,
-    the same enhancement as the query's); ``map_poses`` (F,) cam_from_world of the map.
-
-    With a ``map_extractor`` (which must not scale images down), each map frame's ortho view is
-    rendered over its own footprint and its features extracted once per resolution
-    (``map_orthos_kept`` views are kept); a guess's view is at most ``working_px`` (the size
-    ``extractor`` scales images down to) on a side, so both are extracted at one scale, and it
-    matches the best ``max_keypoints`` of the map's features inside it. Without, each guess
-    renders the map frames on its own grid and extracts them with ``extractor``."""
+    the same enhancement as the query's); ``map_poses`` (F,) cam_from_world of the map."""
 
     def __init__(
         self,
@@ -91,10 +73,6 @@ class PlaneLocalizer:
         matcher: Matcher,
         config: PlaneConfig,
         *,
-        map_extractor: Extractor | None = None,
-        max_keypoints: int = 1024,
-        working_px: int | None = None,
-        map_orthos_kept: int = 64,
         seed: int = 0,
     ) -> None:
         self.plane, self.config, self.seed = plane, config, seed
@@ -104,11 +82,6 @@ class PlaneLocalizer:
         self.resolution = config.resolution * plane.camera_height / focal
         self.map_centres = np.stack([p.inverse().translation for p in self.map_poses])
         self._tiles: list[tuple[int, OrthoGrid, Any, NDArray[np.float32]]] | None = None
-        self.map_extractor, self.max_keypoints = map_extractor, max_keypoints
-        self.working_px = working_px if working_px is not None else config.max_ortho_px
-        self._map_orthos = LruLoader[tuple[int, int], tuple[OrthoGrid, Features] | None](
-            self._map_ortho, map_orthos_kept
-        )
 
     # -- refine a guess
 
@@ -130,21 +103,11 @@ class PlaneLocalizer:
 
     def _localize_once(self, image: Image, camera: Camera, guess: Pose) -> PlaneFix | None:
         cfg = self.config
-        footprint = ground_footprint(self.plane, guess, camera, cfg.max_incidence_deg)
-        # with map views extracted once, the guess's view must be extracted at its own scale
-        # too: no larger than the extractor's working size
-        max_px = cfg.max_ortho_px if self.map_extractor is None else min(cfg.max_ortho_px, self.working_px)
-        grid = grid_around(footprint, self.resolution, max_px)
+        grid = grid_around(
+            ground_footprint(self.plane, guess, camera, cfg.max_incidence_deg), self.resolution, cfg.max_ortho_px
+        )
         if grid is None:
             return None
-        step = 0
-        if self.map_extractor is not None:
-            step = self._resolution_step(grid.resolution)
-            if step > 0:
-                grid = grid_around(footprint, self.resolution * _RESOLUTION_STEP**step, max_px)
-                if grid is None:
-                    return None
-            grid = _padded(grid)
         ortho, mask = render_ortho(image, self.plane, grid, guess, camera, cfg.max_incidence_deg)
         fq = features_in_mask(self.extractor.extract(ortho), mask)
         if len(fq) < 8:
@@ -155,8 +118,14 @@ class PlaneLocalizer:
         parts: list[Correspondences] = []
         est = None
         for start in range(0, len(chosen), batch):
-            views = [self._map_features_in(j, step, grid, mask) for j in chosen[start : start + batch]]
-            for fm, m in zip(views, self.matcher.match_many(fq, views), strict=True):
+            renders = []
+            for j in chosen[start : start + batch]:
+                m_ortho, m_mask = render_ortho(
+                    self.map_images(j), self.plane, grid, self.map_poses[j], self.map_cameras[j],
+                    cfg.max_incidence_deg,
+                )
+                renders.append(features_in_mask(self.extractor.extract(m_ortho), m_mask))
+            for fm, m in zip(renders, self.matcher.match_many(fq, renders), strict=True):
                 iq, im = m.indices[:, 0], m.indices[:, 1]
                 if len(iq) < 8:
                     continue
@@ -175,44 +144,6 @@ class PlaneLocalizer:
         if est is None or est.num_inliers < cfg.min_inliers:
             return None
         return PlaneFix(est, corr.points_xy[est.inliers], corr.points_xyz[est.inliers])
-
-    def _resolution_step(self, resolution: float) -> int:
-        """The smallest k with ``self.resolution * _RESOLUTION_STEP**k >= resolution``."""
-        ratio = resolution / self.resolution
-        return max(0, int(np.ceil(np.log(ratio) / np.log(_RESOLUTION_STEP) - 1e-9)))
-
-    def _map_ortho(self, key: tuple[int, int]) -> tuple[OrthoGrid, Features] | None:
-        """Map frame j's ortho view over its own footprint at resolution step k and its
-        features, or None when that view is too large (more than twice ``max_ortho_px``)."""
-        j, step = key
-        cfg, pose, cam = self.config, self.map_poses[j], self.map_cameras[j]
-        resolution = self.resolution * _RESOLUTION_STEP**step
-        grid = grid_around(ground_footprint(self.plane, pose, cam, cfg.max_incidence_deg), resolution, 2 * cfg.max_ortho_px)
-        if grid is None or grid.resolution > resolution * (1 + 1e-9):
-            return None
-        grid = _padded(grid)
-        ortho, mask = render_ortho(self.map_images(j), self.plane, grid, pose, cam, cfg.max_incidence_deg)
-        assert self.map_extractor is not None
-        return grid, features_in_mask(self.map_extractor.extract(ortho), mask)
-
-    def _map_features_in(self, j: int, step: int, grid: OrthoGrid, mask: NDArray[np.bool_]) -> Features:
-        """Map frame j's ortho features inside ``mask`` of ``grid`` (in its pixels), the best
-        ``max_keypoints`` of them; rendered on ``grid`` itself where the map frame's own view
-        is too large to keep."""
-        kept = self._map_orthos((j, step)) if self.map_extractor is not None else None
-        if kept is None:
-            cfg = self.config
-            ortho, m_mask = render_ortho(
-                self.map_images(j), self.plane, grid, self.map_poses[j], self.map_cameras[j], cfg.max_incidence_deg
-            )
-            return features_in_mask(self.extractor.extract(ortho), m_mask)
-        own, features = kept
-        shifted = (own.origin_uv - grid.origin_uv) / grid.resolution + features.keypoints.astype(np.float64)
-        inside = features_in_mask(
-            Features(shifted.astype(np.float32), features.scores, features.descriptors, (grid.width, grid.height)),
-            mask,
-        )
-        return inside.subset(np.argsort(-inside.scores, kind="stable")[: self.max_keypoints])
 
     def _map_frames_for(self, grid: OrthoGrid, mask: NDArray[np.bool_]) -> list[int]:
         """The map frames that see most of the query's valid ortho pixels (nearer first on ties)."""
@@ -299,12 +230,6 @@ class PlaneLocalizer:
                 k, d = _sift(ortho, mask)
                 self._tiles.append((j, grid, d, k))
         return self._tiles
-
-
-def _padded(grid: OrthoGrid) -> OrthoGrid:
-    """``grid`` widened to whole multiples of :data:`_SIZE_MULTIPLE` pixels (same origin)."""
-    m = _SIZE_MULTIPLE
-    return dataclasses.replace(grid, width=-(-grid.width // m) * m, height=-(-grid.height // m) * m)
 
 
 def _rot_z(angle: float) -> FloatArray:

@@ -5,7 +5,6 @@ runs it on the frames still failed."""
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +14,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from logproc.errors import LocalizationError
-from logproc.frontend.features import make_extractor
 from logproc.frontend.lru import LruLoader
 from logproc.io.image_files import load_image
 from logproc.localization.config import PlaneConfig
@@ -79,7 +77,6 @@ def plane_phase(
             raise LocalizationError(f"plane stage: {loc.ground_missing_why}", path=the_map.directory)
         return {**info, "ran": False, "why": loc.ground_missing_why}
     images_dir = the_map.directory / "images"
-    features = loc.recipe.features
     localizer = PlaneLocalizer(
         ground,
         [f.world_from_cam.inverse() for f in the_map.frames],
@@ -88,13 +85,6 @@ def plane_phase(
         loc.extractor,
         loc.matcher,
         config,
-        map_extractor=make_extractor(
-            dataclasses.replace(
-                features, max_keypoints=config.map_keypoints_scale * features.max_keypoints, resize_max=None
-            )
-        ) if config.map_keypoints_scale > 0 else None,
-        max_keypoints=features.max_keypoints,
-        working_px=features.resize_max,
         seed=loc.recipe.seed,
     )
     images = LruLoader[int, NDArray[np.uint8]](lambda i: load_image(inputs.image_paths[i]), 8)
