@@ -1,5 +1,6 @@
 """Densifying an anchor: the map points near its pose, matched by projection, give it a pose
-estimated on more links (its own links stay); a pose they would move far is left as it was."""
+estimated on more links (its own links stay); a pose they would move far, or beyond the anchor's
+covariance, is left as it was."""
 
 from __future__ import annotations
 
@@ -43,10 +44,10 @@ def _anchor_from_one_map_frame(simulated: object, simulated_map: object, test_re
     return q, feats, state, the_map, points, truth
 
 
-def test_densified_anchor_gets_a_new_pose_and_keeps_its_links_and_inlier_count(
+def test_densified_anchor_gets_a_new_pose_within_its_covariance_and_keeps_its_links(
     simulated: object, simulated_map: object, test_recipe: Recipe
 ) -> None:
-    from logproc.localization.densify import densified
+    from logproc.localization.densify import densified, mahalanobis2
 
     q, feats, state, the_map, points, truth = _anchor_from_one_map_frame(simulated, simulated_map, test_recipe)
     config = dataclasses.replace(test_recipe.global_match, densify_frames=6)
@@ -60,6 +61,12 @@ def test_densified_anchor_gets_a_new_pose_and_keeps_its_links_and_inlier_count(
     assert translation_error(dense.cam_from_world.inverse(), truth) < 0.05
     off = densified(q, feats, state, the_map, points, dataclasses.replace(config, densify_frames=0))
     assert off is state
+    assert state.covariance is not None
+    moved = mahalanobis2(dense.cam_from_world.inverse(), state.cam_from_world.inverse(), state.covariance)
+    assert 0 < moved < config.densify_max_mahalanobis2 < 1000.0 * moved
+    # the same anchor claiming a thousand times less variance: the same move is too far
+    sure = dataclasses.replace(state, covariance=state.covariance / 1000.0)
+    assert densified(q, feats, sure, the_map, points, config) is sure
 
 
 def test_a_pose_the_points_would_move_far_is_left_as_it_was(
@@ -90,23 +97,6 @@ def test_localize_with_densify_times_it_and_stays_accurate(
     assert len(anchors) >= len(loc.results) // 2
     errors = [translation_error(r.world_from_cam, gt[r.stamp_ns]) for r in anchors]  # type: ignore[arg-type]
     assert np.median(errors) < 0.05 and max(errors) < 0.3
-
-
-def test_a_move_beyond_the_anchors_covariance_is_left_as_it_was(
-    simulated: object, simulated_map: object, test_recipe: Recipe
-) -> None:
-    from logproc.localization.densify import densified, mahalanobis2
-
-    q, feats, state, the_map, points, _ = _anchor_from_one_map_frame(simulated, simulated_map, test_recipe)
-    config = dataclasses.replace(test_recipe.global_match, densify_frames=6)
-    dense = densified(q, feats, state, the_map, points, config)
-    assert dense is not state and state.covariance is not None
-    assert dense.cam_from_world is not None and state.cam_from_world is not None
-    moved = mahalanobis2(dense.cam_from_world.inverse(), state.cam_from_world.inverse(), state.covariance)
-    assert 0 < moved < config.densify_max_mahalanobis2 < 1000.0 * moved
-    # the same anchor claiming a thousand times less variance: the same move is too far
-    sure = dataclasses.replace(state, covariance=state.covariance / 1000.0)
-    assert densified(q, feats, sure, the_map, points, config) is sure
 
 
 def test_mahalanobis2_weighs_position_and_rotation_by_the_covariance() -> None:
