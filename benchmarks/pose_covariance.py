@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from logproc.eval.manifest import default_bench_dir, load_manifest
-from logproc.geometry import log_so3
 from logproc.io import read_results
 from logproc.io.pose_files import read_tum
+from logproc.localization.pose_estimation import pose_difference
 
 CHI2_95 = {3: 7.815, 6: 12.592}
 
@@ -34,8 +34,7 @@ def coverage(output: Path, gt_file: Path) -> dict[str, float]:
         if r.world_from_cam is None or r.covariance is None or truth is None:
             continue
         cov = np.asarray(r.covariance).reshape(6, 6)
-        err = np.concatenate([r.world_from_cam.translation - truth.translation,
-                              log_so3(r.world_from_cam.rotation @ truth.rotation.T)])
+        err = pose_difference(r.world_from_cam, truth)
         n += 1
         inside["position"] += float(err[:3] @ np.linalg.solve(cov[:3, :3], err[:3])) <= CHI2_95[3]
         inside["rotation"] += float(err[3:] @ np.linalg.solve(cov[3:, 3:], err[3:])) <= CHI2_95[3]

@@ -14,10 +14,15 @@ import dataclasses
 import numpy as np
 
 from logproc.frontend.features import Features
-from logproc.geometry import FloatArray, Pose, log_so3, translation_error
+from logproc.geometry import translation_error
 from logproc.localization.config import GlobalMatchConfig
 from logproc.localization.global_match import passes_ratio_guard
-from logproc.localization.pose_estimation import Correspondences, estimate_pose, pose_covariance
+from logproc.localization.pose_estimation import (
+    Correspondences,
+    estimate_pose,
+    mahalanobis2,
+    pose_covariance,
+)
 from logproc.localization.state import FrameState, QueryFrame, ranked_map_frames
 from logproc.localization.tracking import MapPoints, match_projected, nearest_map_frames
 from logproc.mapping.store import Map
@@ -67,14 +72,3 @@ def densified(
         covariance=pose_covariance(frame.camera, estimate.cam_from_world, both.points_xy[keep], both.points_xyz[keep]),
     )
 
-
-def mahalanobis2(pose: Pose, reference: Pose, covariance: FloatArray) -> float:
-    """Squared Mahalanobis distance of world_from_cam ``pose`` from ``reference`` under
-    ``covariance`` (6, 6) in :func:`~logproc.localization.pose_estimation.pose_covariance`'s
-    order: the centre's change (m), then the rotation's as a world-frame rotation vector (rad).
-    Infinite where the covariance is singular."""
-    delta = np.r_[pose.translation - reference.translation, log_so3(pose.rotation @ reference.rotation.T)]
-    try:
-        return float(delta @ np.linalg.solve(covariance, delta))
-    except np.linalg.LinAlgError:
-        return float("inf")

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from logproc.geometry import Camera, FloatArray, Pose, colmap_from_opencv_pixels, exp_so3
+from logproc.geometry import Camera, FloatArray, Pose, colmap_from_opencv_pixels, exp_so3, log_so3
 
 
 @dataclass(frozen=True)
@@ -163,3 +163,19 @@ def pose_covariance(
         return None
     cov = 0.5 * (cov + cov.T)
     return cov if np.all(np.isfinite(cov)) else None
+
+
+def pose_difference(pose: Pose, reference: Pose) -> FloatArray:
+    """World_from_cam ``pose`` minus ``reference`` (6,) in :func:`pose_covariance`'s order:
+    the centre's change (m), then the rotation's as a world-frame rotation vector (rad)."""
+    return np.asarray(np.r_[pose.translation - reference.translation, log_so3(pose.rotation @ reference.rotation.T)], np.float64)
+
+
+def mahalanobis2(pose: Pose, reference: Pose, covariance: FloatArray) -> float:
+    """Squared Mahalanobis distance of world_from_cam ``pose`` from ``reference`` under
+    ``covariance`` (6, 6) of :func:`pose_covariance`; infinite where it is singular."""
+    delta = pose_difference(pose, reference)
+    try:
+        return float(delta @ np.linalg.solve(covariance, delta))
+    except np.linalg.LinAlgError:
+        return float("inf")

@@ -47,7 +47,8 @@ def _anchor_from_one_map_frame(simulated: object, simulated_map: object, test_re
 def test_densified_anchor_gets_a_new_pose_within_its_covariance_and_keeps_its_links(
     simulated: object, simulated_map: object, test_recipe: Recipe
 ) -> None:
-    from logproc.localization.densify import densified, mahalanobis2
+    from logproc.localization.densify import densified
+    from logproc.localization.pose_estimation import mahalanobis2
 
     q, feats, state, the_map, points, truth = _anchor_from_one_map_frame(simulated, simulated_map, test_recipe)
     config = dataclasses.replace(test_recipe.global_match, densify_frames=6)
@@ -101,7 +102,7 @@ def test_localize_with_densify_times_it_and_stays_accurate(
 
 def test_mahalanobis2_weighs_position_and_rotation_by_the_covariance() -> None:
     from logproc.geometry import exp_so3
-    from logproc.localization.densify import mahalanobis2
+    from logproc.localization.pose_estimation import mahalanobis2
 
     reference = Pose(np.eye(3), np.zeros(3))
     covariance = np.diag([0.01**2] * 3 + [np.radians(1.0) ** 2] * 3)
