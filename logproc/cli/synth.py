@@ -22,6 +22,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", choices=_ENVS, default="underwater", help="environment (default underwater)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     parser.add_argument("--frames", type=int, default=60, metavar="N", help="frames per pass (map and mission; default 60)")
+    parser.add_argument(
+        "--mission-frames", type=int, default=None, metavar="N",
+        help="frames of the mission pass (default: --frames); a longer loop circles the same block more times",
+    )
     parser.add_argument("--size", default="640x480", metavar="WxH", help="image size WxH (default 640x480)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     parser.add_argument(
@@ -89,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     config = SynthConfig(
         env=args.env,
         frames=args.frames,
+        mission_frames=args.mission_frames,
         width=width,
         height=height,
         seed=args.seed,
@@ -114,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     )
     out = simulate(config, args.out, overwrite=args.overwrite, quiet=args.quiet)
     state = "up to date, nothing rendered" if out.skipped else "written"
-    print(f"{out.out_dir}: {config.env}, {config.frames} + {config.frames} frames {width}x{height}, {state}")
+    print(f"{out.out_dir}: {config.env}, {config.frames} + {config.resolved_mission_frames} frames {width}x{height}, {state}")
     for label, path in (
         ("map", out.map_path),
         ("mission", out.mission_path),

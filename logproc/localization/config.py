@@ -75,6 +75,10 @@ class ConsensusConfig:
     max_turn_deg: float = 10.0
     #: the longest run of frames that can be dropped (a longer one is taken for the motion)
     max_run: int = 4
+    #: at the end, of two longer stretches within ``final_reach`` frames that contradict each
+    #: other, the one the poses around them or (else) the anchors' inliers side against is dropped
+    #: (:func:`logproc.localization.motion.conflicting_stretches`)
+    stretches: bool = False
 
     def __post_init__(self) -> None:
         check_ranges(

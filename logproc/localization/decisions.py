@@ -93,6 +93,11 @@ def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True)
     out["consensus"] = (
         f"on: a run of at most {consensus.max_run} poses that breaks the motion the poses around it keep is dropped "
         f"({'; '.join(j for j in judged if j)})"
+        + (
+            f"; of two longer stretches within {consensus.final_reach} frames that contradict each other, "
+            "the one the poses around them or (else) the anchors' inliers side against is dropped"
+            if consensus.stretches and consensus.final_reach > 0 else ""
+        )
         if any(judged)
         else "off: every pose is kept"
     )

@@ -14,6 +14,7 @@ import numpy as np
 
 from logproc.geometry import FloatArray, rotation_angle_deg
 from logproc.localization.state import FrameState, judged_frames
+from logproc.records import LocalizationStatus
 
 
 def _centre(state: FrameState) -> FloatArray:
@@ -69,6 +70,84 @@ def jumps_away(
     return step > 0 and jump > max_steps * step * max(1, distance_to_localized(index, states))
 
 
+class _Judge:
+    """Agreement between the judged frames' poses (positions into ``judged``), as
+    :func:`outlier_poses` defines it."""
+
+    def __init__(
+        self, states: Sequence[FrameState], judged: Sequence[int], reach: int, max_steps: float, min_shift: float,
+        max_turn_deg: float,
+    ) -> None:
+        self.judged, self.max_steps, self.min_shift, self.max_turn_deg = list(judged), max_steps, min_shift, max_turn_deg
+        n = len(judged)
+        self.poses = [states[i].cam_from_world.inverse() for i in judged]  # type: ignore[union-attr]
+        self.depth = [
+            float(np.median(np.linalg.norm(states[i].link_xyz - self.poses[k].translation, axis=1)))
+            if len(states[i].link_xyz) else np.nan
+            for k, i in enumerate(judged)
+        ]
+        steps = np.array([self.shift(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
+        turns = np.array([self.turn(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
+        frame = np.asarray(judged)
+        self.lo = np.searchsorted(frame, frame - reach, side="left")
+        self.hi = np.searchsorted(frame, frame + reach, side="right")
+        # typical step and turn per frame around each judged frame: consecutive pairs within reach
+        pairs = [(min(int(self.lo[k]), n - 2), max(min(int(self.lo[k]), n - 2) + 1, int(self.hi[k]) - 1)) for k in range(n)]
+        self.typical = [(float(np.median(steps[a:b])), float(np.median(turns[a:b]))) for a, b in pairs]
+        self.link = [judged[k + 1] - judged[k] <= reach and self.agree(k, k + 1) for k in range(n - 1)]
+
+    def shift(self, a: int, b: int) -> float:
+        return float(np.linalg.norm(self.poses[a].translation - self.poses[b].translation))
+
+    def turn(self, a: int, b: int) -> float:
+        return rotation_angle_deg(self.poses[a].rotation @ self.poses[b].rotation.T)
+
+    def floor(self, positions: Iterable[int]) -> float:
+        """``min_shift`` x the median distance to the linked points of these judged frames."""
+        near = [self.depth[k] for k in positions if np.isfinite(self.depth[k])]
+        return self.min_shift * float(np.median(near)) if near else 0.0
+
+    def motion(self, a: int, b: int) -> tuple[float, float]:
+        """The typical step and turn per frame around judged positions a and b (the larger)."""
+        return max(self.typical[a][0], self.typical[b][0]), max(self.typical[a][1], self.typical[b][1])
+
+    def agree(self, a: int, b: int) -> bool:
+        """Judged positions a < b."""
+        gap = self.judged[b] - self.judged[a]
+        step, turning = self.motion(a, b)
+        slack = max(self.max_steps * step, self.floor(range(a, b + 1)))
+        return self.shift(a, b) <= step * gap + slack and self.turn(a, b) <= turning * gap + self.max_turn_deg
+
+    def smooth(self, positions: Sequence[int]) -> bool:
+        """The steps per frame between these judged positions (in order) vary little: their
+        motion can be interpolated."""
+        rates = [self.shift(a, b) / (self.judged[b] - self.judged[a]) for a, b in itertools.pairwise(positions)]
+        return len(rates) >= 2 and max(rates) <= 3 * float(np.median(rates)) + self.floor(positions)
+
+    def chained(self, start: int, direction: int, length: int) -> bool:
+        """At least ``length`` judged frames chain (agree one to the next) from ``start`` in
+        ``direction``; the walk stops there, so a long, consistent mission costs O(n)."""
+        k = start
+        for _ in range(length - 1):
+            if not (0 <= k + direction < len(self.judged) and self.link[min(k, k + direction)]):
+                return False
+            k += direction
+        return True
+
+    def off_course(self, r: int, before: int, after: int) -> bool:
+        """Frame r lies off the motion interpolated between the frames before and after it:
+        its centre by more than a typical step (or ``min_shift`` x the distance to its points),
+        or its rotation turned away from both."""
+        alpha = (self.judged[r] - self.judged[before]) / (self.judged[after] - self.judged[before])
+        predicted = (1 - alpha) * self.poses[before].translation + alpha * self.poses[after].translation
+        step, turning = self.motion(before, after)
+        if float(np.linalg.norm(self.poses[r].translation - predicted)) > step + self.floor((before, r, after)):
+            return True
+        return all(
+            self.turn(r, o) > turning * abs(self.judged[r] - self.judged[o]) + self.max_turn_deg for o in (before, after)
+        )
+
+
 def outlier_poses(
     states: Sequence[FrameState], reach: int, *, anchors_only: bool = False, max_run: int = 4,
     max_steps: float = 4.0, min_shift: float = 0.1, max_turn_deg: float = 10.0,
@@ -94,95 +173,91 @@ def outlier_poses(
     n = len(judged)
     if n < 3:
         return []
-    poses = [states[i].cam_from_world.inverse() for i in judged]  # type: ignore[union-attr]
-    depth = [
-        float(np.median(np.linalg.norm(states[i].link_xyz - poses[k].translation, axis=1))) if len(states[i].link_xyz) else np.nan
-        for k, i in enumerate(judged)
-    ]
-
-    def shift(a: int, b: int) -> float:
-        return float(np.linalg.norm(poses[a].translation - poses[b].translation))
-
-    def turn(a: int, b: int) -> float:
-        return rotation_angle_deg(poses[a].rotation @ poses[b].rotation.T)
-
-    steps = np.array([shift(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
-    turns = np.array([turn(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
-    frame = np.asarray(judged)
-    lo = np.searchsorted(frame, frame - reach, side="left")
-    hi = np.searchsorted(frame, frame + reach, side="right")
-    # typical step and turn per frame around each judged frame: consecutive pairs within reach
-    pairs = [(min(int(lo[k]), n - 2), max(min(int(lo[k]), n - 2) + 1, int(hi[k]) - 1)) for k in range(n)]
-    typical = [(float(np.median(steps[a:b])), float(np.median(turns[a:b]))) for a, b in pairs]
-
-    def floor(positions: Iterable[int]) -> float:
-        """``min_shift`` x the median distance to the linked points of these judged frames."""
-        near = [depth[k] for k in positions if np.isfinite(depth[k])]
-        return min_shift * float(np.median(near)) if near else 0.0
-
-    def motion(a: int, b: int) -> tuple[float, float]:
-        """The typical step and turn per frame around judged positions a and b (the larger)."""
-        return max(typical[a][0], typical[b][0]), max(typical[a][1], typical[b][1])
-
-    def agree(a: int, b: int) -> bool:
-        """Judged positions a < b."""
-        gap = judged[b] - judged[a]
-        step, turning = motion(a, b)
-        slack = max(max_steps * step, floor(range(a, b + 1)))
-        return shift(a, b) <= step * gap + slack and turn(a, b) <= turning * gap + max_turn_deg
-
-    link = [judged[k + 1] - judged[k] <= reach and agree(k, k + 1) for k in range(n - 1)]
-
-    def smooth(first: int, stop: int) -> bool:
-        """The steps per frame between the judged frames within reach of positions
-        first..stop-1 (the run left out) vary little: their motion can be interpolated."""
-        ctx = [*range(int(lo[first]), first), *range(stop, int(hi[stop - 1]))]
-        rates = [shift(a, b) / (judged[b] - judged[a]) for a, b in itertools.pairwise(ctx)]
-        return len(rates) >= 2 and max(rates) <= 3 * float(np.median(rates)) + floor(ctx)
-
-    def off_course(r: int, before: int, after: int) -> bool:
-        """Frame r lies off the motion interpolated between the frames before and after it:
-        its centre by more than a typical step (or ``min_shift`` x the distance to its points),
-        or its rotation turned away from both."""
-        alpha = (judged[r] - judged[before]) / (judged[after] - judged[before])
-        predicted = (1 - alpha) * poses[before].translation + alpha * poses[after].translation
-        step, turning = motion(before, after)
-        if float(np.linalg.norm(poses[r].translation - predicted)) > step + floor((before, r, after)):
-            return True
-        return all(turn(r, o) > turning * abs(judged[r] - judged[o]) + max_turn_deg for o in (before, after))
-
-    def chained(start: int, direction: int, length: int) -> bool:
-        """At least ``length`` judged frames chain (agree one to the next) from ``start`` in
-        ``direction``; the walk stops there, so a long, consistent mission costs O(n)."""
-        k = start
-        for _ in range(length - 1):
-            if not (0 <= k + direction < n and link[min(k, k + direction)]):
-                return False
-            k += direction
-        return True
-
+    j = _Judge(states, judged, reach, max_steps, min_shift, max_turn_deg)
     out: set[int] = set()
     for m in range(1, max_run + 1):
         for k in range(n - m + 1):
             run, before, after = range(k, k + m), k - 1, k + m
             if before >= 0 and after < n:
-                if judged[after] - judged[before] > reach or not agree(before, after):
+                if judged[after] - judged[before] > reach or not j.agree(before, after):
                     continue
-                if not (chained(before, -1, 2) or chained(after, 1, 2)) or not smooth(k, k + m):
+                if not (j.chained(before, -1, 2) or j.chained(after, 1, 2)):
                     continue
-                if not all(off_course(r, before, after) for r in run):
+                if not j.smooth([*range(int(j.lo[k]), k), *range(k + m, int(j.hi[k + m - 1]))]):
+                    continue
+                if not all(j.off_course(r, before, after) for r in run):
                     continue
             elif after < n:
-                if judged[after] - judged[k + m - 1] > reach or not chained(after, 1, 2 * m + 1):
+                if judged[after] - judged[k + m - 1] > reach or not j.chained(after, 1, 2 * m + 1):
                     continue
-                if any(agree(r, after) for r in run):
+                if any(j.agree(r, after) for r in run):
                     continue
             elif before >= 0:
-                if judged[k] - judged[before] > reach or not chained(before, -1, 2 * m + 1):
+                if judged[k] - judged[before] > reach or not j.chained(before, -1, 2 * m + 1):
                     continue
-                if any(agree(before, r) for r in run):
+                if any(j.agree(before, r) for r in run):
                     continue
             else:
                 continue
             out.update(judged[r] for r in run)
     return sorted(out)
+
+
+def conflicting_stretches(
+    states: Sequence[FrameState], reach: int, *, min_length: int = 5, max_steps: float = 4.0,
+    min_shift: float = 0.1, max_turn_deg: float = 10.0,
+) -> list[int]:
+    """Localized frames of long stretches that contradict each other.
+
+    A stretch: judged frames in a row that agree one to the next (as :func:`outlier_poses`
+    judges them), at least ``min_length`` of them, moving smoothly. Two stretches at most
+    ``reach`` frames apart that do not agree where one ends and the next begins cannot both
+    be right: ground copied elsewhere (a repeated patch of a mosaic floor) can place a whole
+    stretch consistently, and wrongly, which no short-run check sees. Where the stretch beyond
+    one of them agrees with the other across it, that one is the odd one out; else the map
+    decides: the stretch whose anchors have fewer inliers in all goes (both, on a tie).
+    The earliest contradiction is settled first, then the stretches are judged again. Runs
+    shorter than ``min_length`` are :func:`outlier_poses`' to judge."""
+    dropped: set[int] = set()
+    while True:
+        judged = [i for i in judged_frames(states, anchors_only=False) if i not in dropped]
+        if len(judged) < 2 * min_length:
+            break
+        losers = _first_contradiction(states, _Judge(states, judged, reach, max_steps, min_shift, max_turn_deg), reach, min_length)
+        if not losers:
+            break
+        dropped.update(losers)
+    return sorted(dropped)
+
+
+def _first_contradiction(states: Sequence[FrameState], j: _Judge, reach: int, min_length: int) -> list[int]:
+    """The frames :func:`conflicting_stretches` drops for the earliest contradiction among
+    ``j``'s stretches (none when there is none)."""
+    judged = j.judged
+    cuts = [k + 1 for k, linked in enumerate(j.link) if not linked]
+    stretches = [range(a, b) for a, b in itertools.pairwise([0, *cuts, len(judged)])]
+    evidence = [
+        sum(states[judged[k]].num_inliers for k in s if states[judged[k]].status is LocalizationStatus.ANCHOR)
+        for s in stretches
+    ]
+
+    def bridged(first: range, second: range) -> bool:
+        """Stretches ``first`` before ``second`` agree across what lies between them."""
+        return judged[second[0]] - judged[first[-1]] <= reach and j.agree(first[-1], second[0])
+
+    for a in range(len(stretches) - 1):
+        first, second = stretches[a], stretches[a + 1]
+        if judged[second[0]] - judged[first[-1]] > reach:
+            continue  # too far apart to judge
+        if min(len(first), len(second)) < min_length or not (j.smooth(first) and j.smooth(second)):
+            continue
+        if a + 2 < len(stretches) and bridged(first, stretches[a + 2]):
+            losers = [a + 1]
+        elif a > 0 and bridged(stretches[a - 1], second):
+            losers = [a]
+        elif evidence[a] != evidence[a + 1]:
+            losers = [a + 1] if evidence[a] > evidence[a + 1] else [a]
+        else:
+            losers = [a, a + 1]
+        return [judged[k] for s in losers for k in stretches[s]]
+    return []

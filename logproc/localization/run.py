@@ -577,6 +577,8 @@ def sequential_phase(
         report["gyro"]["poses_dropped"] = len(drop_turned(loc, states, attitudes, anchors_only=False))
     if consensus.final_reach > 0:
         report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
+        if consensus.stretches:
+            report["consensus"]["stretch_poses_dropped"] = len(drop_stretches(states, consensus))
     return dict(timings.seconds)
 
 
@@ -611,6 +613,20 @@ def drop_outliers(states: list[FrameState], config: ConsensusConfig, *, anchors_
     dropped = outlier_poses(
         states, config.anchors_reach if anchors_only else config.final_reach, anchors_only=anchors_only,
         max_run=config.max_run, max_steps=config.max_steps, min_shift=config.min_shift, max_turn_deg=config.max_turn_deg,
+    )
+    _fail(states, dropped, "consensus")
+    return dropped
+
+
+def drop_stretches(states: list[FrameState], config: ConsensusConfig) -> list[int]:
+    """The weaker of two long stretches of poses that contradict each other
+    (:func:`~logproc.localization.motion.conflicting_stretches`, within ``config.final_reach``
+    frames) made failed, in place, stage ``consensus``; their indices."""
+    from logproc.localization.motion import conflicting_stretches
+
+    dropped = conflicting_stretches(
+        states, config.final_reach, min_length=config.max_run + 1, max_steps=config.max_steps,
+        min_shift=config.min_shift, max_turn_deg=config.max_turn_deg,
     )
     _fail(states, dropped, "consensus")
     return dropped

@@ -45,7 +45,8 @@ TOPICS: dict[str, Topics] = {
 class SynthConfig:
     """Everything a simulation depends on (with the seed, it fixes every output byte).
 
-    ``frames`` is per pass (map and mission each). ``strength`` None takes the environment's
+    ``frames`` is per pass (map and mission each; ``mission_frames``, when given, the
+    mission's: a longer ``loop`` circles the same block more times). ``strength`` None takes the environment's
     default (1). Altitudes are above the mean terrain (z = 0), headings in degrees from +x;
     the mission flies ``mission_heading_deg`` off the survey heading (XFeat is not rotation
     invariant: keep it under ~30 deg unless the features are). ``map_strength`` None uses
@@ -94,14 +95,15 @@ class SynthConfig:
     texture_oblique: tuple[float, float] | None = None
     mission_pattern: str = "loop"
     survey_lanes: int | None = None
+    mission_frames: int | None = None
 
     def validate(self) -> None:
         if self.env not in ENVIRONMENTS:
             raise SynthError(f"unknown environment {self.env!r}", hint=f"use one of {', '.join(ENVIRONMENTS)}")
         if self.fmt not in FORMATS:
             raise SynthError(f"unknown format {self.fmt!r}", hint=f"use one of {', '.join(FORMATS)}")
-        if self.frames < 2:
-            raise SynthError(f"need at least 2 frames per pass, got {self.frames}")
+        if self.frames < 2 or self.resolved_mission_frames < 2:
+            raise SynthError(f"need at least 2 frames per pass, got {min(self.frames, self.resolved_mission_frames)}")
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise SynthError(f"image size {self.width}x{self.height} out of range", hint="use e.g. 640x480")
         if not 5.0 <= self.rate_hz <= 20.0:
@@ -161,18 +163,23 @@ class SynthConfig:
     def resolved_map_strength(self) -> float:
         return self.resolved_strength if self.map_strength is None else float(self.map_strength)
 
+    @property
+    def resolved_mission_frames(self) -> int:
+        return self.frames if self.mission_frames is None else int(self.mission_frames)
+
     def mission_strengths(self) -> F64:
-        """Strength (frames,) of each mission frame (constant unless ``strength_variation``)."""
+        """Strength (mission frames,) of each mission frame (constant unless ``strength_variation``)."""
         base = self.resolved_strength
+        m = self.resolved_mission_frames
         if self.strength_variation <= 0:
-            return np.full(self.frames, base)
+            return np.full(m, base)
         rng = np.random.default_rng([self.seed, 0x5E7])
         pad = 16
-        raw = rng.standard_normal(self.frames + 2 * pad)
+        raw = rng.standard_normal(m + 2 * pad)
         sigma = max(self.rate_hz, 1.0)  # about a second of frames
         taps = np.arange(-3 * int(sigma), 3 * int(sigma) + 1)
         kernel = np.exp(-0.5 * (taps / sigma) ** 2)
-        smooth = np.convolve(raw, kernel / kernel.sum(), mode="same")[pad : pad + self.frames]
+        smooth = np.convolve(raw, kernel / kernel.sum(), mode="same")[pad : pad + m]
         v = smooth / max(float(np.abs(smooth).max()), 1e-12)
         return np.clip(base * (1.0 + self.strength_variation * v), 0.0, 5.0)
 
@@ -181,7 +188,10 @@ class SynthConfig:
         return {"mcap-ros2": ".mcap", "mcap-protobuf": ".mcap", "bag1": ".bag", "bag2": ""}[self.fmt]
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        if out["mission_frames"] is None:  # as before the key existed: the digests of earlier renders hold
+            del out["mission_frames"]
+        return out
 
     @staticmethod
     def from_dict(data: dict[str, Any]) -> SynthConfig:

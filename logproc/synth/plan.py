@@ -97,9 +97,10 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     config.validate()
     cam = make_camera(config.width, config.height, config.hfov_deg)
     rng = np.random.default_rng([config.seed, 0x7EA7])
-    n = config.frames
+    n, m = config.frames, config.resolved_mission_frames
     step = config.speed_mps / config.rate_hz
     duration = (n - 1) / config.rate_hz
+    mission_duration = (m - 1) / config.rate_hz
     # Survey: lanes along the map heading with ~55 % side overlap at the map altitude.
     footprint_w = 2.0 * config.map_altitude_m * np.tan(np.radians(config.hfov_deg) / 2.0)
     spacing = 0.45 * footprint_w
@@ -116,12 +117,12 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
     half_x = max(0.35 * lane, 1.5 * step)
     half_y = max(0.4 * (n_lanes - 1) * spacing, 1.5 * step)
     if config.mission_pattern == "loop":
-        mission_wp = loop_waypoints(half_x, half_y, laps=int(np.ceil((n - 1) * step / (4 * (half_x + half_y)))) + 1) @ turn.T
+        mission_wp = loop_waypoints(half_x, half_y, laps=int(np.ceil((m - 1) * step / (4 * (half_x + half_y)))) + 1) @ turn.T
     else:
         if config.mission_pattern == "reverse":
             local_wp = lawnmower_waypoints(n_lanes, lane, spacing)[::-1]
         else:
-            local_wp = _cross_waypoints(n_lanes, lane, spacing, footprint_w, (n - 1) * step)
+            local_wp = _cross_waypoints(n_lanes, lane, spacing, footprint_w, (m - 1) * step)
         mission_wp = local_wp @ turn.T + _look_offset(config.map_altitude_m, config.map_tilt_deg, config.map_heading_deg) - _look_offset(
             config.mission_altitude_m, config.mission_tilt_deg, config.map_heading_deg + config.mission_heading_deg
         )
@@ -130,10 +131,10 @@ def plan_simulation(config: SynthConfig) -> SynthPlan:
         config.map_heading_deg + config.mission_heading_deg, config.mission_tilt_deg,
         heading_wobble_deg=4.0, attitude_wobble_deg=2.0, altitude_wobble_m=0.08,
     )
-    mission_traj = path_trajectory(mission_wp, duration, mission_plan, rng)
+    mission_traj = path_trajectory(mission_wp, mission_duration, mission_plan, rng)
     map_times = np.arange(n) / config.rate_hz
-    mission_times = np.arange(n) / config.rate_hz
-    imu_count = int(np.floor(duration * config.imu_rate_hz + 1e-9)) + 1
+    mission_times = np.arange(m) / config.rate_hz
+    imu_count = int(np.floor(mission_duration * config.imu_rate_hz + 1e-9)) + 1
     imu_times = np.arange(imu_count) / config.imu_rate_hz
     low = -0.3  # below most terrain: the widest footprint
     poses = map_traj.poses(map_times) + mission_traj.poses(mission_times)

@@ -44,8 +44,11 @@ def test_pose_consensus_says_what_it_judges_and_how_far_it_looks() -> None:
     loc.recipe = replace(recipe, consensus=replace(recipe.consensus, anchors_reach=10))
     said = run_decisions(loc, has_imu=False)["consensus"]  # type: ignore[arg-type]
     assert said.startswith("on: a run of at most 4 poses that breaks the motion") and "anchors within 10 frames" in said and "every pose" not in said
-    loc.recipe = replace(recipe, consensus=replace(recipe.consensus, final_reach=8))
-    assert "every pose within 8 frames at the end" in run_decisions(loc, has_imu=False)["consensus"]  # type: ignore[arg-type]
+    loc.recipe = replace(recipe, consensus=replace(recipe.consensus, final_reach=8, stretches=False))
+    said = run_decisions(loc, has_imu=False)["consensus"]  # type: ignore[arg-type]
+    assert "every pose within 8 frames at the end" in said and "stretches" not in said
+    loc.recipe = replace(recipe, consensus=replace(recipe.consensus, final_reach=8, stretches=True))
+    assert "two longer stretches within 8 frames that contradict each other" in run_decisions(loc, has_imu=False)["consensus"]  # type: ignore[arg-type]
 
 
 def test_the_gravity_check_runs_on_a_flat_map_with_an_imu_and_says_why_not_elsewhere() -> None:

@@ -8,6 +8,7 @@ import numpy as np
 
 from logproc.geometry import Pose, exp_so3
 from logproc.localization.motion import (
+    conflicting_stretches,
     distance_to_localized,
     expected_position,
     jumps_away,
@@ -149,3 +150,49 @@ def test_short_wrong_runs_are_outliers_long_ones_are_not() -> None:
     assert outlier_poses(turned(states, range(17, 20)), 10) == [17, 18, 19]  # at the end
     assert outlier_poses(turned(states, range(6, 12)), 10) == []  # six in a row: more than max_run
     assert outlier_poses(turned(states, range(6, 12)), 10, max_run=6) == list(range(6, 12))
+
+
+def _shifted(states: list[FrameState], run: range, dy: float) -> list[FrameState]:
+    for i in run:
+        here = states[i].cam_from_world.inverse()  # type: ignore[union-attr]
+        states = _replaced(states, i, Pose(here.rotation, here.translation + np.array([0.0, dy, 0.0])))
+    return states
+
+
+def _inliers(states: list[FrameState], run: range, count: int) -> list[FrameState]:
+    return [dataclasses.replace(s, num_inliers=count) if i in run else s for i, s in enumerate(states)]
+
+
+def test_of_two_contradicting_stretches_the_one_with_fewer_anchor_inliers_goes() -> None:
+    # 13 frames, then 16 placed 1.5 m aside (15 steps): a repeated patch of the floor
+    states = _shifted(_anchors(29), range(13, 29), 1.5)
+    assert outlier_poses(states, 10) == []  # too long for a short-run check
+    assert conflicting_stretches(_inliers(states, range(0, 13), 200), 10) == list(range(13, 29))
+    assert conflicting_stretches(_inliers(states, range(13, 29), 200), 10) == list(range(0, 13))
+    # only anchors count: the same inliers on borrowed links give the stretch nothing
+    borrowed = [dataclasses.replace(s, status=LocalizationStatus.REFINED) if i < 13 else s for i, s in enumerate(
+        _inliers(states, range(0, 13), 200))]
+    assert conflicting_stretches(_inliers(borrowed, range(13, 29), 10), 10) == list(range(0, 13))
+    assert conflicting_stretches(states, 10) == list(range(29))  # no evidence either way: both go
+    # a failed frame at the break changes nothing; a consistent mission loses nothing
+    gapped = list(states)
+    gapped[13] = FrameState()
+    assert conflicting_stretches(_inliers(gapped, range(0, 13), 200), 10) == list(range(14, 29))
+    assert conflicting_stretches(_anchors(29), 10) == []
+
+
+def test_a_stretch_the_poses_beyond_it_contradict_goes_whatever_its_inliers() -> None:
+    states = _inliers(_shifted(_anchors(30), range(10, 18), 1.5), range(10, 18), 500)
+    assert conflicting_stretches(states, 10) == list(range(10, 18))
+
+
+def test_stretches_too_short_too_far_apart_or_without_smooth_motion_are_kept() -> None:
+    states = _inliers(_anchors(29), range(0, 13), 200)
+    assert conflicting_stretches(_shifted(states, range(26, 29), 1.5), 10) == []  # 3 frames: outlier_poses' to judge
+    far = _shifted(states, range(13, 29), 1.5)
+    for i in range(8, 20):
+        far[i] = FrameState()
+    assert conflicting_stretches(far, 10) == []  # 12 frames apart: beyond reach
+    # key frames in pairs, a small step then a jump to another view: nothing moves smoothly
+    xy = [(0.9 * p + 0.08 * q, 0.0) for p in range(12) for q in range(2)]
+    assert conflicting_stretches(_path(xy, [0.0] * len(xy)), 10) == []

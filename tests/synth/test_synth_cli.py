@@ -20,11 +20,19 @@ def test_synth_command_writes_the_outputs(tmp_path: Path, capsys: pytest.Capture
     assert "up to date" in capsys.readouterr().out
 
 
+def test_mission_frames_make_a_longer_mission_over_the_same_survey(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "sim"
+    assert main(["synth", "--out", str(out), "--frames", "3", "--mission-frames", "7", "--size", "160x120", "-q"]) == 0
+    assert "3 + 7 frames" in capsys.readouterr().out
+    assert len((out / "mission_gt.tum").read_text().splitlines()) == 7 and len((out / "map_gt.tum").read_text().splitlines()) == 3
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
         (["--size", "640by480"], "bad --size"),
         (["--frames", "1"], "at least 2 frames"),
+        (["--mission-frames", "1"], "at least 2 frames"),
         (["--texture", "/no/such.png"], "/no/such.png: texture image not found"),
     ],
 )

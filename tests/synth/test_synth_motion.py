@@ -117,3 +117,23 @@ def test_imu_samples_line_up_with_camera_frames(small_plan: SynthPlan) -> None:
     for t in small_plan.mission_times_s:
         assert np.min(np.abs(imu - t)) < 1e-9
     assert imu[0] == 0.0 and imu[-1] == pytest.approx(small_plan.mission_times_s[-1])
+
+
+def test_a_longer_mission_loops_over_the_same_survey(small_plan: SynthPlan) -> None:
+    import dataclasses
+
+    from logproc.synth.plan import plan_simulation
+
+    cfg = small_plan.config
+    long = plan_simulation(dataclasses.replace(cfg, mission_frames=4 * cfg.frames))
+    assert len(long.mission_times_s) == 4 * cfg.frames and len(long.map_times_s) == cfg.frames
+    np.testing.assert_allclose(long.map_traj.positions_xyz(long.map_times_s), small_plan.map_traj.positions_xyz(small_plan.map_times_s))
+    assert long.imu_times_s[-1] == pytest.approx(long.mission_times_s[-1])
+    assert len(dataclasses.replace(cfg, mission_frames=4 * cfg.frames).mission_strengths()) == 4 * cfg.frames
+    # four times as long over the same block: within the survey's xy hull + 0.5 m, as the short one
+    map_pos = long.map_traj.positions_xyz(long.map_times_s)
+    mis_pos = long.mission_traj.positions_xyz(long.mission_times_s)
+    lo, hi = map_pos[:, :2].min(axis=0) - 0.5, map_pos[:, :2].max(axis=0) + 0.5
+    assert ((mis_pos[:, :2] >= lo) & (mis_pos[:, :2] <= hi)).all()
+    # no mission_frames: the config (and so its digest) reads as before the option existed
+    assert "mission_frames" not in cfg.as_dict() and long.config.as_dict()["mission_frames"] == 4 * cfg.frames
