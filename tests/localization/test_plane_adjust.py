@@ -146,3 +146,26 @@ def test_a_gyro_that_disagrees_throughout_is_not_used(ground: np.ndarray) -> Non
     fits = adjust_on_plane(NORMAL, ORIGIN, start, cams, links, [], relative=still, rotation_px_per_rad=3000.0, gap=1)
     for k in frames:
         assert rotation_error_deg(fits[k].cam_from_world.inverse(), truth(k)) < 0.5, k
+
+
+def test_normal_equations_summed_in_chunks_are_those_summed_at_once(ground: np.ndarray, monkeypatch: pytest.MonkeyPatch) -> None:
+    from logproc.localization.plane import adjust
+
+    rng = np.random.default_rng(5)
+    frames = list(range(6))
+    links = {k: links_of(k, ground, 30, rng, 0.5) for k in frames if k % 2 == 0}
+    pairs = pairs_of(frames, ground, rng, 0.3)
+    start = {k: perturbed(k, rng) for k in frames}
+    problem = adjust._Problem(NORMAL, ORIGIN, frames, start, {k: CAMERA for k in frames}, links, pairs, [], 0.0)
+    x = rng.normal(0, 1e-3, (len(frames), 6))
+    res = problem.residuals(x)
+    jac = problem.jacobians(x, np.arange(len(frames)) % 3)
+    weights = rng.uniform(0.2, 1.0, len(res))
+    assert len(res) > 1000
+    monkeypatch.setattr(adjust, "_ROWS_PER_SUM", 10**9)
+    H_once, g_once = problem.normal_equations(res, jac, weights)
+    monkeypatch.setattr(adjust, "_ROWS_PER_SUM", 97)  # many chunks, one row pair split across two
+    H_chunks, g_chunks = problem.normal_equations(res, jac, weights)
+    np.testing.assert_allclose(H_chunks, H_once, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(g_chunks, g_once, rtol=1e-10, atol=1e-9)
+    assert np.abs(H_once).max() > 1.0  # something was summed

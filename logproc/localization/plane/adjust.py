@@ -228,6 +228,9 @@ def _adjust_block(
     }
 
 
+#: residual rows whose normal-equation blocks are summed at once (see ``_Problem.normal_equations``)
+_ROWS_PER_SUM = 8192
+
 #: the gyro prior is not used when it raises the links' robust cost by more than this factor
 _MAX_GYRO_COST_RATIO = 1.2
 
@@ -396,26 +399,33 @@ class _Problem:
     def normal_equations(
         self, res: FloatArray, jac: tuple[FloatArray, FloatArray], weights: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
-        """H (6F, 6F) and g (6F,) of the weighted least squares."""
+        """H (6F, 6F) and g (6F,) of the weighted least squares, summed over
+        :data:`_ROWS_PER_SUM` residual rows at a time: each row's 6 x 6 blocks are held only for
+        its chunk, so memory stays that of H however many matches a block of frames has."""
         first, second = self.first, self.second
         count = len(self.rot0)
         ja, jb = jac
-        w = weights[:, None, None]
-        two = second >= 0
-        fa, fb = first[two], second[two]
-        ja2, jb2, w2, r2 = ja[two], jb[two], w[two], res[two]
-        cross = np.einsum("nki,nkj->nij", w2 * ja2, jb2)
-        # blocks (N, 6, 6) summed into H (F, F, 6, 6) at (row frame, column frame): one bincount
-        rows = np.concatenate([first, fb, fa, fb])
-        cols = np.concatenate([first, fb, fb, fa])
-        blocks = np.concatenate([
-            np.einsum("nki,nkj->nij", w * ja, ja), np.einsum("nki,nkj->nij", w2 * jb2, jb2),
-            cross, cross.transpose(0, 2, 1),
-        ])
-        index = (rows * count + cols)[:, None] * 36 + np.arange(36)
-        H = np.bincount(index.ravel(), weights=blocks.reshape(-1), minlength=count * count * 36).astype(np.float64)
-        H = H.reshape(count, count, 6, 6)
-        grads = np.concatenate([np.einsum("nki,nk->ni", w * ja, res), np.einsum("nki,nk->ni", w2 * jb2, r2)])
-        at = np.concatenate([first, fb])[:, None] * 6 + np.arange(6)
-        g = np.bincount(at.ravel(), weights=grads.reshape(-1), minlength=count * 6).astype(np.float64)
-        return H.transpose(0, 2, 1, 3).reshape(6 * count, 6 * count), g
+        H = np.zeros(count * count * 36)
+        g = np.zeros(count * 6)
+        for lo in range(0, len(first), _ROWS_PER_SUM):
+            chunk = slice(lo, lo + _ROWS_PER_SUM)
+            fa_all, sb, ja_c, jb_c, r_c = first[chunk], second[chunk], ja[chunk], jb[chunk], res[chunk]
+            w = weights[chunk][:, None, None]
+            two = sb >= 0
+            fa, fb = fa_all[two], sb[two]
+            ja2, jb2, w2, r2 = ja_c[two], jb_c[two], w[two], r_c[two]
+            cross = np.einsum("nki,nkj->nij", w2 * ja2, jb2)
+            # blocks (N, 6, 6) summed into H (F, F, 6, 6) at (row frame, column frame): one bincount
+            rows = np.concatenate([fa_all, fb, fa, fb])
+            cols = np.concatenate([fa_all, fb, fb, fa])
+            blocks = np.concatenate([
+                np.einsum("nki,nkj->nij", w * ja_c, ja_c), np.einsum("nki,nkj->nij", w2 * jb2, jb2),
+                cross, cross.transpose(0, 2, 1),
+            ])
+            index = (rows * count + cols)[:, None] * 36 + np.arange(36)
+            H += np.bincount(index.ravel(), weights=blocks.reshape(-1), minlength=count * count * 36)
+            grads = np.concatenate([np.einsum("nki,nk->ni", w * ja_c, r_c), np.einsum("nki,nk->ni", w2 * jb2, r2)])
+            at = np.concatenate([fa_all, fb])[:, None] * 6 + np.arange(6)
+            g += np.bincount(at.ravel(), weights=grads.reshape(-1), minlength=count * 6)
+        blocked = H.reshape(count, count, 6, 6)
+        return blocked.transpose(0, 2, 1, 3).reshape(6 * count, 6 * count), g
