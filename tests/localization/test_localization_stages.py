@@ -350,3 +350,26 @@ def test_a_leaning_anchor_is_dropped_and_temporal_matching_puts_it_back(global_p
     assert est is not None
     truth = gt[frames[i].stamp_ns]
     assert translation_error(est.inverse(), truth) < 0.05 and rotation_error_deg(est.inverse(), truth) < 1.0
+
+
+def test_a_shifted_stretch_of_the_simulated_mission_is_dropped_and_nothing_else(global_phase: tuple) -> None:
+    """The simulated mission's poses give no contradicting stretches; its second half moved
+    1 m aside, with its anchors' inliers cut below the first half's, is dropped (failed, stage
+    consensus)."""
+    from logproc.localization.config import ConsensusConfig
+    from logproc.localization.run import drop_stretches
+
+    _loc, phase, _source, _gt = global_phase
+    config = ConsensusConfig(final_reach=10, stretches=True)
+    states = [dataclasses.replace(s) for s in phase.states]
+    localized = [i for i, s in enumerate(states) if s.localized]
+    assert len(localized) >= 12
+    assert drop_stretches(states, config) == []
+    half = localized[len(localized) // 2 :]
+    aside = Pose(np.eye(3), np.array([1.0, 0.0, 0.0]))
+    for i in half:  # the camera centre moved 1 m along the world x axis
+        moved = aside @ states[i].cam_from_world.inverse()  # type: ignore[union-attr]
+        states[i] = dataclasses.replace(states[i], cam_from_world=moved.inverse(), num_inliers=1)
+    assert drop_stretches(states, config) == half
+    assert all(states[i].stage == "consensus" and not states[i].localized for i in half)
+    assert all(states[i].localized for i in localized if i not in half)

@@ -409,15 +409,15 @@ class _Problem:
         g = np.zeros(count * 6)
         for lo in range(0, len(first), _ROWS_PER_SUM):
             chunk = slice(lo, lo + _ROWS_PER_SUM)
-            fa_all, sb, ja_c, jb_c, r_c = first[chunk], second[chunk], ja[chunk], jb[chunk], res[chunk]
+            f1, f2, ja_c, jb_c, r_c = first[chunk], second[chunk], ja[chunk], jb[chunk], res[chunk]
             w = weights[chunk][:, None, None]
-            two = sb >= 0
-            fa, fb = fa_all[two], sb[two]
+            two = f2 >= 0  # rows with a second frame (mission matches, gyro priors)
+            fa, fb = f1[two], f2[two]
             ja2, jb2, w2, r2 = ja_c[two], jb_c[two], w[two], r_c[two]
             cross = np.einsum("nki,nkj->nij", w2 * ja2, jb2)
             # blocks (N, 6, 6) summed into H (F, F, 6, 6) at (row frame, column frame): one bincount
-            rows = np.concatenate([fa_all, fb, fa, fb])
-            cols = np.concatenate([fa_all, fb, fb, fa])
+            rows = np.concatenate([f1, fb, fa, fb])
+            cols = np.concatenate([f1, fb, fb, fa])
             blocks = np.concatenate([
                 np.einsum("nki,nkj->nij", w * ja_c, ja_c), np.einsum("nki,nkj->nij", w2 * jb2, jb2),
                 cross, cross.transpose(0, 2, 1),
@@ -425,7 +425,7 @@ class _Problem:
             index = (rows * count + cols)[:, None] * 36 + np.arange(36)
             H += np.bincount(index.ravel(), weights=blocks.reshape(-1), minlength=count * count * 36)
             grads = np.concatenate([np.einsum("nki,nk->ni", w * ja_c, r_c), np.einsum("nki,nk->ni", w2 * jb2, r2)])
-            at = np.concatenate([fa_all, fb])[:, None] * 6 + np.arange(6)
+            at = np.concatenate([f1, fb])[:, None] * 6 + np.arange(6)
             g += np.bincount(at.ravel(), weights=grads.reshape(-1), minlength=count * 6)
         blocked = H.reshape(count, count, 6, 6)
         return blocked.transpose(0, 2, 1, 3).reshape(6 * count, 6 * count), g
