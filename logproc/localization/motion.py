@@ -216,23 +216,24 @@ def conflicting_stretches(
     stretch consistently, and wrongly, which no short-run check sees. Where the stretch beyond
     one of them agrees with the other across it, that one is the odd one out; else the map
     decides: the stretch whose anchors have fewer inliers in all goes (both, on a tie).
-    The earliest contradiction is settled first, then the stretches are judged again. Runs
+    Contradictions are settled in time order, each stretch in at most one per pass, then the
+    stretches are judged again until none contradict (a pass costs O(n · reach)). Runs
     shorter than ``min_length`` are :func:`outlier_poses`' to judge."""
     dropped: set[int] = set()
     while True:
         judged = [i for i in judged_frames(states, anchors_only=False) if i not in dropped]
         if len(judged) < 2 * min_length:
             break
-        losers = _first_contradiction(states, _Judge(states, judged, reach, max_steps, min_shift, max_turn_deg), reach, min_length)
+        losers = _contradictions(states, _Judge(states, judged, reach, max_steps, min_shift, max_turn_deg), reach, min_length)
         if not losers:
             break
         dropped.update(losers)
     return sorted(dropped)
 
 
-def _first_contradiction(states: Sequence[FrameState], j: _Judge, reach: int, min_length: int) -> list[int]:
-    """The frames :func:`conflicting_stretches` drops for the earliest contradiction among
-    ``j``'s stretches (none when there is none)."""
+def _contradictions(states: Sequence[FrameState], j: _Judge, reach: int, min_length: int) -> list[int]:
+    """The frames :func:`conflicting_stretches` drops in one pass over ``j``'s stretches: each
+    contradiction in time order whose stretches no earlier one of the pass involved."""
     judged = j.judged
     cuts = [k + 1 for k, linked in enumerate(j.link) if not linked]
     stretches = [range(a, b) for a, b in itertools.pairwise([0, *cuts, len(judged)])]
@@ -245,13 +246,18 @@ def _first_contradiction(states: Sequence[FrameState], j: _Judge, reach: int, mi
         """Stretches ``first`` before ``second`` agree across what lies between them."""
         return judged[second[0]] - judged[first[-1]] <= reach and j.agree(first[-1], second[0])
 
+    out: list[int] = []
+    settled = -2  # the last stretch a contradiction of this pass involved
     for a in range(len(stretches) - 1):
         first, second = stretches[a], stretches[a + 1]
+        if a <= settled + 1:
+            continue  # beside a contradiction settled in this pass: judged again in the next
         if judged[second[0]] - judged[first[-1]] > reach:
             continue  # too far apart to judge
         if min(len(first), len(second)) < min_length or not (j.smooth(first) and j.smooth(second)):
             continue
-        if a + 2 < len(stretches) and bridged(first, stretches[a + 2]):
+        across = a + 2 < len(stretches) and bridged(first, stretches[a + 2])
+        if across:
             losers = [a + 1]
         elif a > 0 and bridged(stretches[a - 1], second):
             losers = [a]
@@ -259,5 +265,6 @@ def _first_contradiction(states: Sequence[FrameState], j: _Judge, reach: int, mi
             losers = [a + 1] if evidence[a] > evidence[a + 1] else [a]
         else:
             losers = [a, a + 1]
-        return [judged[k] for s in losers for k in stretches[s]]
-    return []
+        out.extend(judged[k] for s in losers for k in stretches[s])
+        settled = a + 2 if across else a + 1
+    return out

@@ -196,3 +196,12 @@ def test_stretches_too_short_too_far_apart_or_without_smooth_motion_are_kept() -
     # key frames in pairs, a small step then a jump to another view: nothing moves smoothly
     xy = [(0.9 * p + 0.08 * q, 0.0) for p in range(12) for q in range(2)]
     assert conflicting_stretches(_path(xy, [0.0] * len(xy)), 10) == []
+
+
+def test_every_contradiction_along_a_long_mission_is_settled() -> None:
+    # 40 stretches of 6 frames, every other one 1.5 m aside with fewer inliers: each aside one goes
+    aside = [i for i in range(240) if (i // 6) % 2 == 1]
+    states = _inliers(_anchors(240), range(240), 100)
+    for i in aside:
+        states = _inliers(_shifted(states, range(i, i + 1), 1.5), range(i, i + 1), 10)
+    assert conflicting_stretches(states, 10) == aside
