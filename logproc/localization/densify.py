@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from logproc.frontend.features import Features
 from logproc.geometry import translation_error
 from logproc.localization.config import GlobalMatchConfig
@@ -55,8 +53,7 @@ def densified(
     estimate = estimate_pose(both, frame.camera, max_error_px=config.ransac_max_error_px, seed=seed)
     if estimate is None or estimate.num_inliers < len(links) or not passes_ratio_guard(estimate, config):
         return state
-    depth = float(np.median(np.linalg.norm(state.link_xyz - world_from_cam.translation, axis=1)))
-    if translation_error(estimate.world_from_cam, world_from_cam) > 0.1 * depth:
+    if translation_error(estimate.world_from_cam, world_from_cam) > 0.1 * state.link_depth:
         return state
     if state.covariance is not None and mahalanobis2(estimate.world_from_cam, world_from_cam, state.covariance) > (
         config.densify_max_mahalanobis2

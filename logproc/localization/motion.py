@@ -81,11 +81,7 @@ class _Judge:
         self.judged, self.max_steps, self.min_shift, self.max_turn_deg = list(judged), max_steps, min_shift, max_turn_deg
         n = len(judged)
         self.poses = [states[i].cam_from_world.inverse() for i in judged]  # type: ignore[union-attr]
-        self.depth = [
-            float(np.median(np.linalg.norm(states[i].link_xyz - self.poses[k].translation, axis=1)))
-            if len(states[i].link_xyz) else np.nan
-            for k, i in enumerate(judged)
-        ]
+        self.depth = [states[i].link_depth for i in judged]
         steps = np.array([self.shift(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
         turns = np.array([self.turn(k, k + 1) / (judged[k + 1] - judged[k]) for k in range(n - 1)])
         frame = np.asarray(judged)

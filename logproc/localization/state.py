@@ -73,6 +73,15 @@ class FrameState:
     def localized(self) -> bool:
         return self.status is not LocalizationStatus.FAILED
 
+    @property
+    def link_depth(self) -> float:
+        """Median distance (m) from the camera centre to the linked points (nan: no pose or
+        no links)."""
+        if self.cam_from_world is None or not len(self.link_xyz):
+            return float("nan")
+        centre = self.cam_from_world.inverse().translation
+        return float(np.median(np.linalg.norm(self.link_xyz - centre, axis=1)))
+
     def to_result(self, frame: QueryFrame) -> LocalizationResult:
         pose = None if self.cam_from_world is None or not self.localized else self.cam_from_world.inverse()
         return LocalizationResult(
