@@ -113,11 +113,16 @@ class ImuCheckConfig:
     #: agree is dropped, the most contradicted first
     max_gyro_deg: float = 0.0
     gyro_reach: int = 30
+    #: every pose the checks kept estimated again from its links with the IMU's up as a prior
+    #: on its tilt, this standard deviation (0: not levelled; see
+    #: :mod:`logproc.localization.levelling`): anchors before the whole-mission stages, the
+    #: temporal and refined poses at the end, the plane stage's within its adjustment
+    level_sigma_deg: float = 0.0
 
     def __post_init__(self) -> None:
         check_ranges(
             self, positive=("up_window_s", "gyro_reach"),
-            non_negative=("max_tilt_deg", "max_slope_deg", "max_gyro_deg", "min_up_span_s"),
+            non_negative=("max_tilt_deg", "max_slope_deg", "max_gyro_deg", "min_up_span_s", "level_sigma_deg"),
         )
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -29,12 +29,15 @@ class ImuAtFrames:
     ``attitude[j].T @ attitude[i]``). None where no sample. ``up_span_s`` the seconds between
     the first and the last sample a frame's up averages (a short span averages less of the
     vehicle's accelerations out). ``axes_known``: whether the IMU's axes in the camera's were
-    known rather than assumed (see :meth:`~logproc.io.recording.Recording.imu_axes_known`)."""
+    known rather than assumed (see :meth:`~logproc.io.recording.Recording.imu_axes_known`).
+    ``up_window_ns`` the stamps of the first and the last sample each frame's up averages
+    (empty: not known)."""
 
     up: list[FloatArray | None]
     attitude: list[FloatArray | None]
     up_span_s: list[float]
     axes_known: bool = True
+    up_window_ns: list[tuple[int, int]] = field(default_factory=list)
 
     @staticmethod
     def none(num_frames: int) -> ImuAtFrames:
@@ -93,7 +96,10 @@ def imu_at_frames(
         local = at.T @ total if at is not None else total
         norm = float(np.linalg.norm(local))
         up.append(local / norm if n and at is not None and norm > 1e-9 else None)
-    return ImuAtFrames(up, attitude, ((last_ns - first_ns) * 1e-9).tolist())
+    return ImuAtFrames(
+        up, attitude, ((last_ns - first_ns) * 1e-9).tolist(),
+        up_window_ns=[(int(a), int(b)) for a, b in zip(first_ns, last_ns, strict=True)],
+    )
 
 
 def mission_imu(stamps_ns: Sequence[int], rec: Recording, up_window_s: float) -> ImuAtFrames:

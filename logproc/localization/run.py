@@ -35,6 +35,7 @@ from logproc.localization.config import ConsensusConfig
 from logproc.localization.decisions import judges_gravity, run_decisions
 from logproc.localization.imu import ImuAtFrames, mission_imu
 from logproc.localization.imu_checks import anchors_up, gyro_outliers, judged_ups, tilted_poses
+from logproc.localization.levelling import Gravity, acceleration_corrected_ups, level_poses
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
 from logproc.localization.state import FeatureSource, FrameState, QueryFrame, ranked_map_frames
@@ -549,11 +550,17 @@ def sequential_phase(
         report["gyro"] = {"anchors_dropped": len(drop_turned(loc, states, attitudes, anchors_only=True))}
     if consensus.anchors_reach > 0:
         report["consensus"] = {"anchors_dropped": len(drop_outliers(states, consensus, anchors_only=True))}
+    gravity = None
+    if ups is not None and up is not None and imu is not None and recipe.imu.level_sigma_deg > 0:
+        gravity = levelling_gravity(loc, frames, states, imu, ups)
+        report["gravity"]["levelling_up_xyz"] = None if gravity is None else gravity.world_up.tolist()
+    if gravity is not None:
+        report["gravity"]["anchors_levelled"] = len(level_poses(states, gravity, stages=_ANCHOR_STAGES))
     if recipe.plane.mode != "off" and plane is not None:
         from logproc.localization.plane.phase import plane_phase
 
         with timings.clock("plane"):
-            report["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet)
+            report["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet, gravity=gravity)
     if recipe.temporal.enabled:
         with timings.clock("temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
             temporal_match(
@@ -579,7 +586,33 @@ def sequential_phase(
         report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
         if consensus.stretches:
             report["consensus"]["stretch_poses_dropped"] = len(drop_stretches(states, consensus))
+    if gravity is not None:
+        # the accelerations again, from every pose now
+        report["gravity"]["poses_levelled"] = len(level_poses(states, gravity.corrected_by(states), stages=_LATE_STAGES))
     return dict(timings.seconds)
+
+
+#: the stages whose poses are levelled by gravity: anchors before the whole-mission stages,
+#: the temporal and refined poses after them (the plane stage levels its own in its adjustment)
+_ANCHOR_STAGES = frozenset({"global_match", "tracking"})
+_LATE_STAGES = frozenset({"temporal", "refine"})
+
+
+def levelling_gravity(
+    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], imu: ImuAtFrames,
+    ups: Sequence[FloatArray | None],
+) -> Gravity | None:
+    """What levels the poses: the IMU's ups ``ups`` corrected for the vehicle's accelerations by
+    the poses so far (:func:`~logproc.localization.levelling.acceleration_corrected_ups`) and
+    the map's up the anchors see through them (None: no group agrees on one)."""
+    assert loc.ground is not None
+    checks = loc.recipe.imu
+    stamps = [f.stamp_ns for f in frames]
+    corrected = acceleration_corrected_ups(imu, ups, stamps, states)
+    world_up = anchors_up(states, corrected, loc.ground.normal_xyz, checks.max_tilt_deg, checks.max_slope_deg)
+    if world_up is None:
+        return None
+    return Gravity(corrected, world_up, checks.level_sigma_deg, imu=imu, raw_ups=ups, stamps_ns=stamps)
 
 
 def drop_tilted(

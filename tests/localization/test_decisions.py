@@ -69,6 +69,20 @@ def test_the_gravity_check_runs_on_a_flat_map_with_an_imu_and_says_why_not_elsew
     assert baseline["gyro"] == "off: the recipe judges no pose against the gyro"
 
 
+def test_levelling_by_gravity_is_said_where_the_tilt_is_judged() -> None:
+    from dataclasses import replace
+
+    flat = _loc("default", ground=SimpleNamespace(inlier_fraction=0.8))
+    recipe = flat.recipe
+    flat.recipe = replace(recipe, imu=replace(recipe.imu, level_sigma_deg=1.5))
+    said = run_decisions(flat, has_imu=True)  # type: ignore[arg-type]
+    assert "every pose kept is levelled: fused with the IMU's up as a 1.5 deg prior on its tilt" in said["gravity"]
+    assert said["imu"].endswith("judges every pose's tilt, levels every pose kept, judges the rotations between poses")
+    flat.recipe = replace(recipe, imu=replace(recipe.imu, level_sigma_deg=0.0))
+    unlevelled = run_decisions(flat, has_imu=True)  # type: ignore[arg-type]
+    assert "levelled" not in unlevelled["gravity"] and "levels" not in unlevelled["imu"]
+
+
 def test_densified_anchors_are_said_with_their_map_frames_radius_and_gate() -> None:
     assert run_decisions(_loc("default"), has_imu=False)["densify"] == (  # type: ignore[arg-type]
         "on: each anchor's pose is estimated again with the points of the 12 map frames nearest it, "

@@ -18,6 +18,7 @@ from logproc.frontend.lru import LruLoader
 from logproc.io.image_files import load_image
 from logproc.localization.config import PlaneConfig
 from logproc.localization.imu import ImuAtFrames
+from logproc.localization.levelling import Gravity
 from logproc.localization.plane.ground import GroundPlane, fit_ground_plane
 from logproc.localization.plane.localizer import PlaneLocalizer
 from logproc.localization.plane.track import plane_localize
@@ -63,9 +64,11 @@ def plane_inputs_for(frames: Sequence[QueryFrame], feature_files: Sequence[Path]
 
 
 def plane_phase(
-    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], inputs: PlaneInputs, *, quiet: bool
+    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], inputs: PlaneInputs, *, quiet: bool,
+    gravity: Gravity | None = None,
 ) -> dict[str, Any]:
-    """The plane stage on the frames still failed (in place); what it did, for the metadata."""
+    """The plane stage on the frames still failed (in place); what it did, for the metadata.
+    With ``gravity`` its adjustment levels every pose by the IMU's up."""
     config = loc.recipe.plane
     the_map = loc.the_map
     info: dict[str, Any] = {"mode": config.mode}
@@ -101,7 +104,7 @@ def plane_phase(
         counts = plane_localize(
             frames, states, images, inputs.imu, localizer,
             on_frame=lambda i, added: progress.advance(note=f"{sum(s.localized for s in states)} localized"),
-            on_adjust_frame=on_adjust_frame,
+            on_adjust_frame=on_adjust_frame, gravity=gravity,
         )
     return {
         **info, "ran": True, **counts,
