@@ -116,7 +116,8 @@ class ImuCheckConfig:
     #: every pose the checks kept estimated again from its links with the IMU's up as a prior
     #: on its tilt, this standard deviation (0: not levelled; see
     #: :mod:`logproc.localization.levelling`): anchors before the whole-mission stages, the
-    #: temporal and refined poses at the end, the plane stage's within its adjustment
+    #: temporal and refined poses at the end (not the plane stage's: its adjustment fixes their
+    #: tilt with the mission's own matches and the gyro)
     level_sigma_deg: float = 0.0
 
     def __post_init__(self) -> None:

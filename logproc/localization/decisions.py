@@ -38,7 +38,7 @@ def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True)
     uses = [
         "orients the plane stage's search with gravity" if plane.mode != "off" and loc.ground is not None and plane.gravity == "imu" else "",
         "judges every pose's tilt" if judges_gravity(loc) else "",
-        "levels every pose kept" if judges_gravity(loc) and checks.level_sigma_deg > 0 else "",
+        "levels the poses kept" if judges_gravity(loc) and checks.level_sigma_deg > 0 else "",
         "judges the rotations between poses" if checks.max_gyro_deg > 0 else "",
     ]
     if not any(uses):
@@ -67,8 +67,8 @@ def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True)
             f"the map's up is the largest group of anchors that agree on it within {checks.max_slope_deg:g} deg "
             "of the ground plane's normal"
             + (
-                f"; every pose kept is levelled: fused with the IMU's up as a {checks.level_sigma_deg:g} deg prior on "
-                "its tilt, weighed against its own covariance (the plane stage's within its adjustment)"
+                f"; anchors, temporal and refined poses kept are levelled: fused with the IMU's up as a "
+                f"{checks.level_sigma_deg:g} deg prior on their tilt, weighed against their own covariance"
                 if checks.level_sigma_deg > 0 else ""
             )
         )

@@ -560,7 +560,7 @@ def sequential_phase(
         from logproc.localization.plane.phase import plane_phase
 
         with timings.clock("plane"):
-            report["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet, gravity=gravity)
+            report["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet)
     if recipe.temporal.enabled:
         with timings.clock("temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
             temporal_match(
@@ -593,7 +593,8 @@ def sequential_phase(
 
 
 #: the stages whose poses are levelled by gravity: anchors before the whole-mission stages,
-#: the temporal and refined poses after them (the plane stage levels its own in its adjustment)
+#: the temporal and refined poses after them (not the plane stage's: its adjustment ties them
+#: to the mission's own matches and the gyro, and an up the anchors misjudge would bend them all)
 _ANCHOR_STAGES = frozenset({"global_match", "tracking"})
 _LATE_STAGES = frozenset({"temporal", "refine"})
 

@@ -56,7 +56,8 @@ def test_the_gravity_check_runs_on_a_flat_map_with_an_imu_and_says_why_not_elsew
     said = run_decisions(flat, has_imu=True)  # type: ignore[arg-type]
     assert said["gravity"].startswith("on: a pose whose up leans more than 10 deg") and "ground plane's normal" in said["gravity"]
     assert said["imu"] == (
-        "on: the IMU orients the plane stage's search with gravity, judges every pose's tilt, judges the rotations between poses"
+        "on: the IMU orients the plane stage's search with gravity, judges every pose's tilt, levels the poses kept, "
+        "judges the rotations between poses"
     )
     assert said["gyro"].startswith("on: a pose whose rotation to the poses within 30 frames differs from the gyro's by more than 8 deg")
     assumed = run_decisions(flat, has_imu=True, imu_axes_known=False)  # type: ignore[arg-type]
@@ -76,8 +77,8 @@ def test_levelling_by_gravity_is_said_where_the_tilt_is_judged() -> None:
     recipe = flat.recipe
     flat.recipe = replace(recipe, imu=replace(recipe.imu, level_sigma_deg=1.5))
     said = run_decisions(flat, has_imu=True)  # type: ignore[arg-type]
-    assert "every pose kept is levelled: fused with the IMU's up as a 1.5 deg prior on its tilt" in said["gravity"]
-    assert said["imu"].endswith("judges every pose's tilt, levels every pose kept, judges the rotations between poses")
+    assert "anchors, temporal and refined poses kept are levelled: fused with the IMU's up as a 1.5 deg prior" in said["gravity"]
+    assert said["imu"].endswith("judges every pose's tilt, levels the poses kept, judges the rotations between poses")
     flat.recipe = replace(recipe, imu=replace(recipe.imu, level_sigma_deg=0.0))
     unlevelled = run_decisions(flat, has_imu=True)  # type: ignore[arg-type]
     assert "levelled" not in unlevelled["gravity"] and "levels" not in unlevelled["imu"]

@@ -134,31 +134,6 @@ def test_the_gyro_prior_pins_rotations_that_few_noisy_links_leave_loose(ground: 
     assert with_gyro < 0.6 * alone
 
 
-def test_the_imu_up_pins_the_tilt_that_the_gyro_leaves_common(ground: np.ndarray) -> None:
-    """The gyro ties the rotations between frames, not the tilt they share: with few noisy links
-    the whole row leans; the IMU's up at each frame (the truth's) levels it."""
-    from logproc.geometry import angle_between_deg
-    from logproc.localization.plane.adjust import RelativeRotation
-
-    rng = np.random.default_rng(6)
-    frames = list(range(6))
-    links = {k: links_of(k, ground, 12, rng, noise_px=1.5) for k in frames}
-    start = {k: perturbed(k, rng) for k in frames}
-    cams = {k: CAMERA for k in frames}
-    gyro = [RelativeRotation(a, a + 1, truth(a + 1).rotation.T @ truth(a).rotation) for a in frames[:-1]]
-    ups = {k: truth(k).rotation.T @ NORMAL for k in frames}
-
-    def mean_tilt_error(**kw: object) -> float:
-        fits = adjust_on_plane(NORMAL, ORIGIN, start, cams, links, [], relative=gyro, rotation_px_per_rad=3000.0,
-                               gap=1, **kw)  # type: ignore[arg-type]
-        return float(np.mean([angle_between_deg(fits[k].cam_from_world.rotation @ NORMAL, ups[k]) for k in frames]))
-
-    gyro_only = mean_tilt_error()
-    levelled = mean_tilt_error(ups=ups, world_up=NORMAL, up_px_per_rad=1.0 / np.radians(1.0))
-    assert levelled < 0.7 * gyro_only
-    assert mean_tilt_error(ups=ups, world_up=NORMAL, up_px_per_rad=0.0) == gyro_only  # no weight: no prior
-
-
 def test_a_gyro_that_disagrees_throughout_is_not_used(ground: np.ndarray) -> None:
     from logproc.localization.plane.adjust import RelativeRotation
 

@@ -14,7 +14,6 @@ both ways). One robust least-squares problem over all poses then holds
   on repeating ground a pair can be a period off, which the Cauchy loss rejects when the map
   links and the other pairs disagree with it);
 * optionally the gyro's rotation between consecutive frames, a quadratic prior;
-* optionally the IMU's up at each frame, a quadratic prior on its tilt;
 
 so the map fixes the gauge, the mission matches tie neighbouring poses to each other and the
 gyro separates rotation from shift. The caller decides which failed frames the solution adds
@@ -144,9 +143,6 @@ def adjust_on_plane(
     *,
     relative: Sequence[RelativeRotation] = (),
     rotation_px_per_rad: float = 300.0,
-    ups: Mapping[int, FloatArray] | None = None,
-    world_up: FloatArray | None = None,
-    up_px_per_rad: float = 0.0,
     gap: int = 2,
     scale_px: float = 2.0,
     inlier_px: float = 4.0,
@@ -161,18 +157,14 @@ def adjust_on_plane(
     ``gap`` apart) enter as a quadratic prior, ``rotation_px_per_rad`` pixels per radian of
     disagreement: over a plane seen obliquely a rotation and a shift of the camera trade
     against each other in the map links (a pose 10 cm / 6.7 deg off fitted its links with a
-    median 2.8 px against the truth's 4.3 px), and the gyro tells them apart. ``ups`` (frame ->
-    the IMU's up (3,) in its camera's axes) with ``world_up`` (3,) enter the same way,
-    ``up_px_per_rad`` pixels per radian between the world's up seen from the pose and the IMU's:
-    the gyro fixes the rotations between frames, gravity their common tilt. Returns the fit of every pose whose block has map
+    median 2.8 px against the truth's 4.3 px), and the gyro tells them apart. Returns the fit of every pose whose block has map
     links (nothing else fixes the gauge). Long missions are solved in blocks of ``window``
     frames overlapping by ``margin`` on each side, so the work grows linearly with the mission.
     """
     order = sorted(poses)
-    tilt = _TiltPriors.of(ups or {}, world_up, up_px_per_rad)
     if len(order) <= window:
         return _adjust_block(normal_xyz, origin_xyz, order, poses, cameras, links, pairs, relative,
-                             rotation_px_per_rad, tilt, gap=gap, scale_px=scale_px, inlier_px=inlier_px,
+                             rotation_px_per_rad, gap=gap, scale_px=scale_px, inlier_px=inlier_px,
                              iterations=iterations)
     out: dict[int, FrameFit] = {}
     step = max(1, window - 2 * margin)
@@ -182,7 +174,7 @@ def adjust_on_plane(
         fits = _adjust_block(
             normal_xyz, origin_xyz, block, poses, cameras, links,
             [p for p in pairs if p.a in inside and p.b in inside],
-            [r for r in relative if r.a in inside and r.b in inside], rotation_px_per_rad, tilt, gap=gap,
+            [r for r in relative if r.a in inside and r.b in inside], rotation_px_per_rad, gap=gap,
             scale_px=scale_px, inlier_px=inlier_px, iterations=iterations,
         )
         out.update({i: fits[i] for i in order[start : start + step] if i in fits})
@@ -199,7 +191,6 @@ def _adjust_block(
     pairs: Sequence[PairMatches],
     relative: Sequence[RelativeRotation],
     rotation_px_per_rad: float,
-    tilt: _TiltPriors,
     *,
     gap: int,
     scale_px: float,
@@ -211,13 +202,13 @@ def _adjust_block(
         return {}
     used = [p for p in pairs if p.a in col and p.b in col]
     colours = np.arange(len(order)) % (gap + 1)  # frames of one colour share no residual row
-    problem = _Problem(normal_xyz, origin_xyz, order, poses, cameras, links, used, [], 0.0, tilt)
+    problem = _Problem(normal_xyz, origin_xyz, order, poses, cameras, links, used, [], 0.0)
     x = _solve(problem, colours, scale_px, iterations)
     gyro = [r for r in relative if r.a in col and r.b in col]
     if gyro:
         # a gyro that disagrees with the images (not aligned with the camera, or wrong) would
         # bend every pose: it is kept only when the links' cost grows little with it
-        with_gyro = _Problem(normal_xyz, origin_xyz, order, poses, cameras, links, used, gyro, rotation_px_per_rad, tilt)
+        with_gyro = _Problem(normal_xyz, origin_xyz, order, poses, cameras, links, used, gyro, rotation_px_per_rad)
         x_gyro = _solve(with_gyro, colours, scale_px, iterations)
         alone, joint = _data_cost(problem, x, scale_px), _data_cost(with_gyro, x_gyro, scale_px)
         if joint <= _MAX_GYRO_COST_RATIO * alone:
@@ -236,24 +227,6 @@ def _adjust_block(
         for k, i in enumerate(order)
     }
 
-
-@dataclass(frozen=True)
-class _TiltPriors:
-    """The IMU's up (frame -> (3,) camera axes), the world's ``up`` (3,) and the prior's
-    weight (pixels per radian; 0: none)."""
-
-    ups: Mapping[int, FloatArray]
-    up: FloatArray
-    px_per_rad: float
-
-    @staticmethod
-    def of(ups: Mapping[int, FloatArray], world_up: FloatArray | None, px_per_rad: float) -> _TiltPriors:
-        if world_up is None or px_per_rad <= 0:
-            return _NO_TILT
-        return _TiltPriors(ups, np.asarray(world_up, np.float64) / np.linalg.norm(world_up), px_per_rad)
-
-
-_NO_TILT = _TiltPriors({}, np.zeros(3), 0.0)
 
 #: residual rows whose normal-equation blocks are summed at once (see ``_Problem.normal_equations``)
 _ROWS_PER_SUM = 8192
@@ -340,7 +313,6 @@ class _Problem:
         pairs: Sequence[PairMatches],
         relative: Sequence[RelativeRotation],
         rotation_px_per_rad: float,
-        tilt: _TiltPriors | None = None,
     ) -> None:
         col = {i: k for k, i in enumerate(order)}
         self.rot0 = np.stack([poses[i].rotation for i in order])
@@ -366,16 +338,10 @@ class _Problem:
         self.r_b = np.array([col[r.b] for r in relative], dtype=np.int64)
         self.r_expected = np.stack([r.b_from_a for r in relative]) if relative else np.zeros((0, 3, 3))
         self.r_weight = rotation_px_per_rad
-        # tilt priors: the same two-row layout, one frame each
-        tilt = tilt if tilt is not None else _NO_TILT
-        tilted = [i for i in order if i in tilt.ups]
-        self.u_frame = np.array([col[i] for i in tilted], dtype=np.int64)
-        self.u_cam = np.array([tilt.ups[i] / np.linalg.norm(tilt.ups[i]) for i in tilted]).reshape(-1, 3)
-        self.u_world, self.u_weight = tilt.up, tilt.px_per_rad
-        nm, npair, nr, nu = len(self.m_frame), len(self.src), len(self.r_a), len(self.u_frame)
-        self.first = np.concatenate([self.m_frame, self.src, self.r_a, self.r_a, self.u_frame, self.u_frame])
-        self.second = np.concatenate([np.full(nm, -1), self.dst, self.r_b, self.r_b, np.full(2 * nu, -1)])
-        self.robust_rows = np.r_[np.ones(nm + npair, bool), np.zeros(2 * nr + 2 * nu, bool)]
+        nm, npair, nr = len(self.m_frame), len(self.src), len(self.r_a)
+        self.first = np.concatenate([self.m_frame, self.src, self.r_a, self.r_a])
+        self.second = np.concatenate([np.full(nm, -1), self.dst, self.r_b, self.r_b])
+        self.robust_rows = np.r_[np.ones(nm + npair, bool), np.zeros(2 * nr, bool)]
 
     def current(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         return _rotations(x[:, :3]) @ self.rot0, self.t0 + x[:, 3:]
@@ -402,11 +368,6 @@ class _Problem:
             v = v * self.r_weight
             out.append(v[:, :2])
             out.append(np.c_[v[:, 2], np.zeros(len(v))])
-        if len(self.u_frame):
-            # ~ the angle between the world's up seen from the pose and the IMU's, as a vector
-            u = np.cross(R[self.u_frame] @ self.u_world, self.u_cam) * self.u_weight
-            out.append(u[:, :2])
-            out.append(np.c_[u[:, 2], np.zeros(len(u))])
         return np.concatenate(out)
 
     def agreeing(self, x: FloatArray, inlier_px: float) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:

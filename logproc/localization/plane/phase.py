@@ -18,7 +18,6 @@ from logproc.frontend.lru import LruLoader
 from logproc.io.image_files import load_image
 from logproc.localization.config import PlaneConfig
 from logproc.localization.imu import ImuAtFrames
-from logproc.localization.levelling import Gravity
 from logproc.localization.plane.ground import GroundPlane, fit_ground_plane
 from logproc.localization.plane.localizer import PlaneLocalizer
 from logproc.localization.plane.track import plane_localize
@@ -64,11 +63,9 @@ def plane_inputs_for(frames: Sequence[QueryFrame], feature_files: Sequence[Path]
 
 
 def plane_phase(
-    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], inputs: PlaneInputs, *, quiet: bool,
-    gravity: Gravity | None = None,
+    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], inputs: PlaneInputs, *, quiet: bool
 ) -> dict[str, Any]:
-    """The plane stage on the frames still failed (in place); what it did, for the metadata.
-    With ``gravity`` its adjustment levels every pose by the IMU's up."""
+    """The plane stage on the frames still failed (in place); what it did, for the metadata."""
     config = loc.recipe.plane
     the_map = loc.the_map
     info: dict[str, Any] = {"mode": config.mode}
@@ -104,7 +101,7 @@ def plane_phase(
         counts = plane_localize(
             frames, states, images, inputs.imu, localizer,
             on_frame=lambda i, added: progress.advance(note=f"{sum(s.localized for s in states)} localized"),
-            on_adjust_frame=on_adjust_frame, gravity=gravity,
+            on_adjust_frame=on_adjust_frame,
         )
     return {
         **info, "ran": True, **counts,

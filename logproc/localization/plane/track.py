@@ -16,7 +16,6 @@ from logproc.geometry import (
     translation_error,
 )
 from logproc.localization.imu import ImuAtFrames
-from logproc.localization.levelling import Gravity
 from logproc.localization.plane.adjust import (
     MapLinks,
     RelativeRotation,
@@ -63,8 +62,8 @@ class _Stage:
 
     def __init__(self, frames: Sequence[QueryFrame], states: list[FrameState], images: Callable[[int], Image],
                  imu: ImuAtFrames, localizer: PlaneLocalizer,
-                 on_frame: Callable[[int, int], None] | None, gravity: Gravity | None = None) -> None:
-        self.frames, self.states, self.images, self.imu, self.gravity = frames, states, images, imu, gravity
+                 on_frame: Callable[[int, int], None] | None) -> None:
+        self.frames, self.states, self.images, self.imu = frames, states, images, imu
         self.localizer, self.on_frame = localizer, on_frame
         self.cfg, self.plane = localizer.config, localizer.plane
         self.counts = {
@@ -226,13 +225,9 @@ class _Stage:
             if b - a <= cfg.adjust_gap and a < len(attitude) and b < len(attitude)
             and (att_a := attitude[a]) is not None and (att_b := attitude[b]) is not None
         ] if cfg.gyro_sigma_deg > 0 else []
-        gravity = None if self.gravity is None else self.gravity.corrected_by(states)  # the tracked poses' accelerations too
-        ups = {i: up for i in order if (up := gravity.up_at(i)) is not None} if gravity is not None else {}
         fits = adjust_on_plane(
             self.plane.normal_xyz, self.plane.origin_xyz, {i: poses[i] for i in order}, cameras, links, pairs,
             relative=relative, rotation_px_per_rad=1.0 / np.radians(cfg.gyro_sigma_deg) if relative else 0.0,
-            ups=ups, world_up=None if gravity is None else gravity.world_up,
-            up_px_per_rad=1.0 / np.radians(gravity.sigma_deg) if gravity is not None else 0.0,
             gap=cfg.adjust_gap, inlier_px=cfg.ransac_max_error_px,
         )
         self.counts["adjust_pairs"] = len(pairs)
@@ -290,15 +285,13 @@ def plane_localize(
     *,
     on_frame: Callable[[int, int], None] | None = None,
     on_adjust_frame: Callable[[int], None] | None = None,
-    gravity: Gravity | None = None,
 ) -> dict[str, int]:
     """Localize the frames left failed (in place on ``states``): track outward from every
     localized frame, search with no prior where tracks do not reach; then adjust all poses
-    with the mission's own matches, the gyro and, given ``gravity``, the IMU's up
-    (``[plane] adjust``). Returns counts.
+    with the mission's own matches and the gyro (``[plane] adjust``). Returns counts.
     ``on_frame(i, added)`` is called after each try, ``on_adjust_frame(total)`` after each of
     the adjustment's ``total`` frames is matched."""
-    stage = _Stage(frames, states, images, imu, localizer, on_frame, gravity)
+    stage = _Stage(frames, states, images, imu, localizer, on_frame)
     cfg = localizer.config
     while True:
         while added := stage.track():
