@@ -113,11 +113,10 @@ class ImuCheckConfig:
     #: agree is dropped, the most contradicted first
     max_gyro_deg: float = 0.0
     gyro_reach: int = 30
-    #: every pose the checks kept estimated again from its links with the IMU's up as a prior
-    #: on its tilt, this standard deviation (0: not levelled; see
-    #: :mod:`logproc.localization.levelling`): anchors before the whole-mission stages, the
-    #: temporal and refined poses at the end (not the plane stage's: its adjustment fixes their
-    #: tilt with the mission's own matches and the gyro)
+    #: at the end, every anchor, temporal and refined pose the checks kept fused with the IMU's
+    #: up as a prior on its tilt of this standard deviation (0: not levelled; see
+    #: :mod:`logproc.localization.levelling`; not the plane stage's poses: its adjustment fixes
+    #: their tilt with the mission's own matches and the gyro)
     level_sigma_deg: float = 0.0
 
     def __post_init__(self) -> None:

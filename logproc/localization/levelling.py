@@ -5,7 +5,6 @@ as a prior on its tilt."""
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Container, Sequence
 from dataclasses import dataclass
 
@@ -22,28 +21,14 @@ _G = 9.80665
 @dataclass(frozen=True)
 class Gravity:
     """What levels poses: the IMU's up at each frame ``ups_cam`` (3,, camera axes; None: not
-    known there), the world's up ``world_up`` (3,) and the prior's ``sigma_deg``; with the
-    IMU's record ``imu``, its ups before correction ``raw_ups`` and the frames' ``stamps_ns``,
-    the ups can be corrected again as more poses are known (:meth:`corrected_by`)."""
+    known there), the world's up ``world_up`` (3,) and the prior's ``sigma_deg``."""
 
     ups_cam: Sequence[FloatArray | None]
     world_up: FloatArray
     sigma_deg: float
-    imu: ImuAtFrames | None = None
-    raw_ups: Sequence[FloatArray | None] = ()
-    stamps_ns: Sequence[int] = ()
 
     def up_at(self, i: int) -> FloatArray | None:
         return self.ups_cam[i] if 0 <= i < len(self.ups_cam) else None
-
-    def corrected_by(self, states: Sequence[FrameState]) -> Gravity:
-        """The same with the ups corrected for the accelerations the poses of ``states`` give
-        (:func:`acceleration_corrected_ups`); itself without the IMU's record."""
-        if self.imu is None:
-            return self
-        return dataclasses.replace(
-            self, ups_cam=acceleration_corrected_ups(self.imu, self.raw_ups, self.stamps_ns, states)
-        )
 
 
 def acceleration_corrected_ups(
@@ -70,14 +55,16 @@ def acceleration_corrected_ups(
         return out
     t0 = min(stamps_ns)
     times = np.array([(stamps_ns[i] - t0) * 1e-9 for i, _ in posed])
-    centres = np.stack([p.inverse().translation for _, p in posed])
+    order = np.argsort(times, kind="stable")  # a long mission: each window found by bisection
+    times = times[order]
+    centres = np.stack([p.inverse().translation for _, p in posed])[order]
 
     def velocity(t: float) -> FloatArray | None:
-        near = np.abs(times - t) <= half_s
-        if near.sum() < 3 or np.ptp(times[near]) < 0.5 * half_s:
+        lo, hi = np.searchsorted(times, t - half_s, "left"), np.searchsorted(times, t + half_s, "right")
+        if hi - lo < 3 or times[hi - 1] - times[lo] < 0.5 * half_s:
             return None
-        design = np.c_[np.ones(int(near.sum())), times[near] - t]
-        coef, *_ = np.linalg.lstsq(design, centres[near], rcond=None)
+        design = np.c_[np.ones(hi - lo), times[lo:hi] - t]
+        coef, *_ = np.linalg.lstsq(design, centres[lo:hi], rcond=None)
         return np.asarray(coef[1], dtype=np.float64)
 
     for i, pose in posed:

@@ -526,7 +526,8 @@ def sequential_phase(
 ) -> dict[str, float]:
     """Plane stage (given its inputs), temporal matching and refinement over the whole
     mission, in place on ``states``, between the pose checks (gravity and gyro with ``imu``,
-    then the consensus); ``report`` gets what the optional stages did."""
+    then the consensus), then the poses levelled by gravity (``[imu] level_sigma_deg``);
+    ``report`` gets what the optional stages did."""
     from logproc.localization.refine import refine
     from logproc.localization.temporal import reinforce_anchors, temporal_match
 
@@ -550,12 +551,6 @@ def sequential_phase(
         report["gyro"] = {"anchors_dropped": len(drop_turned(loc, states, attitudes, anchors_only=True))}
     if consensus.anchors_reach > 0:
         report["consensus"] = {"anchors_dropped": len(drop_outliers(states, consensus, anchors_only=True))}
-    gravity = None
-    if ups is not None and up is not None and imu is not None and recipe.imu.level_sigma_deg > 0:
-        gravity = levelling_gravity(loc, frames, states, imu, ups)
-        report["gravity"]["levelling_up_xyz"] = None if gravity is None else gravity.world_up.tolist()
-    if gravity is not None:
-        report["gravity"]["anchors_levelled"] = len(level_poses(states, gravity, stages=_ANCHOR_STAGES))
     if recipe.plane.mode != "off" and plane is not None:
         from logproc.localization.plane.phase import plane_phase
 
@@ -586,17 +581,18 @@ def sequential_phase(
         report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
         if consensus.stretches:
             report["consensus"]["stretch_poses_dropped"] = len(drop_stretches(states, consensus))
-    if gravity is not None:
-        # the accelerations again, from every pose now
-        report["gravity"]["poses_levelled"] = len(level_poses(states, gravity.corrected_by(states), stages=_LATE_STAGES))
+    if ups is not None and up is not None and imu is not None and recipe.imu.level_sigma_deg > 0:
+        # last, after every check: no stage builds on a levelled pose, so none can be led astray
+        gravity = levelling_gravity(loc, frames, states, imu, ups)
+        report["gravity"]["levelling_up_xyz"] = None if gravity is None else gravity.world_up.tolist()
+        if gravity is not None:
+            report["gravity"]["poses_levelled"] = len(level_poses(states, gravity, stages=LEVELLED_STAGES))
     return dict(timings.seconds)
 
 
-#: the stages whose poses are levelled by gravity: anchors before the whole-mission stages,
-#: the temporal and refined poses after them (not the plane stage's: its adjustment ties them
-#: to the mission's own matches and the gyro, and an up the anchors misjudge would bend them all)
-_ANCHOR_STAGES = frozenset({"global_match", "tracking"})
-_LATE_STAGES = frozenset({"temporal", "refine"})
+#: the stages whose poses are levelled by gravity: not the plane stage's (its adjustment ties
+#: them to the mission's own matches and the gyro; an up the anchors misjudge would bend them all)
+LEVELLED_STAGES = frozenset({"global_match", "tracking", "temporal", "refine"})
 
 
 def levelling_gravity(
@@ -604,16 +600,13 @@ def levelling_gravity(
     ups: Sequence[FloatArray | None],
 ) -> Gravity | None:
     """What levels the poses: the IMU's ups ``ups`` corrected for the vehicle's accelerations by
-    the poses so far (:func:`~logproc.localization.levelling.acceleration_corrected_ups`) and
+    the poses (:func:`~logproc.localization.levelling.acceleration_corrected_ups`) and
     the map's up the anchors see through them (None: no group agrees on one)."""
     assert loc.ground is not None
     checks = loc.recipe.imu
-    stamps = [f.stamp_ns for f in frames]
-    corrected = acceleration_corrected_ups(imu, ups, stamps, states)
+    corrected = acceleration_corrected_ups(imu, ups, [f.stamp_ns for f in frames], states)
     world_up = anchors_up(states, corrected, loc.ground.normal_xyz, checks.max_tilt_deg, checks.max_slope_deg)
-    if world_up is None:
-        return None
-    return Gravity(corrected, world_up, checks.level_sigma_deg, imu=imu, raw_ups=ups, stamps_ns=stamps)
+    return None if world_up is None else Gravity(corrected, world_up, checks.level_sigma_deg)
 
 
 def drop_tilted(

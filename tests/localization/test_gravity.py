@@ -102,7 +102,7 @@ def test_localize_judges_poses_by_the_missions_imu(simulated: object, simulated_
     assert decisions["gyro"].startswith("on: a pose whose rotation to the poses within 30 frames")
     assert 1 <= int(report["anchors_dropped"]) <= 3 and report["poses_dropped"] == 0  # type: ignore[call-overload]
     assert report["slope_deg"] < 3.0  # type: ignore[operator]
-    assert report["levelling_up_xyz"] is not None and int(report["anchors_levelled"]) >= 0.5 * len(results)  # type: ignore[call-overload]
+    assert report["levelling_up_xyz"] is not None and int(report["poses_levelled"]) >= 0.5 * len(results)  # type: ignore[call-overload]
     assert "poses_levelled" in report
     truth = {s.stamp_ns: s.parent_from_child for s in simulated.mission_gt}  # type: ignore[attr-defined]
 
@@ -115,7 +115,7 @@ def test_localize_judges_poses_by_the_missions_imu(simulated: object, simulated_
     (tmp_path / "b").mkdir()
     _, report, results = _localize(simulated, simulated_map, tmp_path / "b", "--imu-extrinsic", str(tilted))
     assert report["up_xyz"] is None and report["anchors_dropped"] == 0 and report["poses_dropped"] == 0
-    assert "anchors_levelled" not in report  # no map up: nothing levelled
+    assert "poses_levelled" not in report  # no map up: nothing levelled
     anchors = [r for r in results if r.status is LocalizationStatus.ANCHOR]
     assert accurate(anchors) >= 0.75 * len(results)
 
