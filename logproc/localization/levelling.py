@@ -44,9 +44,9 @@ def acceleration_corrected_ups(
     acceleration over the window it averages: a turn or a start leaves that in the average
     (~2 deg at 1 m/s around a 3 m turn). The mean acceleration over a window is the change of
     velocity across it over its length, and the localized poses give the velocity at each end
-    (a line fitted to the camera centres within ``half_s``, spanning half of it at least). A frame not localized, without a
-    velocity at both ends, or with more than ``max_accel`` (m/s^2; a wrong pose nearby) keeps
-    the IMU's up."""
+    (a line fitted to the camera centres within ``half_s``, spanning half of it at least). A
+    frame not localized, without a velocity at both ends, or with more than ``max_accel``
+    (m/s^2; a wrong pose nearby) keeps the IMU's up."""
     out = list(ups_cam)
     if len(imu.up_window_ns) != len(ups_cam):
         return out
