@@ -5,8 +5,8 @@ pose), so a run with it equals a run without it followed by that step. This scri
 case's output of CONFIG (a configuration like ``default`` with ``[imu] level_sigma_deg = 0``),
 rebuilds the frames' states from it (status, stage, pose, covariance), and runs the same step
 with the functions the pipeline calls (``acceleration_corrected_ups``, ``anchors_up``,
-``level_poses``; the map's ground plane from the map the run used), then scores both against
-the ground truth.
+``level_poses``, with the ``default`` recipe's settings; the map's ground plane from the map
+the run used), then scores both against the ground truth.
 
     python benchmarks/levelling_offline.py WORK_DIR CONFIG BENCH_DIR [--sigma-deg 1] [--cases A,B] [--out FILE.json]
 
@@ -17,6 +17,7 @@ run with levelling), frame by frame.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -26,7 +27,6 @@ import numpy as np
 from logproc.geometry import rotation_error_deg, translation_error
 from logproc.io import open_recording, read_results
 from logproc.io.pose_files import read_tum
-from logproc.localization.config import ImuCheckConfig, PlaneConfig
 from logproc.localization.imu import mission_imu
 from logproc.localization.imu_checks import anchors_up, judged_ups
 from logproc.localization.levelling import Gravity, acceleration_corrected_ups, level_poses
@@ -34,30 +34,25 @@ from logproc.localization.plane.phase import ground_of
 from logproc.localization.run import LEVELLED_STAGES
 from logproc.localization.state import FrameState
 from logproc.mapping.store import open_map
+from logproc.recipes import load_recipe
+from logproc.records import LocalizationResult
 
 
-def _metadata(path: Path, name: str) -> dict[str, str]:
-    from mcap.reader import make_reader
-
-    with path.open("rb") as f:
-        for record in make_reader(f).iter_metadata():
-            if record.name == name:
-                return dict(record.metadata)
-    return {}
-
-
-def replay(run: Path, config: str, bench_dir: Path, sigma_deg: float) -> tuple[list, list[FrameState]]:
+def replay(run: Path, config: str, bench_dir: Path, sigma_deg: float) -> tuple[list[LocalizationResult], list[FrameState]]:
     """The results of ``run`` and the states after the levelling step."""
     out = run / f"{config}.mcap"
     results = read_results(out)
-    checks = ImuCheckConfig(max_tilt_deg=10.0, max_gyro_deg=8.0, level_sigma_deg=sigma_deg)
+    recipe = load_recipe("default")  # the checks' and the plane stage's settings levelling runs with
+    checks = dataclasses.replace(recipe.imu, level_sigma_deg=sigma_deg)
+    with open_recording(out) as rec:
+        map_dir = Path(rec.metadata()["logproc.inputs"]["map"])
     states = [
         FrameState(status=r.status, stage=r.stage, cam_from_world=None if r.world_from_cam is None else r.world_from_cam.inverse(),
                    num_inliers=r.num_inliers,
                    covariance=None if r.covariance is None else np.asarray(r.covariance, dtype=np.float64).reshape(6, 6))
         for r in results
     ]
-    ground, _ = ground_of(open_map(Path(_metadata(out, "logproc.inputs")["map"])), PlaneConfig())
+    ground, _ = ground_of(open_map(map_dir), recipe.plane, seed=recipe.seed)
     if ground is None:
         return results, states
     with open_recording(bench_dir / run.name / "mission.mcap") as rec:
@@ -88,7 +83,7 @@ def main() -> None:
         (tight_m, tight_deg), (loose_m, loose_deg) = json.loads((run / "spec.json").read_text())["case"]["thresholds"]
         truth = {p.stamp_ns: p.parent_from_child for p in read_tum(args.bench_dir / run.name / "mission_gt.tum")}
         results, states = replay(run, args.config, args.bench_dir, args.sigma_deg)
-        counts = {"frames": len(truth)}
+        counts: dict[str, float] = {"frames": len(truth)}
         for label, poses in (("before", [r.world_from_cam for r in results]),
                              ("after", [None if s.cam_from_world is None else s.cam_from_world.inverse() for s in states])):
             tight = loose = localized = 0
@@ -113,7 +108,7 @@ def main() -> None:
     for case, counts in rows:
         split = case.rsplit("-", 1)[1].rstrip("0123456789")
         for k in ("frames", "before_tight", "before_loose", "before_wrong", "after_tight", "after_loose", "after_wrong"):
-            by_split[split][k] += counts[k]
+            by_split[split][k] += int(counts[k])
     for split, c in by_split.items():
         n = c["frames"]
         print(f"{split}: tight {100 * c['before_tight'] / n:.1f} -> {100 * c['after_tight'] / n:.1f} %, loose "
