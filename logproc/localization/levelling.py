@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from logproc.geometry import FloatArray, Pose, exp_so3
+from logproc.geometry import FloatArray, Pose
 from logproc.localization.imu import ImuAtFrames
+from logproc.localization.pose_estimation import pose_moved
 from logproc.localization.state import FrameState
 
 #: standard gravity (m/s^2): about the length of the IMU's mean specific force
@@ -111,8 +112,8 @@ def level_pose(
     origin = cam_from_world.inverse()
     sigma_rad = np.radians(sigma_deg)
 
-    def moved(delta: FloatArray) -> Pose:
-        return Pose(exp_so3(delta[3:]) @ origin.rotation, origin.translation + delta[:3]).inverse()
+    def moved(delta: FloatArray) -> Pose:  # cam_from_world
+        return pose_moved(origin, delta).inverse()
 
     def tilt(delta: FloatArray) -> FloatArray:
         return np.asarray(np.cross(moved(delta).rotation @ w_up, up) / sigma_rad, dtype=np.float64)

@@ -145,9 +145,7 @@ def pose_covariance(
     world_from_cam = cam_from_world.inverse()
 
     def residuals(delta: FloatArray) -> FloatArray:
-        rotation = exp_so3(delta[3:]) @ world_from_cam.rotation
-        moved = Pose(rotation, world_from_cam.translation + delta[:3]).inverse()
-        uv, _ = camera.project(moved, points_xyz)
+        uv, _ = camera.project(pose_moved(world_from_cam, delta).inverse(), points_xyz)
         return np.asarray(uv - observed, dtype=np.float64).reshape(-1)
 
     base = residuals(np.zeros(6))
@@ -163,6 +161,13 @@ def pose_covariance(
         return None
     cov = 0.5 * (cov + cov.T)
     return cov if np.all(np.isfinite(cov)) else None
+
+
+def pose_moved(world_from_cam: Pose, delta: FloatArray) -> Pose:
+    """``world_from_cam`` moved by ``delta`` (6,) in :func:`pose_covariance`'s order: the
+    centre's change (m), then a world-frame rotation vector (rad); :func:`pose_difference`
+    undoes it."""
+    return Pose(exp_so3(delta[3:]) @ world_from_cam.rotation, world_from_cam.translation + delta[:3])
 
 
 def pose_difference(pose: Pose, reference: Pose) -> FloatArray:
