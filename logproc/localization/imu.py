@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,22 +26,25 @@ class ImuAtFrames:
     ``up`` (3,) the specific force averaged within a window around the stamp, each sample turned
     into the frame's axes by the gyro, normalised (the "up" direction); ``attitude`` (3, 3) the
     gyro integrated from the first sample, start_from_body (relative rotations between frames:
-    ``attitude[j].T @ attitude[i]``). None where no sample. ``up_span_s`` the seconds between
-    the first and the last sample a frame's up averages (a short span averages less of the
-    vehicle's accelerations out). ``axes_known``: whether the IMU's axes in the camera's were
-    known rather than assumed (see :meth:`~logproc.io.recording.Recording.imu_axes_known`).
-    ``up_window_ns`` the stamps of the first and the last sample each frame's up averages
-    (empty: not known)."""
+    ``attitude[j].T @ attitude[i]``). None where no sample. ``up_window_ns`` the stamps of the
+    first and the last sample each frame's up averages ((0, 0): none). ``axes_known``: whether
+    the IMU's axes in the camera's were known rather than assumed (see
+    :meth:`~logproc.io.recording.Recording.imu_axes_known`)."""
 
     up: list[FloatArray | None]
     attitude: list[FloatArray | None]
-    up_span_s: list[float]
+    up_window_ns: list[tuple[int, int]]
     axes_known: bool = True
-    up_window_ns: list[tuple[int, int]] = field(default_factory=list)
+
+    @property
+    def up_span_s(self) -> list[float]:
+        """The seconds between the first and the last sample each frame's up averages (a short
+        span averages less of the vehicle's accelerations out)."""
+        return [(last - first) * 1e-9 for first, last in self.up_window_ns]
 
     @staticmethod
     def none(num_frames: int) -> ImuAtFrames:
-        return ImuAtFrames([None] * num_frames, [None] * num_frames, [0.0] * num_frames)
+        return ImuAtFrames([None] * num_frames, [None] * num_frames, [(0, 0)] * num_frames)
 
 
 def imu_at_frames(
@@ -96,10 +99,7 @@ def imu_at_frames(
         local = at.T @ total if at is not None else total
         norm = float(np.linalg.norm(local))
         up.append(local / norm if n and at is not None and norm > 1e-9 else None)
-    return ImuAtFrames(
-        up, attitude, ((last_ns - first_ns) * 1e-9).tolist(),
-        up_window_ns=[(int(a), int(b)) for a, b in zip(first_ns, last_ns, strict=True)],
-    )
+    return ImuAtFrames(up, attitude, [(int(a), int(b)) for a, b in zip(first_ns, last_ns, strict=True)])
 
 
 def mission_imu(stamps_ns: Sequence[int], rec: Recording, up_window_s: float) -> ImuAtFrames:

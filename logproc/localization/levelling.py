@@ -49,8 +49,6 @@ def acceleration_corrected_ups(
     frame not localized, without a velocity at both ends, or with more than ``max_accel``
     (m/s^2; a wrong pose nearby) keeps the IMU's up."""
     out = list(ups_cam)
-    if len(imu.up_window_ns) != len(ups_cam):
-        return out
     posed = [(i, s.cam_from_world) for i, s in enumerate(states) if s.localized and s.cam_from_world is not None]
     if len(posed) < 3:
         return out

@@ -47,9 +47,9 @@ class SynthConfig:
 
     ``frames`` is per pass (map and mission each; ``mission_frames``, when given, the
     mission's: a longer ``loop`` circles the same block more times). ``strength`` None takes
-    the environment's default (1). Altitudes are above the mean terrain (z = 0), headings in degrees from +x;
-    the mission flies ``mission_heading_deg`` off the survey heading (XFeat is not rotation
-    invariant: keep it under ~30 deg unless the features are). ``map_strength`` None uses
+    the environment's default (1). Altitudes are above the mean terrain (z = 0), headings in
+    degrees from +x; the mission flies ``mission_heading_deg`` off the survey heading (XFeat is
+    not rotation invariant: keep it under ~30 deg unless the features are). ``map_strength`` None uses
     ``strength`` for the map too. ``strength_variation`` > 0 makes the mission's strength vary
     smoothly over time (passing turbidity, dust, dimmer aisles): frame j gets
     ``strength * (1 + strength_variation * v_j)``, ``v`` seeded, smooth (~1 s), in [-1, 1].

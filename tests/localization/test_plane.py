@@ -253,7 +253,7 @@ def test_plane_localize_tracks_a_mission_and_reports_a_blank_frame_failed(
     images[4] = np.zeros_like(images[4])
     frames = [QueryFrame(k, str(k), k * 200_000_000, k * 200_000_000, "camera", CAMERA) for k in range(6)]
     states = [FrameState() for _ in frames]
-    imu = ImuAtFrames([up_in_camera(t) for t in truths], [t.rotation for t in truths], [8.0] * len(truths))
+    imu = ImuAtFrames([up_in_camera(t) for t in truths], [t.rotation for t in truths], [(0, 8_000_000_000)] * len(truths))
     counts = plane_localize(frames, states, lambda i: images[i], imu, localizer)
     assert counts["search_hits"] >= 1
     assert not states[4].localized  # blank: failed, not given a neighbour's pose
