@@ -4,9 +4,9 @@ Levelling is the last step of a localize run (after every check; no stage builds
 pose), so a run with it equals a run without it followed by that step. This script takes each
 case's output of CONFIG (a configuration like ``default`` with ``[imu] level_sigma_deg = 0``),
 rebuilds the frames' states from it (status, stage, pose, covariance), and runs the same step
-with the functions the pipeline calls (``acceleration_corrected_ups``, ``anchors_up``,
-``level_poses``, with the ``default`` recipe's settings; the map's ground plane from the map
-the run used), then scores both against the ground truth.
+with the functions the pipeline calls (``levelling_gravity``, ``level_poses``, with the
+``default`` recipe's settings; the map's ground plane from the map the run used), then scores
+both against the ground truth.
 
     python benchmarks/levelling_offline.py WORK_DIR CONFIG BENCH_DIR [--sigma-deg 1] [--cases A,B] [--out FILE.json]
 
@@ -28,8 +28,8 @@ from logproc.geometry import rotation_error_deg, translation_error
 from logproc.io import open_recording, read_results
 from logproc.io.pose_files import read_tum
 from logproc.localization.imu import mission_imu
-from logproc.localization.imu_checks import anchors_up, judged_ups
-from logproc.localization.levelling import Gravity, acceleration_corrected_ups, level_poses
+from logproc.localization.imu_checks import judged_ups
+from logproc.localization.levelling import level_poses, levelling_gravity
 from logproc.localization.plane.phase import ground_of
 from logproc.localization.run import LEVELLED_STAGES
 from logproc.localization.state import FrameState
@@ -58,10 +58,9 @@ def replay(run: Path, config: str, bench_dir: Path, sigma_deg: float) -> tuple[l
     with open_recording(bench_dir / run.name / "mission.mcap") as rec:
         imu = mission_imu([r.stamp_ns for r in results], rec, checks.up_window_s)
     ups = judged_ups(imu, checks.min_up_span_s)
-    corrected = acceleration_corrected_ups(imu, ups, [r.stamp_ns for r in results], states)
-    world_up = anchors_up(states, corrected, ground.normal_xyz, checks.max_tilt_deg, checks.max_slope_deg)
-    if world_up is not None:
-        level_poses(states, Gravity(corrected, world_up, sigma_deg), stages=LEVELLED_STAGES)
+    gravity = levelling_gravity(checks, ground.normal_xyz, [r.stamp_ns for r in results], states, imu, ups)
+    if gravity is not None:
+        level_poses(states, gravity, stages=LEVELLED_STAGES)
     return results, states
 
 

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from logproc.geometry import FloatArray, Pose
+from logproc.localization.config import ImuCheckConfig
 from logproc.localization.imu import ImuAtFrames
+from logproc.localization.imu_checks import anchors_up
 from logproc.localization.pose_estimation import pose_moved
 from logproc.localization.state import FrameState
 
@@ -152,3 +154,20 @@ def level_poses(states: list[FrameState], gravity: Gravity, *, stages: Container
         state.cam_from_world = level_pose(state.cam_from_world, state.covariance, up, gravity.world_up, gravity.sigma_deg)
         done.append(i)
     return done
+
+
+def levelling_gravity(
+    checks: ImuCheckConfig,
+    normal_xyz: FloatArray,
+    stamps_ns: Sequence[int],
+    states: Sequence[FrameState],
+    imu: ImuAtFrames,
+    ups: Sequence[FloatArray | None],
+) -> Gravity | None:
+    """What levels the poses: the IMU's ups ``ups`` corrected for the vehicle's accelerations by
+    the poses (:func:`acceleration_corrected_ups`) and the map's up the anchors see through them
+    (:func:`~logproc.localization.imu_checks.anchors_up` near the ground plane's ``normal_xyz``
+    (3,); None: no group agrees on one), with ``checks.level_sigma_deg``."""
+    corrected = acceleration_corrected_ups(imu, ups, stamps_ns, states)
+    world_up = anchors_up(states, corrected, normal_xyz, checks.max_tilt_deg, checks.max_slope_deg)
+    return None if world_up is None else Gravity(corrected, world_up, checks.level_sigma_deg)

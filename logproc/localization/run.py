@@ -35,7 +35,7 @@ from logproc.localization.config import ConsensusConfig
 from logproc.localization.decisions import judges_gravity, run_decisions
 from logproc.localization.imu import ImuAtFrames, mission_imu
 from logproc.localization.imu_checks import anchors_up, gyro_outliers, judged_ups, tilted_poses
-from logproc.localization.levelling import Gravity, acceleration_corrected_ups, level_poses
+from logproc.localization.levelling import level_poses, levelling_gravity
 from logproc.localization.localizer import Localizer
 from logproc.localization.mission_features import WindowedFeatures, extract_variants, variant_name
 from logproc.localization.state import FeatureSource, FrameState, QueryFrame, ranked_map_frames
@@ -583,7 +583,8 @@ def sequential_phase(
             report["consensus"]["stretch_poses_dropped"] = len(drop_stretches(states, consensus))
     if ups is not None and up is not None and imu is not None and recipe.imu.level_sigma_deg > 0:
         # last, after every check: no stage builds on a levelled pose, so none can be led astray
-        gravity = levelling_gravity(loc, frames, states, imu, ups)
+        assert loc.ground is not None  # the map's up came from it
+        gravity = levelling_gravity(recipe.imu, loc.ground.normal_xyz, [f.stamp_ns for f in frames], states, imu, ups)
         report["gravity"]["levelling_up_xyz"] = None if gravity is None else gravity.world_up.tolist()
         if gravity is not None:
             report["gravity"]["poses_levelled"] = len(level_poses(states, gravity, stages=LEVELLED_STAGES))
@@ -593,20 +594,6 @@ def sequential_phase(
 #: the stages whose poses are levelled by gravity: not the plane stage's (its adjustment ties
 #: them to the mission's own matches and the gyro; an up the anchors misjudge would bend them all)
 LEVELLED_STAGES = frozenset({"global_match", "tracking", "temporal", "refine"})
-
-
-def levelling_gravity(
-    loc: Localizer, frames: Sequence[QueryFrame], states: list[FrameState], imu: ImuAtFrames,
-    ups: Sequence[FloatArray | None],
-) -> Gravity | None:
-    """What levels the poses: the IMU's ups ``ups`` corrected for the vehicle's accelerations by
-    the poses (:func:`~logproc.localization.levelling.acceleration_corrected_ups`) and
-    the map's up the anchors see through them (None: no group agrees on one)."""
-    assert loc.ground is not None
-    checks = loc.recipe.imu
-    corrected = acceleration_corrected_ups(imu, ups, [f.stamp_ns for f in frames], states)
-    world_up = anchors_up(states, corrected, loc.ground.normal_xyz, checks.max_tilt_deg, checks.max_slope_deg)
-    return None if world_up is None else Gravity(corrected, world_up, checks.level_sigma_deg)
 
 
 def drop_tilted(
