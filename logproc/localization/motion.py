@@ -90,6 +90,7 @@ class _Judge:
         # typical step and turn per frame around each judged frame: consecutive pairs within reach
         pairs = [(min(int(self.lo[k]), n - 2), max(min(int(self.lo[k]), n - 2) + 1, int(self.hi[k]) - 1)) for k in range(n)]
         self.typical = [(float(np.median(steps[a:b])), float(np.median(turns[a:b]))) for a, b in pairs]
+        self.turns = turns
         self.link = [judged[k + 1] - judged[k] <= reach and self.agree(k, k + 1) for k in range(n - 1)]
 
     def shift(self, a: int, b: int) -> float:
@@ -104,8 +105,19 @@ class _Judge:
         return self.min_shift * float(np.median(near)) if near else 0.0
 
     def motion(self, a: int, b: int) -> tuple[float, float]:
-        """The typical step and turn per frame around judged positions a and b (the larger)."""
-        return max(self.typical[a][0], self.typical[b][0]), max(self.typical[a][1], self.typical[b][1])
+        """The typical step and turn per frame around judged positions a < b (the larger; the
+        turn at least that of the steps just outside them, :meth:`turning_around`)."""
+        turning = max(self.typical[a][1], self.typical[b][1], self.turning_around(a, b))
+        return max(self.typical[a][0], self.typical[b][0]), turning
+
+    def turning_around(self, a: int, b: int) -> float:
+        """The turn per frame of the motion around judged positions a < b: the lesser of the
+        steps just before a and just after b (0 at either end). A turn that speeds up turns
+        fast on both sides, while a wrong pose or a stretch placed wrongly breaks the turn of
+        the steps to either side of it on one side only."""
+        if a < 1 or b + 1 >= len(self.judged):
+            return 0.0
+        return float(min(self.turns[a - 1], self.turns[b]))
 
     def agree(self, a: int, b: int) -> bool:
         """Judged positions a < b."""

@@ -198,6 +198,20 @@ def test_stretches_too_short_too_far_apart_or_without_smooth_motion_are_kept() -
     assert conflicting_stretches(_path(xy, [0.0] * len(xy)), 10) == []
 
 
+def test_a_turn_that_speeds_up_briefly_is_one_stretch_and_a_wrong_stretch_beside_it_still_goes() -> None:
+    # pool_survey's turn: 4 deg per frame, up to 15 deg for one frame: its step turns more than
+    # the median turn within reach (4) + 10 deg, the steps on both sides of it almost as fast
+    rates = [{19: 9.0, 20: 13.0, 21: 15.0, 22: 13.0, 23: 9.0}.get(k, 4.0) for k in range(40)]
+    headings = list(np.cumsum(rates))
+    path = _path([(0.1 * k, 0.0) for k in range(40)], headings)
+    assert conflicting_stretches(path, 10) == []
+    assert outlier_poses(path, 10) == []
+    # frames 30-37 turned by 180 deg (a tile grid's copy) after the turn: still contradicted
+    wrong = _inliers(_path([(0.1 * k, 0.0) for k in range(40)],
+                           [h + (180.0 if 30 <= k < 38 else 0.0) for k, h in enumerate(headings)]), range(30), 200)
+    assert conflicting_stretches(wrong, 10) == list(range(30, 38))
+
+
 def test_every_contradiction_along_a_long_mission_is_settled() -> None:
     # 40 stretches of 6 frames, every other one 1.5 m aside with fewer inliers: each aside one goes
     aside = [i for i in range(240) if (i // 6) % 2 == 1]

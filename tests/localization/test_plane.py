@@ -345,3 +345,26 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
     report = json.loads(meta["logproc.stages"]["plane"])
     assert report["ran"] is True and report["search_hits"] >= 1
     assert report["plane"]["normal_xyz"][1] > 0.99
+
+
+def test_smoothing_noisy_frames_keeps_more_of_their_matches_with_each_other(texture: np.ndarray) -> None:
+    """Two neighbouring mission frames with strong independent noise: smoothed before they are
+    matched (the adjustment's ``adjust_blur_sigma``), more matches pass the homography check."""
+    from logproc.frontend.config import FeaturesConfig, MatchingConfig
+    from logproc.frontend.features import make_extractor
+    from logproc.frontend.matching import make_matcher
+    from logproc.localization.plane.adjust import match_neighbours
+    from logproc.localization.plane.ortho import smoothed
+
+    rng = np.random.default_rng(3)
+    clean = [render(texture, mission_pose(k)) for k in range(2)]
+    noisy = [np.clip(im + rng.normal(0, 40, im.shape), 0, 255).astype(np.uint8) for im in clean]
+    extractor = make_extractor(FeaturesConfig(extractor="xfeat", max_keypoints=512))
+    matcher = make_matcher(MatchingConfig(), "xfeat")
+    counts = {}
+    for sigma in (0.0, 1.5):
+        pairs = match_neighbours(
+            [0, 1], lambda i: smoothed(noisy[i], sigma), {0: CAMERA, 1: CAMERA}, extractor, matcher, gap=1  # noqa: B023
+        )
+        counts[sigma] = len(pairs[0].xy_a) if pairs else 0
+    assert counts[1.5] > 1.2 * counts[0.0] > 0  # 170 against 123 when written

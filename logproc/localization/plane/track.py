@@ -24,7 +24,7 @@ from logproc.localization.plane.adjust import (
     pair_inliers,
 )
 from logproc.localization.plane.localizer import PlaneFix, PlaneLocalizer
-from logproc.localization.plane.ortho import align_up, pinhole, undistorted
+from logproc.localization.plane.ortho import align_up, pinhole, smoothed, undistorted
 from logproc.localization.state import FrameState, QueryFrame
 from logproc.records import LocalizationStatus
 
@@ -212,7 +212,8 @@ class _Stage:
                     break
         cameras = {i: pinhole(self.frames[i].camera) for i in poses}
         pairs = match_neighbours(
-            sorted(poses), lambda i: undistorted(self.images(i), self.frames[i].camera), cameras,
+            sorted(poses), lambda i: smoothed(undistorted(self.images(i), self.frames[i].camera), cfg.adjust_blur_sigma),
+            cameras,
             self.localizer.extractor, self.localizer.matcher, gap=cfg.adjust_gap,
             on_frame=None if on_frame is None else (lambda i: on_frame(len(poses))),
         )
