@@ -105,16 +105,16 @@ class _Judge:
         return self.min_shift * float(np.median(near)) if near else 0.0
 
     def motion(self, a: int, b: int) -> tuple[float, float]:
-        """The typical step and turn per frame around judged positions a < b (the larger; the
-        turn at least that of the steps just outside them, :meth:`turning_around`)."""
-        turning = max(self.typical[a][1], self.typical[b][1], self.turning_around(a, b))
-        return max(self.typical[a][0], self.typical[b][0]), turning
+        """The typical step and turn per frame around judged positions a and b (the larger)."""
+        return max(self.typical[a][0], self.typical[b][0]), max(self.typical[a][1], self.typical[b][1])
 
     def turning_around(self, a: int, b: int) -> float:
         """The turn per frame of the motion around judged positions a < b: the lesser of the
-        steps just before a and just after b (0 at either end). A turn that speeds up turns
-        fast on both sides, while a wrong pose or a stretch placed wrongly breaks the turn of
-        the steps to either side of it on one side only."""
+        steps just before a and just after b (0 at either end). Consecutive judged frames may
+        turn by that much: a turn that speeds up turns fast on both sides of its fastest step,
+        while a wrong pose or a stretch placed wrongly breaks the turn on one side only.
+        (Across a run of frames the typical turn still applies: a curve bridged by the fast
+        steps at its ends would leave the frames between them off the interpolated motion.)"""
         if a < 1 or b + 1 >= len(self.judged):
             return 0.0
         return float(min(self.turns[a - 1], self.turns[b]))
@@ -123,6 +123,8 @@ class _Judge:
         """Judged positions a < b."""
         gap = self.judged[b] - self.judged[a]
         step, turning = self.motion(a, b)
+        if b == a + 1:
+            turning = max(turning, self.turning_around(a, b))
         slack = max(self.max_steps * step, self.floor(range(a, b + 1)))
         return self.shift(a, b) <= step * gap + slack and self.turn(a, b) <= turning * gap + self.max_turn_deg
 
@@ -168,7 +170,8 @@ def outlier_poses(
     typical steps plus a slack of ``max_steps`` typical steps (or ``min_shift`` times the
     median distance to the linked points, when more), and their rotations by at most ``gap``
     typical turns plus ``max_turn_deg``; typical: the median per frame between consecutive
-    judged frames within ``reach`` frames. A run of at most ``max_run`` judged frames is an
+    judged frames within ``reach`` frames (consecutive judged frames may also turn as fast as
+    the steps just outside them both do: a turn that speeds up). A run of at most ``max_run`` judged frames is an
     outlier when the judged frames before and after it agree (at most ``reach`` frames apart,
     one of them with its other neighbour too), the motion around it is smooth (steps per
     frame within 3x their median), and each of its frames lies off the motion interpolated
