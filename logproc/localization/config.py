@@ -230,10 +230,8 @@ class PlaneConfig:
     adjust_gap: int = 1
     #: the mission frames are smoothed by a Gaussian of this sigma (px) before they are matched
     #: with each other for the adjustment (0: not): their noise starves the matcher more than
-    #: the loss of detail does; with ``adjust_blur_below`` > 0 only the pairs left with fewer
-    #: verified matches than that are matched again smoothed (the better kept)
+    #: the loss of detail does
     adjust_blur_sigma: float = 0.0
-    adjust_blur_below: int = 0
     #: the gyro's rotation between consecutive frames, as a prior of this standard deviation
     #: in the adjustment (0: not used)
     gyro_sigma_deg: float = 0.02
@@ -245,6 +243,6 @@ class PlaneConfig:
             positive=("tolerance", "resolution", "max_ortho_px", "max_incidence_deg", "map_frames", "min_inliers",
                       "ransac_max_error_px", "max_jump_height", "max_jump_deg", "search_stride", "adjust_gap"),
             non_negative=("max_gap", "search_frames", "search_candidates", "gyro_sigma_deg", "match_batch",
-                          "early_stop_inliers", "adjust_blur_sigma", "adjust_blur_below"),
+                          "early_stop_inliers", "adjust_blur_sigma"),
             fraction=("min_plane_fraction",),
         )

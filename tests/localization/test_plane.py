@@ -349,9 +349,7 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
 
 def test_smoothing_noisy_frames_keeps_more_of_their_matches_with_each_other(texture: np.ndarray) -> None:
     """Two neighbouring mission frames with strong independent noise: smoothed before they are
-    matched (the adjustment's ``adjust_blur_sigma``), more matches pass the homography check;
-    smoothed only where fewer than ``smooth_below`` pass (``adjust_blur_below``), the pair is
-    matched again and the smoothed matches kept."""
+    matched (the adjustment's ``adjust_blur_sigma``), more matches pass the homography check."""
     from logproc.frontend.config import FeaturesConfig, MatchingConfig
     from logproc.frontend.features import make_extractor
     from logproc.frontend.matching import make_matcher
@@ -363,14 +361,12 @@ def test_smoothing_noisy_frames_keeps_more_of_their_matches_with_each_other(text
     noisy = [np.clip(im + rng.normal(0, 40, im.shape), 0, 255).astype(np.uint8) for im in clean]
     extractor = make_extractor(FeaturesConfig(extractor="xfeat", max_keypoints=512))
     matcher = make_matcher(MatchingConfig(), "xfeat")
-    cameras = {0: CAMERA, 1: CAMERA}
 
-    def verified(**options: Any) -> int:
-        pairs = match_neighbours([0, 1], lambda i: noisy[i], cameras, extractor, matcher, gap=1, **options)
+    def verified(sigma: float) -> int:
+        pairs = match_neighbours(
+            [0, 1], lambda i: smoothed(noisy[i], sigma), {0: CAMERA, 1: CAMERA}, extractor, matcher, gap=1
+        )
         return len(pairs[0].xy_a) if pairs else 0
 
-    raw = verified()
-    smooth = verified(smoothed=lambda image: smoothed(image, 1.5), smooth_below=10_000)
-    assert smooth > 1.2 * raw > 0  # 170 against 123 when written
-    assert verified(smoothed=lambda image: smoothed(image, 1.5), smooth_below=raw) == raw  # enough: not retried
+    assert verified(1.5) > 1.2 * verified(0.0) > 0  # 170 against 123 when written
     assert smoothed(noisy[0], 0.0) is noisy[0]

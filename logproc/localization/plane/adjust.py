@@ -90,73 +90,35 @@ def match_neighbours(
     gap: int,
     homography_px: float = 4.0,
     min_matches: int = 15,
-    smoothed: Callable[[Image], Image] | None = None,
-    smooth_below: int = 0,
     on_frame: Callable[[int], None] | None = None,
 ) -> list[PairMatches]:
     """Match each frame of ``indices`` (sorted) with the next ones up to ``gap`` frames later;
-    keep the matches a RANSAC homography (the ground is a plane) agrees with. A pair left with
-    fewer than ``smooth_below`` is matched again on both images ``smoothed`` (their noise
-    starves the matcher), and the better of the two kept. Features are held for the last
-    ``gap`` frames only, so memory does not grow with the mission."""
+    keep the matches a RANSAC homography (the ground is a plane) agrees with. Features are held
+    for the last ``gap`` frames only, so memory does not grow with the mission."""
+    import cv2
+
     kept: dict[int, tuple[Features, FloatArray]] = {}
-    kept_smooth: dict[int, tuple[Features, FloatArray]] = {}
-    raw: dict[int, Image] = {}
-
-    def features(i: int, smooth: bool) -> tuple[Features, FloatArray]:
-        if i not in raw:
-            raw[i] = images(i)
-        image = smoothed(raw[i]) if smooth and smoothed is not None else raw[i]
-        feats = extractor.extract(image)
-        return feats, cameras[i].undistort_points(feats.keypoints.astype(np.float64))
-
     pairs: list[PairMatches] = []
     for i in indices:
-        here = features(i, False)
+        feats = extractor.extract(images(i))
+        xy = cameras[i].undistort_points(feats.keypoints.astype(np.float64))
         kept = {j: v for j, v in kept.items() if i - j <= gap}
-        kept_smooth = {j: v for j, v in kept_smooth.items() if i - j <= gap}
-        raw = {j: v for j, v in raw.items() if i - j <= gap}
         earlier = sorted(kept)
-        found = _verified(here, [kept[j] for j in earlier], matcher, homography_px, min_matches) if earlier else []
-        for j, best in zip(earlier, found, strict=True):
-            if smoothed is not None and (best is None or len(best[0]) < smooth_below):
-                if i not in kept_smooth:
-                    kept_smooth[i] = features(i, True)
-                if j not in kept_smooth:
-                    kept_smooth[j] = features(j, True)
-                again = _verified(kept_smooth[i], [kept_smooth[j]], matcher, homography_px, min_matches)[0]
-                if again is not None and (best is None or len(again[0]) > len(best[0])):
-                    best = again
-            if best is not None:
-                pairs.append(PairMatches(j, i, best[0], best[1]))
-        kept[i] = here
+        if earlier:
+            found = matcher.match_many(feats, [kept[j][0] for j in earlier])
+            for j, m in zip(earlier, found, strict=True):
+                if len(m.indices) < min_matches:
+                    continue
+                xa, xb = kept[j][1][m.indices[:, 1]], xy[m.indices[:, 0]]
+                _, mask = cv2.findHomography(xa, xb, cv2.USAC_MAGSAC, homography_px)
+                if mask is None or int(mask.sum()) < min_matches:
+                    continue
+                ok = mask.ravel().astype(bool)
+                pairs.append(PairMatches(j, i, xa[ok], xb[ok]))
+        kept[i] = (feats, xy)
         if on_frame is not None:
             on_frame(i)
     return pairs
-
-
-def _verified(
-    query: tuple[Features, FloatArray], others: Sequence[tuple[Features, FloatArray]], matcher: Matcher,
-    homography_px: float, min_matches: int,
-) -> list[tuple[FloatArray, FloatArray] | None]:
-    """Per other frame, the matched pixels (other's, query's; (M, 2) each) a RANSAC homography
-    keeps, or None where fewer than ``min_matches`` are left."""
-    import cv2
-
-    feats, xy = query
-    out: list[tuple[FloatArray, FloatArray] | None] = []
-    for (_, other_xy), m in zip(others, matcher.match_many(feats, [o[0] for o in others]), strict=True):
-        if len(m.indices) < min_matches:
-            out.append(None)
-            continue
-        xa, xb = other_xy[m.indices[:, 1]], xy[m.indices[:, 0]]
-        _, mask = cv2.findHomography(xa, xb, cv2.USAC_MAGSAC, homography_px)
-        if mask is None or int(mask.sum()) < min_matches:
-            out.append(None)
-            continue
-        ok = mask.ravel().astype(bool)
-        out.append((xa[ok], xb[ok]))
-    return out
 
 
 def _rotations(rotvecs: FloatArray) -> FloatArray:

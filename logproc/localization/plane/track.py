@@ -211,12 +211,9 @@ class _Stage:
                     poses[i] = self.predict(known, i)
                     break
         cameras = {i: pinhole(self.frames[i].camera) for i in poses}
-        sigma, retry = cfg.adjust_blur_sigma, cfg.adjust_blur_below > 0
         pairs = match_neighbours(
-            sorted(poses), lambda i: smoothed(undistorted(self.images(i), self.frames[i].camera), 0.0 if retry else sigma),
+            sorted(poses), lambda i: smoothed(undistorted(self.images(i), self.frames[i].camera), cfg.adjust_blur_sigma),
             cameras, self.localizer.extractor, self.localizer.matcher, gap=cfg.adjust_gap,
-            smoothed=(lambda image: smoothed(image, sigma)) if retry and sigma > 0 else None,
-            smooth_below=cfg.adjust_blur_below,
             on_frame=None if on_frame is None else (lambda i: on_frame(len(poses))),
         )
         linked = {p.a for p in pairs} | {p.b for p in pairs} | {i for i in links if len(links[i].points_xy)}
