@@ -171,11 +171,11 @@ def outlier_poses(
     median distance to the linked points, when more), and their rotations by at most ``gap``
     typical turns plus ``max_turn_deg``; typical: the median per frame between consecutive
     judged frames within ``reach`` frames (consecutive judged frames may also turn as fast as
-    the steps just outside them both do: a turn that speeds up). A run of at most ``max_run`` judged frames is an
-    outlier when the judged frames before and after it agree (at most ``reach`` frames apart,
-    one of them with its other neighbour too), the motion around it is smooth (steps per
-    frame within 3x their median), and each of its frames lies off the motion interpolated
-    between them (its centre by more than a typical step, or ``min_shift`` times the distance
+    the steps just outside them both do: a turn that speeds up). A run of at most ``max_run``
+    judged frames is an outlier when the judged frames before and after it agree (at most
+    ``reach`` frames apart, one of them with its other neighbour too), the motion around it is
+    smooth (steps per frame within 3x their median), and each of its frames lies off the
+    motion interpolated between them (its centre by more than a typical step, or ``min_shift`` times the distance
     to its points, or its rotation turned away from both); at either end of the mission, when
     the frames on its one side agree in a chain of more than twice its length and none of it
     agrees with the first of them. A mission whose frames jump between views (no smooth
