@@ -351,22 +351,20 @@ def test_smoothing_noisy_frames_keeps_more_of_their_matches_with_each_other(text
     """Two neighbouring mission frames with strong independent noise: smoothed before they are
     matched (the adjustment's ``adjust_blur_sigma``), more matches pass the homography check."""
     from logproc.frontend.config import FeaturesConfig, MatchingConfig
+    from logproc.frontend.enhance.apply import GaussianBlurEnhancer
     from logproc.frontend.features import make_extractor
     from logproc.frontend.matching import make_matcher
     from logproc.localization.plane.adjust import match_neighbours
-    from logproc.localization.plane.ortho import smoothed
 
     rng = np.random.default_rng(3)
     clean = [render(texture, mission_pose(k)) for k in range(2)]
     noisy = [np.clip(im + rng.normal(0, 40, im.shape), 0, 255).astype(np.uint8) for im in clean]
+    blurred = [GaussianBlurEnhancer(1.5).enhance(im) for im in noisy]
     extractor = make_extractor(FeaturesConfig(extractor="xfeat", max_keypoints=512))
     matcher = make_matcher(MatchingConfig(), "xfeat")
 
-    def verified(sigma: float) -> int:
-        pairs = match_neighbours(
-            [0, 1], lambda i: smoothed(noisy[i], sigma), {0: CAMERA, 1: CAMERA}, extractor, matcher, gap=1
-        )
+    def verified(images: list[np.ndarray]) -> int:
+        pairs = match_neighbours([0, 1], lambda i: images[i], {0: CAMERA, 1: CAMERA}, extractor, matcher, gap=1)
         return len(pairs[0].xy_a) if pairs else 0
 
-    assert verified(1.5) > 1.2 * verified(0.0) > 0  # 170 against 123 when written
-    assert smoothed(noisy[0], 0.0) is noisy[0]
+    assert verified(blurred) > 1.2 * verified(noisy) > 0  # 170 against 123 when written

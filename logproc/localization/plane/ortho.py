@@ -121,15 +121,6 @@ def undistorted(image: Image, camera: Camera) -> Image:
     return np.asarray(cv2.undistort(image, camera.K, dist))
 
 
-def smoothed(image: Image, sigma_px: float) -> Image:
-    """``image`` smoothed by a Gaussian of ``sigma_px`` (itself where 0)."""
-    if sigma_px <= 0:
-        return image
-    import cv2
-
-    return np.asarray(cv2.GaussianBlur(image, (0, 0), sigma_px), dtype=np.uint8)
-
-
 def pinhole(camera: Camera) -> Camera:
     """The camera without distortion (ortho views are rendered from undistorted images)."""
     return dataclasses.replace(camera, distortion_model="none", distortion=())

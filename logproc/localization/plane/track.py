@@ -9,6 +9,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from logproc.frontend.enhance.apply import GaussianBlurEnhancer
 from logproc.geometry import (
     FloatArray,
     Pose,
@@ -24,7 +25,7 @@ from logproc.localization.plane.adjust import (
     pair_inliers,
 )
 from logproc.localization.plane.localizer import PlaneFix, PlaneLocalizer
-from logproc.localization.plane.ortho import align_up, pinhole, smoothed, undistorted
+from logproc.localization.plane.ortho import align_up, pinhole, undistorted
 from logproc.localization.state import FrameState, QueryFrame
 from logproc.records import LocalizationStatus
 
@@ -211,9 +212,14 @@ class _Stage:
                     poses[i] = self.predict(known, i)
                     break
         cameras = {i: pinhole(self.frames[i].camera) for i in poses}
+        blur = GaussianBlurEnhancer(cfg.adjust_blur_sigma) if cfg.adjust_blur_sigma > 0 else None
+
+        def image(i: int) -> Image:
+            undistorted_image = undistorted(self.images(i), self.frames[i].camera)
+            return undistorted_image if blur is None else blur.enhance(undistorted_image)
+
         pairs = match_neighbours(
-            sorted(poses), lambda i: smoothed(undistorted(self.images(i), self.frames[i].camera), cfg.adjust_blur_sigma),
-            cameras, self.localizer.extractor, self.localizer.matcher, gap=cfg.adjust_gap,
+            sorted(poses), image, cameras, self.localizer.extractor, self.localizer.matcher, gap=cfg.adjust_gap,
             on_frame=None if on_frame is None else (lambda i: on_frame(len(poses))),
         )
         linked = {p.a for p in pairs} | {p.b for p in pairs} | {i for i in links if len(links[i].points_xy)}
