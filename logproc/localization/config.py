@@ -235,6 +235,9 @@ class PlaneConfig:
     #: the gyro's rotation between consecutive frames, as a prior of this standard deviation
     #: in the adjustment (0: not used)
     gyro_sigma_deg: float = 0.02
+    #: when the checks at the end drop poses, run the stage again on the frames then failed
+    #: (and the checks after it): it ran while those frames still had their wrong poses
+    retry_dropped: bool = False
 
     def __post_init__(self) -> None:
         check_choices(self)

@@ -31,6 +31,7 @@ def run_decisions(loc: Localizer, *, has_imu: bool, imu_axes_known: bool = True)
         out["plane"] = (
             f"on ({plane.mode}): the map is flat ({loc.ground.inlier_fraction:.0%} of its points within "
             f"{plane.tolerance:g} x camera height of one plane); runs on frames global matching left failed"
+            + (", and again on those the checks at the end drop" if plane.retry_dropped else "")
         )
     else:
         out["plane"] = f"off: {loc.ground_missing_why}"

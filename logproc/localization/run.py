@@ -573,14 +573,39 @@ def sequential_phase(
         with timings.clock("refine"):
             refine(frames, states, source, loc.the_map, loc.matcher, recipe.refine, recipe.temporal,
                    recipe.global_match, seed=recipe.seed)
-    if ups is not None:
-        report["gravity"]["poses_dropped"] = 0 if up is None else len(drop_tilted(loc, states, ups, up, anchors_only=False))
-    if attitudes is not None:
-        report["gyro"]["poses_dropped"] = len(drop_turned(loc, states, attitudes, anchors_only=False))
-    if consensus.final_reach > 0:
-        report.setdefault("consensus", {})["poses_dropped"] = len(drop_outliers(states, consensus, anchors_only=False))
-        if consensus.stretches:
-            report["consensus"]["stretch_poses_dropped"] = len(drop_stretches(states, consensus))
+
+    def final_checks(into: dict[str, Any]) -> int:
+        """Every pose judged by gravity, the gyro and the consensus (what each dropped into
+        ``into``); how many were dropped."""
+        dropped: list[int] = []
+        if ups is not None:
+            tilted = [] if up is None else drop_tilted(loc, states, ups, up, anchors_only=False)
+            into.setdefault("gravity", {})["poses_dropped"] = len(tilted)
+            dropped += tilted
+        if attitudes is not None:
+            turned = drop_turned(loc, states, attitudes, anchors_only=False)
+            into.setdefault("gyro", {})["poses_dropped"] = len(turned)
+            dropped += turned
+        if consensus.final_reach > 0:
+            outliers = drop_outliers(states, consensus, anchors_only=False)
+            into.setdefault("consensus", {})["poses_dropped"] = len(outliers)
+            dropped += outliers
+            if consensus.stretches:
+                stretch = drop_stretches(states, consensus)
+                into["consensus"]["stretch_poses_dropped"] = len(stretch)
+                dropped += stretch
+        return len(dropped)
+
+    dropped = final_checks(report)
+    if dropped and recipe.plane.retry_dropped and report.get("plane", {}).get("ran"):
+        # the plane stage ran while those frames still had (wrong) poses: it never tried them
+        from logproc.localization.plane.phase import plane_phase
+
+        retry: dict[str, Any] = {"frames": dropped}
+        with timings.clock("plane"):
+            retry["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet)
+        final_checks(retry)
+        report["plane_retry"] = retry
     if ups is not None and up is not None and imu is not None and recipe.imu.level_sigma_deg > 0:
         # last, after every check: no stage builds on a levelled pose, so none can be led astray
         assert loc.ground is not None  # the map's up came from it

@@ -7,6 +7,7 @@ homographies the stage uses, so a wrong homography cannot cancel itself out.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -283,21 +284,15 @@ def test_tracking_without_gravity_needs_an_anchor(texture: np.ndarray, localizer
     assert translation_error(states[2].cam_from_world.inverse(), truths[2]) < 0.005  # type: ignore[union-attr]
 
 
-def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
-    texture: np.ndarray, survey: tuple[list[Pose], list[np.ndarray]], tmp_path: pytest.TempPathFactory
-) -> None:
-    """Recordings written with our writer; `logproc map` + `logproc localize` with a recipe
-    that turns the plane stage on; the output says which frames the stage localized."""
-    import json
-
-    from logproc.cli import main
-    from logproc.io import RecordingWriter, read_results
-    from logproc.io.mcap_source import McapSource
+def _floor_recordings(texture: np.ndarray, survey: tuple[list[Pose], list[np.ndarray]], work: Path, extra: str = "") -> tuple[list[Pose], Path]:
+    """A floor survey's map recording and a 6-frame mission over it (with an IMU) written
+    with our writer into ``work``, and a recipe (plus ``extra`` TOML) that leaves every frame
+    to the plane stage; the mission's true poses and the recipe's path."""
+    from logproc.io import RecordingWriter
     from logproc.records import PoseSample
 
-    work = tmp_path  # type: ignore[assignment]
     poses, images = survey
-    with RecordingWriter(work / "map.mcap", "mcap-ros2") as out:  # type: ignore[operator]
+    with RecordingWriter(work / "map.mcap", "mcap-ros2") as out:
         for k, (pose, image) in enumerate(zip(poses, images, strict=True)):
             t = 1_000_000_000 + k * 200_000_000
             out.write_camera_info("/camera/camera_info", t, t, CAMERA, "camera")
@@ -305,7 +300,7 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
             out.write_pose("/gt/camera_pose", PoseSample(t, t, "map", "camera", pose))
     truths = [mission_pose(k) for k in range(6)]
     t0 = 9_000_000_000
-    with RecordingWriter(work / "mission.mcap", "mcap-ros2") as out:  # type: ignore[operator]
+    with RecordingWriter(work / "mission.mcap", "mcap-ros2") as out:
         for k in range(-10, 6 * 20 + 10):  # 100 Hz; the camera holds still between frames here
             t = t0 + k * 10_000_000
             truth = truths[min(max(k // 20, 0), 5)]
@@ -314,20 +309,46 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
             t = t0 + k * 200_000_000
             out.write_camera_info("/camera/camera_info", t, t, CAMERA, "camera")
             out.write_image("/camera/image/compressed", t, t, render(texture, truth), "camera", jpeg_quality=95)
-    recipe = work / "floor.toml"  # type: ignore[operator]
+    recipe = work / "floor.toml"
     recipe.write_text(
         'extends = "default"\nname = "floor"\n'
         "[features]\nmax_keypoints = 512\nresize_max = 320\n"
         "[map]\nneighbours = 4\ncovisible_pairs = 0\nkeep_images = true\n"
         "[retrieval]\nnum_clusters = 8\ntop_k = 3\n"
         "[global_match]\nmin_inliers = 200\n"  # out of reach here: the plane stage must do it
-        "[plane]\nmode = \"on\"\nmin_inliers = 30\n"
+        "[plane]\nmode = \"on\"\nmin_inliers = 30\n" + extra
     )
+    return truths, recipe
+
+
+def _stages_report(path: Path) -> dict[str, Any]:
+    import json
+
+    from logproc.io.mcap_source import McapSource
+
+    source = McapSource(path)
+    try:
+        meta = source.metadata()
+    finally:
+        source.close()
+    return {k: json.loads(v) for k, v in meta["logproc.stages"].items()}
+
+
+def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
+    texture: np.ndarray, survey: tuple[list[Pose], list[np.ndarray]], tmp_path: Path
+) -> None:
+    """Recordings written with our writer; `logproc map` + `logproc localize` with a recipe
+    that turns the plane stage on; the output says which frames the stage localized."""
+    from logproc.cli import main
+    from logproc.io import read_results
+
+    work = tmp_path
+    truths, recipe = _floor_recordings(texture, survey, work)
     common = ["--quiet", "--recipe", str(recipe)]
-    assert main(["map", str(work / "map.mcap"), "-o", str(work / "map"), *common]) == 0  # type: ignore[operator]
-    assert (work / "map" / "images").is_dir()  # type: ignore[operator]
-    out_path = work / "out.mcap"  # type: ignore[operator]
-    assert main(["localize", "--map", str(work / "map"), str(work / "mission.mcap"), "-o", str(out_path), *common]) == 0  # type: ignore[operator]
+    assert main(["map", str(work / "map.mcap"), "-o", str(work / "map"), *common]) == 0
+    assert (work / "map" / "images").is_dir()
+    out_path = work / "out.mcap"
+    assert main(["localize", "--map", str(work / "map"), str(work / "mission.mcap"), "-o", str(out_path), *common]) == 0
     results = read_results(out_path)
     assert len(results) == 6
     by_plane = [r for r in results if r.stage == "plane"]
@@ -337,14 +358,45 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
             continue
         k = results.index(r)
         assert translation_error(r.world_from_cam, truths[k]) < 0.01, k
-    source = McapSource(out_path)
-    try:
-        meta = source.metadata()
-    finally:
-        source.close()
-    report = json.loads(meta["logproc.stages"]["plane"])
+    report = _stages_report(out_path)["plane"]
     assert report["ran"] is True and report["search_hits"] >= 1
     assert report["plane"]["normal_xyz"][1] > 0.99
+    assert "plane_retry" not in _stages_report(out_path)  # nothing was dropped at the end
+
+
+def test_frames_the_final_checks_drop_get_the_plane_stage_again(
+    texture: np.ndarray, survey: tuple[list[Pose], list[np.ndarray]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Poses the checks at the end drop were made before the plane stage ran, so it never
+    tried those frames: with ``retry_dropped`` it runs again on them, and the checks after."""
+    import logproc.localization.run as run
+    from logproc.cli import main
+    from logproc.io import read_results
+
+    work = tmp_path
+    truths, recipe = _floor_recordings(texture, survey, work, extra="retry_dropped = true\n")
+    common = ["--quiet", "--recipe", str(recipe)]
+    assert main(["map", str(work / "map.mcap"), "-o", str(work / "map"), *common]) == 0
+    calls: list[list[int]] = []
+
+    def dropping_once(states: list[FrameState], config: object) -> list[int]:
+        """Frames 2-5 dropped as a contradicting stretch the first time, nothing after."""
+        calls.append([i for i, s in enumerate(states) if s.localized])
+        dropped = [2, 3, 4, 5] if len(calls) == 1 else []
+        run._fail(states, dropped, "consensus")
+        return dropped
+
+    monkeypatch.setattr(run, "drop_stretches", dropping_once)
+    out_path = work / "out.mcap"
+    assert main(["localize", "--map", str(work / "map"), str(work / "mission.mcap"), "-o", str(out_path), *common]) == 0
+    assert len(calls) == 2 and set(calls[0]) >= {2, 3, 4, 5}
+    results = read_results(out_path)
+    for k in (2, 3, 4, 5):
+        assert results[k].stage == "plane" and results[k].world_from_cam is not None, k
+        assert translation_error(results[k].world_from_cam, truths[k]) < 0.01, k
+    retry = _stages_report(out_path)["plane_retry"]
+    assert retry["frames"] == 4 and retry["plane"]["ran"] is True
+    assert retry["consensus"]["stretch_poses_dropped"] == 0
 
 
 def test_smoothing_noisy_frames_keeps_more_of_their_matches_with_each_other(texture: np.ndarray) -> None:
