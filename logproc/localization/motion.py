@@ -100,8 +100,14 @@ class _Judge:
         return rotation_angle_deg(self.poses[a].rotation @ self.poses[b].rotation.T)
 
     def floor(self, positions: Iterable[int]) -> float:
-        """``min_shift`` x the median distance to the linked points of these judged frames."""
+        """``min_shift`` x the median distance to the linked points of these judged frames, or,
+        where none has links of its own (the plane stage's poses), of the judged frames within
+        reach of them: the ground is as far from them as from their neighbours."""
+        positions = list(positions)
         near = [self.depth[k] for k in positions if np.isfinite(self.depth[k])]
+        if not near and positions:
+            around = range(int(self.lo[min(positions)]), int(self.hi[max(positions)]))
+            near = [self.depth[k] for k in around if np.isfinite(self.depth[k])]
         return self.min_shift * float(np.median(near)) if near else 0.0
 
     def motion(self, a: int, b: int) -> tuple[float, float]:
@@ -176,7 +182,8 @@ def outlier_poses(
     ``reach`` frames apart, one of them with its other neighbour too), the motion around it is
     smooth (steps per frame within 3x their median), and each of its frames lies off the
     motion interpolated between them (its centre by more than a typical step, or
-    ``min_shift`` times the distance to its points, or its rotation turned away from both); at
+    ``min_shift`` times the distance to its points, or to its neighbours' when it has no links of
+its own, or its rotation turned away from both); at
     either end of the mission, when the frames on its one side agree in a chain of more than
     twice its length and none of it agrees with the first of them. A mission whose frames jump between views (no smooth
     motion) loses nothing. All runs are judged on the same poses."""

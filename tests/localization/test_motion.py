@@ -152,6 +152,22 @@ def test_short_wrong_runs_are_outliers_long_ones_are_not() -> None:
     assert outlier_poses(turned(states, range(6, 12)), 10, max_run=6) == list(range(6, 12))
 
 
+def test_poses_without_links_get_the_slack_of_their_neighbours_depth() -> None:
+    """The plane stage's poses have no 2D-3D links: a track that bends aside while the
+    heading holds (a lane change) leaves them off the straight line between their neighbours
+    by more than a step, which the ground's distance around them allows; a copy placed a
+    metre aside still goes."""
+    bend = [0.4 * np.sin(np.pi * (i - 6) / 6) if 6 <= i <= 12 else 0.0 for i in range(20)]
+    states = _path([(0.1 * i, y) for i, y in enumerate(bend)], [0.0] * 20)
+    unlinked = [dataclasses.replace(s, link_xyz=np.zeros((0, 3))) if 6 <= i <= 13 else s for i, s in enumerate(states)]
+    assert outlier_poses(states, 10) == []
+    assert outlier_poses(unlinked, 10) == []  # 0.1 x the 2 m the linked neighbours see
+    assert outlier_poses(_shifted(unlinked, range(8, 12), 1.0), 10) == [8, 9, 10, 11]
+    # nothing linked within reach: no slack to borrow
+    bare = [dataclasses.replace(s, link_xyz=np.zeros((0, 3))) for s in states]
+    assert outlier_poses(bare, 10) != []
+
+
 def _shifted(states: list[FrameState], run: range, dy: float) -> list[FrameState]:
     for i in run:
         here = states[i].cam_from_world.inverse()  # type: ignore[union-attr]
