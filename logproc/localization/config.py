@@ -69,7 +69,8 @@ class ConsensusConfig:
     final_reach: int = 0
     #: two poses agree when their camera centres differ by at most the typical motion over
     #: their gap plus this many typical steps (or ``min_shift`` x the distance to the linked
-    #: points, when more), and their rotations by the typical turn plus ``max_turn_deg``
+    #: points, the neighbours' for a pose without links, when more), and their rotations by
+    #: the typical turn plus ``max_turn_deg``
     max_steps: float = 4.0
     min_shift: float = 0.1
     max_turn_deg: float = 10.0

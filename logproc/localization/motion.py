@@ -182,11 +182,11 @@ def outlier_poses(
     ``reach`` frames apart, one of them with its other neighbour too), the motion around it is
     smooth (steps per frame within 3x their median), and each of its frames lies off the
     motion interpolated between them (its centre by more than a typical step, or
-    ``min_shift`` times the distance to its points, or to its neighbours' when it has no links of
-its own, or its rotation turned away from both); at
-    either end of the mission, when the frames on its one side agree in a chain of more than
-    twice its length and none of it agrees with the first of them. A mission whose frames jump between views (no smooth
-    motion) loses nothing. All runs are judged on the same poses."""
+    ``min_shift`` times the distance to its points, or to its neighbours' when it has no links
+    of its own, or its rotation turned away from both); at either end of the mission, when the
+    frames on its one side agree in a chain of more than twice its length and none of it agrees
+    with the first of them. A mission whose frames jump between views (no smooth motion) loses
+    nothing. All runs are judged on the same poses."""
     judged = judged_frames(states, anchors_only=anchors_only)
     n = len(judged)
     if n < 3:
