@@ -551,11 +551,16 @@ def sequential_phase(
         report["gyro"] = {"anchors_dropped": len(drop_turned(loc, states, attitudes, anchors_only=True))}
     if consensus.anchors_reach > 0:
         report["consensus"] = {"anchors_dropped": len(drop_outliers(states, consensus, anchors_only=True))}
-    if recipe.plane.mode != "off" and plane is not None:
+
+    def plane_stage() -> dict[str, Any]:
+        """The plane stage on the frames failed now (timed); what it did."""
         from logproc.localization.plane.phase import plane_phase
 
         with timings.clock("plane"):
-            report["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet)
+            return plane_phase(loc, frames, states, plane, quiet=quiet)
+
+    if recipe.plane.mode != "off" and plane is not None:
+        report["plane"] = plane_stage()
     if recipe.temporal.enabled:
         with timings.clock("temporal"), Progress("localize: temporal", quiet=quiet, unit="passes") as progress:
             temporal_match(
@@ -577,33 +582,29 @@ def sequential_phase(
     def final_checks(into: dict[str, Any]) -> int:
         """Every pose judged by gravity, the gyro and the consensus (what each dropped into
         ``into``); how many were dropped."""
-        dropped: list[int] = []
+        dropped = 0
         if ups is not None:
-            tilted = [] if up is None else drop_tilted(loc, states, ups, up, anchors_only=False)
-            into.setdefault("gravity", {})["poses_dropped"] = len(tilted)
+            tilted = 0 if up is None else len(drop_tilted(loc, states, ups, up, anchors_only=False))
+            into.setdefault("gravity", {})["poses_dropped"] = tilted
             dropped += tilted
         if attitudes is not None:
-            turned = drop_turned(loc, states, attitudes, anchors_only=False)
-            into.setdefault("gyro", {})["poses_dropped"] = len(turned)
+            turned = len(drop_turned(loc, states, attitudes, anchors_only=False))
+            into.setdefault("gyro", {})["poses_dropped"] = turned
             dropped += turned
         if consensus.final_reach > 0:
-            outliers = drop_outliers(states, consensus, anchors_only=False)
-            into.setdefault("consensus", {})["poses_dropped"] = len(outliers)
+            outliers = len(drop_outliers(states, consensus, anchors_only=False))
+            into.setdefault("consensus", {})["poses_dropped"] = outliers
             dropped += outliers
             if consensus.stretches:
-                stretch = drop_stretches(states, consensus)
-                into["consensus"]["stretch_poses_dropped"] = len(stretch)
+                stretch = len(drop_stretches(states, consensus))
+                into["consensus"]["stretch_poses_dropped"] = stretch
                 dropped += stretch
-        return len(dropped)
+        return dropped
 
     dropped = final_checks(report)
     if dropped and recipe.plane.retry_dropped and report.get("plane", {}).get("ran"):
         # the plane stage ran while those frames still had (wrong) poses: it never tried them
-        from logproc.localization.plane.phase import plane_phase
-
-        retry: dict[str, Any] = {"frames": dropped}
-        with timings.clock("plane"):
-            retry["plane"] = plane_phase(loc, frames, states, plane, quiet=quiet)
+        retry: dict[str, Any] = {"frames": dropped, "plane": plane_stage()}
         final_checks(retry)
         report["plane_retry"] = retry
     if ups is not None and up is not None and imu is not None and recipe.imu.level_sigma_deg > 0:

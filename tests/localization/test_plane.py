@@ -358,10 +358,11 @@ def test_cli_map_and_localize_a_floor_survey_with_the_plane_stage(
             continue
         k = results.index(r)
         assert translation_error(r.world_from_cam, truths[k]) < 0.01, k
-    report = _stages_report(out_path)["plane"]
+    stages = _stages_report(out_path)
+    report = stages["plane"]
     assert report["ran"] is True and report["search_hits"] >= 1
     assert report["plane"]["normal_xyz"][1] > 0.99
-    assert "plane_retry" not in _stages_report(out_path)  # nothing was dropped at the end
+    assert "plane_retry" not in stages  # nothing was dropped at the end
 
 
 def test_frames_the_final_checks_drop_get_the_plane_stage_again(
