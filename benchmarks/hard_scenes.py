@@ -7,11 +7,11 @@ DIR/manifest.json in the shared bench format, so that
 
 runs on it unchanged. Settings are chosen on the "tune" seeds and reported on the "report"
 seeds; the "holdout" seeds check, once, settings chosen on both ("unseen": the same, for
-settings chosen after the holdout seeds were looked at). Cases already rendered with
+settings chosen after the holdout seeds were looked at; "fresh": after the unseen ones). Cases already rendered with
 the same config are skipped. Photo textures come from the data folder (default
 ../shared/data beside the repository), only for scenes that have them.
 
-    python benchmarks/hard_scenes.py --out DIR [--seeds tune|report|holdout|unseen|all] [--scenes a,b]
+    python benchmarks/hard_scenes.py --out DIR [--seeds tune|report|holdout|unseen|fresh|all] [--scenes a,b]
         [--quick | --frames N --size WxH] [--data-dir PATH] [--overwrite]
 
 --quick renders the small version (30 frames per pass, 480x360); without it each scene's

@@ -213,6 +213,9 @@ class PlaneConfig:
     #: ``early_stop_inliers`` inliers
     match_batch: int = 0
     early_stop_inliers: int = 100
+    #: a pose found from a guess is matched again from itself (a better ortho view) only while
+    #: it has fewer inliers than this (0: always, while it still moves)
+    again_below_inliers: int = 0
     min_inliers: int = 50
     ransac_max_error_px: float = 6.0
     #: a tracked pose farther than this from its guess is a jump (aliasing), not a pose
@@ -247,6 +250,6 @@ class PlaneConfig:
             positive=("tolerance", "resolution", "max_ortho_px", "max_incidence_deg", "map_frames", "min_inliers",
                       "ransac_max_error_px", "max_jump_height", "max_jump_deg", "search_stride", "adjust_gap"),
             non_negative=("max_gap", "search_frames", "search_candidates", "gyro_sigma_deg", "match_batch",
-                          "early_stop_inliers", "adjust_blur_sigma"),
+                          "early_stop_inliers", "again_below_inliers", "adjust_blur_sigma"),
             fraction=("min_plane_fraction",),
         )

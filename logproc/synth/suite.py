@@ -4,7 +4,8 @@ The suite manifest (``benchmarks/hard_scenes.toml``) lists scenes (environment, 
 texture photos, passes, degradation, thresholds as fractions of the scene scale D), seed
 sets (``tune``: settings are chosen on them; ``report``: results are reported on them;
 ``holdout``: kept for a check on seeds no setting has seen, once settings were chosen on the
-other two; ``unseen``: the same, for settings chosen after the holdout seeds were looked at)
+other two; ``unseen``: the same, for settings chosen after the holdout seeds were looked at;
+``fresh``: the same, once the unseen seeds had been looked at)
 and the conventions. :func:`render_suite` renders each (scene, seed) into
 ``DIR/<case>/`` with :func:`~logproc.synth.mission.simulate` and writes ``DIR/manifest.json`` in the format of the
 shared bench manifest (what :func:`logproc.eval.manifest.load_manifest` reads), so
@@ -31,7 +32,7 @@ from logproc.synth.coverage import mission_coverage
 from logproc.synth.mission import MAP_EPOCH_NS, MISSION_EPOCH_NS, SCENE_JSON, SynthOutput, simulate
 from logproc.synth.plan import build_site, plan_simulation
 
-SEED_SETS = ("tune", "report", "holdout", "unseen")
+SEED_SETS = ("tune", "report", "holdout", "unseen", "fresh")
 MANIFEST_NAME = "manifest.json"
 COVERAGE_JSON = "coverage.json"
 

@@ -206,6 +206,27 @@ def test_localize_stops_matching_map_frames_once_a_pose_is_confident(
     assert pairs[2] == localizer.config.map_frames  # never confident enough: every batch
 
 
+def test_a_pose_with_enough_inliers_is_not_matched_again_from_itself(
+    texture: np.ndarray, localizer: PlaneLocalizer
+) -> None:
+    truth = mission_pose(3)
+    image = render(texture, truth)
+    # 2 cm off: the first pose moves more than 2 % of the camera height from its guess
+    guess = Pose(truth.rotation @ exp_so3(np.radians([2.0, -2.0, 1.5])), truth.translation + 0.02)
+    pairs, inliers = {}, {}
+    for again_below in (0, 30, 10_000):
+        counting = _CountingMatcher(localizer.matcher)
+        config = replace(localizer.config, again_below_inliers=again_below)
+        loc = PlaneLocalizer(FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
+                             localizer.extractor, counting, config)
+        est = loc.localize(image, CAMERA, guess.inverse(), passes=2)
+        assert est is not None and translation_error(est.cam_from_world.inverse(), truth) < 0.006, again_below
+        pairs[again_below], inliers[again_below] = counting.pairs, est.num_inliers
+    n = localizer.config.map_frames
+    assert pairs[0] == 2 * n  # it moved: matched again from the new pose
+    assert inliers[30] >= 30 and pairs[30] == n  # confident after the first view
+    assert pairs[10_000] == 2 * n  # never confident enough to stop
+
 def test_a_guess_no_map_frame_sees_fails_instead_of_raising(texture: np.ndarray, localizer: PlaneLocalizer) -> None:
     truth = mission_pose(3)
     far = Pose(truth.rotation, truth.translation + np.array([30.0, 0.0, 0.0]))  # beyond the survey

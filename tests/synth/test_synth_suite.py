@@ -12,7 +12,7 @@ import pytest
 
 from logproc.errors import SynthError
 from logproc.eval.manifest import load_manifest
-from logproc.synth.suite import Suite, load_suite, render_suite
+from logproc.synth.suite import SEED_SETS, Suite, load_suite, render_suite
 
 SUITE = Path(__file__).resolve().parents[2] / "benchmarks" / "hard_scenes.toml"
 
@@ -38,7 +38,10 @@ def test_the_suite_manifest_loads_and_every_scene_validates(suite: Suite) -> Non
     assert any(s.texture for s in suite.scenes)  # a real-photo floor
     assert not set(suite.seeds["tune"]) & set(suite.seeds["report"])
     assert not (set(suite.seeds["tune"]) | set(suite.seeds["report"])) & set(suite.seeds["holdout"])
-    assert not (set(suite.seeds["tune"]) | set(suite.seeds["report"]) | set(suite.seeds["holdout"])) & set(suite.seeds["unseen"])
+    seen: set[int] = set()
+    for name in SEED_SETS:  # each set is new to the ones before it
+        assert suite.seeds[name] and not seen & set(suite.seeds[name]), name
+        seen |= set(suite.seeds[name])
     names = [c.name for c in suite.cases(["tune", "report"], ["tile_grid"])]
     assert names == ["tile_grid-tune0", "tile_grid-report0", "tile_grid-report1"]
 

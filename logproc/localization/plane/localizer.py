@@ -87,9 +87,11 @@ class PlaneLocalizer:
 
     def localize(self, image: Image, camera: Camera, guess: Pose, *, passes: int = 2) -> PlaneFix | None:
         """Refine ``guess`` (cam_from_world) by matching ortho views rendered with it, again
-        from each new pose while it still moves; None when fewer than ``min_inliers`` agree."""
+        from each new pose while it still moves (and has fewer than ``again_below_inliers``
+        inliers, where set); None when fewer than ``min_inliers`` agree."""
         cam = pinhole(camera)
         src = undistorted(image, camera)
+        again_below = self.config.again_below_inliers
         estimate: PlaneFix | None = None
         for _ in range(passes):
             found = self._localize_once(src, cam, guess)
@@ -97,7 +99,7 @@ class PlaneLocalizer:
                 break
             moved = translation_error(found.estimate.world_from_cam, guess.inverse())
             estimate, guess = found, found.cam_from_world
-            if moved < 0.02 * self.plane.camera_height:
+            if moved < 0.02 * self.plane.camera_height or 0 < again_below <= found.num_inliers:
                 break
         return estimate
 
