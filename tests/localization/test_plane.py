@@ -227,6 +227,7 @@ def test_a_pose_with_enough_inliers_is_not_matched_again_from_itself(
     assert inliers[30] >= 30 and pairs[30] == n  # confident after the first view
     assert pairs[10_000] == 2 * n  # never confident enough to stop
 
+
 def test_a_guess_no_map_frame_sees_fails_instead_of_raising(texture: np.ndarray, localizer: PlaneLocalizer) -> None:
     truth = mission_pose(3)
     far = Pose(truth.rotation, truth.translation + np.array([30.0, 0.0, 0.0]))  # beyond the survey

@@ -36,8 +36,6 @@ def test_the_suite_manifest_loads_and_every_scene_validates(suite: Suite) -> Non
     terrains = {s.config().resolved_terrain for s in suite.scenes if not s.texture}
     assert {"tiles", "hall", "rubble", "plain", "planetary", "underwater"} <= terrains
     assert any(s.texture for s in suite.scenes)  # a real-photo floor
-    assert not set(suite.seeds["tune"]) & set(suite.seeds["report"])
-    assert not (set(suite.seeds["tune"]) | set(suite.seeds["report"])) & set(suite.seeds["holdout"])
     seen: set[int] = set()
     for name in SEED_SETS:  # each set is new to the ones before it
         assert suite.seeds[name] and not seen & set(suite.seeds[name]), name
