@@ -13,6 +13,7 @@ file); a frame interrupted mid-write lacks its completion mark and is redone.
 
 from __future__ import annotations
 
+import errno
 import json
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sized
 from pathlib import Path
@@ -41,6 +42,15 @@ _SOURCE = "logproc_source"  # digest of the image the features come from
 def default_name(frame: Frame) -> str:
     """A frame's key in the cache: its ``header.stamp`` in nanoseconds."""
     return f"{frame.stamp_ns}"
+
+
+def hdf5_open_hint(err: OSError, otherwise: str) -> str:
+    """What to do about an HDF5 file that would not open: wait where another process holds its
+    lock (HDF5 locks a file while one process writes it), else ``otherwise``."""
+    if err.errno == errno.EAGAIN or "unable to lock file" in str(err):
+        return ("another process is writing it (the same map or output being built beside this run): "
+                "wait for that one to finish, or give this run its own folder")
+    return otherwise
 
 
 class FeatureCache:
@@ -76,7 +86,7 @@ class FeatureCache:
             raise FeatureError(
                 f"cannot open the feature cache ({err})",
                 path=path,
-                hint="it may be damaged or not an HDF5 file: delete it, or rerun with --overwrite",
+                hint=hdf5_open_hint(err, "it may be damaged or not an HDF5 file: delete it, or rerun with --overwrite"),
             ) from err
         attrs = self._file.attrs
         stored = attrs.get("logproc_fingerprint")

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from logproc.errors import MapError
+from logproc.frontend.feature_cache import hdf5_open_hint
 from logproc.frontend.features import Features
 from logproc.frontend.matching import Matcher
 from logproc.geometry import FloatArray
@@ -102,7 +103,7 @@ def match_pairs(
         cache = h5py.File(cache_path, "a")
     except OSError as err:
         raise MapError(f"cannot open the match cache ({err})", path=cache_path,
-                       hint="it may be damaged: delete it, or rerun with --overwrite") from err
+                       hint=hdf5_open_hint(err, "it may be damaged: delete it, or rerun with --overwrite")) from err
     with cache, Progress("map: matching", total=len(pairs), unit="pairs", quiet=quiet) as progress:
         for i, partners in by_first.items():
             todo = []

@@ -157,3 +157,28 @@ def test_damaged_or_foreign_files_give_one_line_errors(tmp_path: Path) -> None:
         FeatureCache(tmp_path / "missing.h5", None, mode="r")
     with FeatureCache(tmp_path / "new.h5", "abc") as cache, pytest.raises(FeatureError, match="no features"):
         cache.get("123")
+
+
+def test_a_cache_another_process_is_writing_says_so(tmp_path: Path) -> None:
+    """HDF5 locks a file its writer holds: a second process (two runs building one map) is
+    told to wait for the other, not to delete a cache that is being written."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "busy.h5"
+    with FeatureCache(path, "abc"):
+        pass
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"import h5py, sys; f = h5py.File({str(path)!r}, 'a'); print('open', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "open"
+        with pytest.raises(FeatureError, match="cannot open") as caught:
+            FeatureCache(path, "abc")
+        line = caught.value.one_line()
+        assert str(path) in line and "another process is writing it" in line and "delete" not in line
+    finally:
+        holder.communicate("")
+    with FeatureCache(path, "abc") as cache:  # the writer gone, it opens
+        assert cache.fingerprint == "abc"
