@@ -186,6 +186,14 @@ class _CountingMatcher:
         return self.inner.match_many(a, others)
 
 
+def _counting(localizer: PlaneLocalizer, **changes: Any) -> tuple[PlaneLocalizer, _CountingMatcher]:
+    """``localizer`` with ``changes`` to its config and a matcher that counts its pairs."""
+    counting = _CountingMatcher(localizer.matcher)
+    loc = PlaneLocalizer(FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
+                         localizer.extractor, counting, replace(localizer.config, **changes))
+    return loc, counting
+
+
 def test_localize_stops_matching_map_frames_once_a_pose_is_confident(
     texture: np.ndarray, localizer: PlaneLocalizer
 ) -> None:
@@ -194,10 +202,7 @@ def test_localize_stops_matching_map_frames_once_a_pose_is_confident(
     guess = Pose(truth.rotation @ exp_so3(np.radians([1.0, -1.0, 0.5])), truth.translation + 0.01)
     pairs = {}
     for batch, stop in ((0, 100), (1, 30), (2, 10_000)):
-        counting = _CountingMatcher(localizer.matcher)
-        config = replace(localizer.config, match_batch=batch, early_stop_inliers=stop)
-        loc = PlaneLocalizer(FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
-                             localizer.extractor, counting, config)
+        loc, counting = _counting(localizer, match_batch=batch, early_stop_inliers=stop)
         est = loc.localize(image, CAMERA, guess.inverse(), passes=1)
         assert est is not None and translation_error(est.cam_from_world.inverse(), truth) < 0.006, batch
         pairs[batch] = counting.pairs
@@ -215,10 +220,7 @@ def test_a_pose_with_enough_inliers_is_not_matched_again_from_itself(
     guess = Pose(truth.rotation @ exp_so3(np.radians([2.0, -2.0, 1.5])), truth.translation + 0.02)
     pairs, inliers = {}, {}
     for again_below in (0, 30, 10_000):
-        counting = _CountingMatcher(localizer.matcher)
-        config = replace(localizer.config, again_below_inliers=again_below)
-        loc = PlaneLocalizer(FLOOR, localizer.map_poses, localizer.map_cameras, localizer.map_images,
-                             localizer.extractor, counting, config)
+        loc, counting = _counting(localizer, again_below_inliers=again_below)
         est = loc.localize(image, CAMERA, guess.inverse(), passes=2)
         assert est is not None and translation_error(est.cam_from_world.inverse(), truth) < 0.006, again_below
         pairs[again_below], inliers[again_below] = counting.pairs, est.num_inliers
